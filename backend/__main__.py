@@ -1,0 +1,5 @@
+"""``python -m backend`` is the ``hvi`` command."""
+
+from backend.cli import app
+
+app()

@@ -1,0 +1,1 @@
+"""REST API of the station (FastAPI): one router per resource under ``/api/v1``."""

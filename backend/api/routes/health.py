@@ -1,0 +1,48 @@
+"""``GET /api/v1/health``: version, database and migration state."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+from sqlalchemy.exc import SQLAlchemyError
+
+from backend import __version__
+from backend.api.deps import EngineDep
+from db.migrate import current_revision, head_revision
+
+router = APIRouter(prefix="/health", tags=["health"])
+
+
+class HealthPublic(BaseModel):
+    version: str
+    database: str
+    migration: str | None
+    migration_head: str | None
+    status: str
+
+
+@router.get("", response_model=HealthPublic, responses={503: {"model": HealthPublic}})
+def health(engine: EngineDep) -> JSONResponse:
+    """Whether the station can serve: ``ok``, ``unmigrated`` or ``database unreachable``."""
+    head = head_revision()
+    try:
+        current = current_revision(engine)
+    except SQLAlchemyError:
+        body = HealthPublic(
+            version=__version__,
+            database=engine.dialect.name,
+            migration=None,
+            migration_head=head,
+            status="database unreachable",
+        )
+        return JSONResponse(body.model_dump(), status_code=503, headers={"Retry-After": "5"})
+    status = "ok" if current == head else "unmigrated"
+    body = HealthPublic(
+        version=__version__,
+        database=engine.dialect.name,
+        migration=current,
+        migration_head=head,
+        status=status,
+    )
+    return JSONResponse(body.model_dump(), status_code=200 if status == "ok" else 503)

@@ -1,0 +1,15 @@
+"""The ``hvi`` command line (typer). Each command group lives in its own module."""
+
+from __future__ import annotations
+
+import typer
+
+from backend.cli import station
+
+app = typer.Typer(
+    name="hvi",
+    help="Hybrid visual inspection station: calibrate, inspect, correlate with the CMM.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+station.register(app)
