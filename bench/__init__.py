@@ -1,0 +1,1 @@
+"""Benchmarks run by ``make bench``: each ``bench/<name>.py`` has a ``main() -> None``."""
