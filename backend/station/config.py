@@ -1,0 +1,321 @@
+"""The station's configuration: one YAML file describes a cell (DESIGN.md, "Data").
+
+A station YAML names the robot (its kinematic chain, URDF-like: one fixed origin and one
+axis per joint), the laser-line sensors (camera intrinsics ``K``/``dist``, image size,
+laser plane, and a *design* mounting pose used to plan robot moves — never a calibration),
+the standard spheres, the two-sided hole target of the paper's section 3.2, the panel's
+fixture pose and the feature points: nominal in the work frame, tolerance, the sensor that
+measures each, the taught robot pose (KUKA ``xyzabc``) of each flexible point, and the RPS
+role (``A`` slot, ``B`` hole, ``C`` plane, section 2.2) of the three locating points.
+
+Units: millimetres; angles in degrees where a name says ``deg``; poses as KUKA
+``[x, y, z, a, b, c]`` with ``R = Rz(a) Ry(b) Rx(c)`` (``backend.engine.frames``).
+A laser plane is the points ``p`` of the sensor frame with ``normal . p = d_mm``; the
+normal is a unit vector pointing away from the sensor origin (``d_mm >= 0``).
+
+:func:`load_station` reads a file; a file the model refuses raises
+:class:`~backend.engine.errors.InputError` naming the offending field (``points[3].sensor``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from backend.engine.errors import InputError
+from backend.engine.frames import FloatArray, transform_from_xyzabc
+
+#: The default station: the paper's rear-underbody cell (section 4.1).
+PAPER_CELL_PATH = Path(__file__).resolve().parent / "cells" / "paper_cell.yaml"
+
+Vec3 = tuple[float, float, float]
+XyzAbc = tuple[float, float, float, float, float, float]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class JointConfig(_Model):
+    """One revolute joint: its fixed origin in the parent link frame, then its axis.
+
+    ``T_parent_child(q) = T(origin_xyz_mm, origin_rpy_deg) @ Rot(axis, q + zero_offset)``,
+    with ``origin_rpy_deg`` the URDF roll-pitch-yaw, ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
+    """
+
+    name: str
+    origin_xyz_mm: Vec3
+    origin_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    axis: Vec3
+    limits_deg: tuple[float, float]
+
+    @field_validator("axis")
+    @classmethod
+    def _unit_axis(cls, axis: Vec3) -> Vec3:
+        norm = float(np.linalg.norm(axis))
+        if abs(norm - 1.0) > 1e-9:
+            raise ValueError(f"joint axis must be a unit vector, |axis| = {norm:.6g}")
+        return axis
+
+    @model_validator(mode="after")
+    def _ordered_limits(self) -> JointConfig:
+        if self.limits_deg[0] >= self.limits_deg[1]:
+            raise ValueError("limits_deg must be [lower, upper] with lower < upper")
+        return self
+
+
+class FlangeConfig(_Model):
+    """The fixed transform from the last link to the flange (KUKA ``$FLANGE``)."""
+
+    origin_xyz_mm: Vec3
+    origin_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+
+
+class RobotConfig(_Model):
+    """A 6-axis serial robot as a URDF-like chain of revolute joints."""
+
+    model: str
+    joints: tuple[JointConfig, ...] = Field(min_length=6, max_length=6)
+    flange: FlangeConfig
+    home_deg: tuple[float, float, float, float, float, float]
+    repeatability_mm: float = Field(gt=0)
+
+
+class LaserPlane(_Model):
+    """The laser plane in the sensor frame: points ``p`` with ``normal . p = d_mm``."""
+
+    normal: Vec3
+    d_mm: float = Field(ge=0)
+
+    @field_validator("normal")
+    @classmethod
+    def _unit_normal(cls, normal: Vec3) -> Vec3:
+        norm = float(np.linalg.norm(normal))
+        if abs(norm - 1.0) > 1e-6:
+            raise ValueError(f"laser plane normal must be a unit vector, |n| = {norm:.6g}")
+        return normal
+
+    def as_tuple(self) -> tuple[FloatArray, float]:
+        """``(normal (3,), d)`` as the engine's sphere fit takes it."""
+        return np.asarray(self.normal, dtype=float), float(self.d_mm)
+
+
+class SensorConfig(_Model):
+    """A laser-line sensor: its camera, its laser plane and its design mounting pose.
+
+    ``design_pose_xyzabc`` is where the cell's drawing puts the sensor: relative to the
+    flange (``T_flange_sensor``) for the flexible sensor, to the robot base
+    (``T_base_sensor``) for a stationary one. It plans robot moves; the calibration finds
+    the real pose.
+    """
+
+    name: str
+    kind: Literal["flexible", "stationary"]
+    K: tuple[Vec3, Vec3, Vec3]
+    dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    image_size_wh: tuple[int, int]
+    laser_plane: LaserPlane
+    standoff_mm: float = Field(gt=0)
+    design_pose_xyzabc: XyzAbc
+
+    @field_validator("K")
+    @classmethod
+    def _intrinsics(cls, K: tuple[Vec3, Vec3, Vec3]) -> tuple[Vec3, Vec3, Vec3]:
+        M = np.asarray(K, dtype=float)
+        if M[0, 0] <= 0 or M[1, 1] <= 0 or M[1, 0] != 0 or np.any(M[2] != [0.0, 0.0, 1.0]):
+            raise ValueError("K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+        return K
+
+    def K_array(self) -> FloatArray:
+        """``K`` as a (3, 3) array."""
+        return np.asarray(self.K, dtype=float)
+
+    def dist_array(self) -> FloatArray:
+        """OpenCV ``[k1, k2, p1, p2, k3]`` as a (5,) array."""
+        return np.asarray(self.dist, dtype=float)
+
+    def design_pose(self) -> FloatArray:
+        """The design mounting pose as a (4, 4) transform."""
+        return transform_from_xyzabc(self.design_pose_xyzabc)
+
+
+class SphereConfig(_Model):
+    """A standard sphere fixed in the workspace (section 4.2): design centre in base."""
+
+    name: str
+    radius_mm: float = Field(gt=0)
+    centre_base_mm: Vec3
+
+
+class TargetConfig(_Model):
+    """The two-sided planar hole target of section 3.2, carried on the connecting rod.
+
+    Each face has its own frame, ``+z`` out of that face; ``holes_*_mm`` rows are
+    ``[x, y, diameter]`` of the same through-holes in that face's frame, in the same order.
+    ``T_front_back`` (pre-measured on a CMM) maps back-face coordinates into the front
+    face's frame. ``design_T_flex_front_xyzabc`` is where the rod holds the front face
+    relative to the flexible sensor (planning only).
+    """
+
+    rows: int = Field(gt=0)
+    cols: int = Field(gt=0)
+    holes_front_mm: tuple[Vec3, ...]
+    holes_back_mm: tuple[Vec3, ...]
+    T_front_back: tuple[
+        tuple[float, float, float, float],
+        tuple[float, float, float, float],
+        tuple[float, float, float, float],
+        tuple[float, float, float, float],
+    ]
+    thickness_mm: float = Field(gt=0)
+    plate_outline_mm: tuple[tuple[float, float], ...] = Field(min_length=3)
+    design_T_flex_front_xyzabc: XyzAbc
+
+    @model_validator(mode="after")
+    def _same_holes(self) -> TargetConfig:
+        if len(self.holes_front_mm) != self.rows * self.cols:
+            raise ValueError(f"holes_front_mm must list rows*cols = {self.rows * self.cols}")
+        if len(self.holes_back_mm) != len(self.holes_front_mm):
+            raise ValueError("holes_back_mm must list the same holes as holes_front_mm")
+        return self
+
+    def T_front_back_array(self) -> FloatArray:
+        """``T_front_back`` as a (4, 4) array."""
+        return np.asarray(self.T_front_back, dtype=float)
+
+
+class PanelConfig(_Model):
+    """The part and its fixture: size, and where the fixture holds the work frame."""
+
+    name: str
+    size_mm: tuple[float, float]
+    design_T_base_work_xyzabc: XyzAbc
+
+
+class PointConfig(_Model):
+    """One feature point: nominal in the work frame, tolerance, how it is measured."""
+
+    name: str
+    kind: Literal["hole", "slot", "edge", "flange", "plane"]
+    nominal_work_mm: Vec3
+    tolerance_mm: float = Field(gt=0)
+    sensor: str
+    taught_pose_xyzabc: XyzAbc | None = None
+    rps: Literal["A", "B", "C"] | None = None
+
+
+class StationConfig(_Model):
+    """A whole cell, as the station YAML describes it."""
+
+    name: str
+    description: str = ""
+    robot: RobotConfig
+    sensors: tuple[SensorConfig, ...]
+    spheres: tuple[SphereConfig, ...] = Field(min_length=1)
+    target: TargetConfig
+    panel: PanelConfig
+    points: tuple[PointConfig, ...] = Field(min_length=3)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> StationConfig:
+        names = [s.name for s in self.sensors]
+        if len(set(names)) != len(names):
+            raise ValueError("sensor names must be unique")
+        if sum(s.kind == "flexible" for s in self.sensors) != 1:
+            raise ValueError("a station has exactly one flexible sensor")
+        point_names = [p.name for p in self.points]
+        if len(set(point_names)) != len(point_names):
+            raise ValueError("point names must be unique")
+        kinds = {s.name: s.kind for s in self.sensors}
+        for point in self.points:
+            if point.sensor not in kinds:
+                raise ValueError(f"point {point.name}: unknown sensor {point.sensor!r}")
+            flexible = kinds[point.sensor] == "flexible"
+            if flexible and point.taught_pose_xyzabc is None:
+                raise ValueError(f"point {point.name}: a flexible point needs taught_pose_xyzabc")
+            if not flexible and point.taught_pose_xyzabc is not None:
+                raise ValueError(f"point {point.name}: a stationary point has no taught pose")
+            if point.rps is not None and flexible:
+                raise ValueError(
+                    f"point {point.name}: RPS points are measured by stationary sensors"
+                )
+        roles = sorted(p.rps for p in self.points if p.rps is not None)
+        if roles != ["A", "B", "C"]:
+            raise ValueError(f"exactly one point each must have rps A, B and C, found {roles}")
+        return self
+
+    @property
+    def flexible_sensor(self) -> SensorConfig:
+        """The robot-carried sensor."""
+        return next(s for s in self.sensors if s.kind == "flexible")
+
+    @property
+    def stationary_sensors(self) -> tuple[SensorConfig, ...]:
+        """The fixed sensors under the part, in file order."""
+        return tuple(s for s in self.sensors if s.kind == "stationary")
+
+    def sensor(self, name: str) -> SensorConfig:
+        """The sensor called ``name``; :class:`InputError` if there is none."""
+        for sensor in self.sensors:
+            if sensor.name == name:
+                return sensor
+        raise InputError(f"no sensor {name!r} in station {self.name!r}", "sensor")
+
+    def point(self, name: str) -> PointConfig:
+        """The feature point called ``name``; :class:`InputError` if there is none."""
+        for point in self.points:
+            if point.name == name:
+                return point
+        raise InputError(f"no point {name!r} in station {self.name!r}", "point")
+
+    def rps_point(self, role: str) -> PointConfig:
+        """The locating point with RPS role ``role`` (``"A"``, ``"B"`` or ``"C"``)."""
+        return next(p for p in self.points if p.rps == role)
+
+
+def _field_path(location: tuple[int | str, ...]) -> str:
+    path = ""
+    for part in location:
+        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
+    return path
+
+
+def station_from_dict(data: object) -> StationConfig:
+    """Validate a parsed station document.
+
+    Raises
+    ------
+    InputError
+        The first problem, with its field path (``sensors[2].K``).
+    """
+    if not isinstance(data, dict):
+        raise InputError("a station file is a mapping at the top level", "")
+    try:
+        return StationConfig.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise InputError(first["msg"], _field_path(tuple(first["loc"]))) from exc
+
+
+def load_station(path: Path | str = PAPER_CELL_PATH) -> StationConfig:
+    """Read and validate a station YAML (default: the paper's cell).
+
+    Raises
+    ------
+    InputError
+        The file is missing, is not YAML, or the model refuses it (field named).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read station file {path}: {exc.strerror}", "path") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"station file {path} is not valid YAML: {exc}", "path") from exc
+    return station_from_dict(data)
