@@ -110,7 +110,9 @@ class SensorConfig(_Model):
     ``design_pose_xyzabc`` is where the cell's drawing puts the sensor: relative to the
     flange (``T_flange_sensor``) for the flexible sensor, to the robot base
     (``T_base_sensor``) for a stationary one. It plans robot moves; the calibration finds
-    the real pose.
+    the real pose. ``calibration_pose_xyzabc`` (stationary sensors) is the taught flange
+    pose that holds the target's back face in this sensor's view and its front face in the
+    flexible sensor's (section 3.2).
     """
 
     name: str
@@ -121,6 +123,7 @@ class SensorConfig(_Model):
     laser_plane: LaserPlane
     standoff_mm: float = Field(gt=0)
     design_pose_xyzabc: XyzAbc
+    calibration_pose_xyzabc: XyzAbc | None = None
 
     @field_validator("K")
     @classmethod
@@ -143,12 +146,21 @@ class SensorConfig(_Model):
         return transform_from_xyzabc(self.design_pose_xyzabc)
 
 
+class ScanPoseConfig(_Model):
+    """One taught flange pose of the sphere scan and its kind of motion (Eq. 9-14)."""
+
+    motion: Literal["translation", "rotation"]
+    pose_xyzabc: XyzAbc
+
+
 class SphereConfig(_Model):
-    """A standard sphere fixed in the workspace (section 4.2): design centre in base."""
+    """A standard sphere fixed in the workspace (section 4.2): design centre in base, and
+    the taught flange poses that scan it (translations share one orientation)."""
 
     name: str
     radius_mm: float = Field(gt=0)
     centre_base_mm: Vec3
+    scan_poses: tuple[ScanPoseConfig, ...] = ()
 
 
 class TargetConfig(_Model):
