@@ -2,10 +2,332 @@
 
 Importing this module registers every table on :data:`db.base.Base.metadata`, which
 Alembic's autogenerate compares against the database.
+
+Write-once tables: ``calibrations``, ``products``, ``point_measurements``, ``cmm_results``,
+``offset_sets``/``offset_values`` and ``activation_events`` are only ever inserted into;
+what is *in force* lives in the small pointer tables ``active_calibrations`` (primary key
+= sensor, so at most one active calibration per sensor) and ``active_offset_sets``
+(primary key = station). Coordinates are millimetres; ``raw`` is the sensor frame,
+``base`` the robot base frame, ``work`` the workpiece frame (3-2-1), ``comp`` the work
+frame after the Eq. 25 offset, ``dev`` = ``comp`` - nominal.
 """
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column
+
 from db.base import Base
 
-__all__ = ["Base"]
+__all__ = [
+    "ActivationEvent",
+    "ActiveCalibration",
+    "ActiveOffsetSet",
+    "ApiKey",
+    "Base",
+    "Calibration",
+    "CalibrationSession",
+    "CmmResult",
+    "FeaturePoint",
+    "IdempotencyRecord",
+    "OffsetSet",
+    "OffsetValue",
+    "PointMeasurement",
+    "Product",
+    "SessionInput",
+    "Sensor",
+    "Station",
+]
+
+
+def utcnow() -> datetime:
+    """Timezone-aware now (UTC); every timestamp of the store is UTC."""
+    return datetime.now(UTC)
+
+
+Stamp = DateTime(timezone=True)
+
+
+class Station(Base):
+    """One inspection cell; ``config`` keeps the imported YAML's parsed content whole."""
+
+    __tablename__ = "stations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(100), unique=True)
+    config: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class Sensor(Base):
+    """A laser-line sensor of a station: the robot-carried ``flexible`` one or a ``stationary``."""
+
+    __tablename__ = "sensors"
+    __table_args__ = (UniqueConstraint("station_id", "name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(100))
+    kind: Mapped[str] = mapped_column(String(20))
+    #: Intrinsics and laser plane as the station YAML gives them (``K``, ``dist``, ...).
+    params: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class FeaturePoint(Base):
+    """A feature point: nominal in the work frame (mm), per-axis tolerance (+/- mm)."""
+
+    __tablename__ = "feature_points"
+    __table_args__ = (UniqueConstraint("station_id", "name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(100))
+    ordinal: Mapped[int] = mapped_column(Integer)
+    sensor_id: Mapped[int] = mapped_column(ForeignKey("sensors.id"))
+    nominal_x: Mapped[float] = mapped_column(Float)
+    nominal_y: Mapped[float] = mapped_column(Float)
+    nominal_z: Mapped[float] = mapped_column(Float)
+    tol_x: Mapped[float] = mapped_column(Float)
+    tol_y: Mapped[float] = mapped_column(Float)
+    tol_z: Mapped[float] = mapped_column(Float)
+    #: "A" (slot), "B" (hole) or "C" (plane) for the 3-2-1 locating points, else NULL.
+    rps_role: Mapped[str | None] = mapped_column(String(1), nullable=True)
+    #: Taught robot pose for flexible-sensor points (KUKA xyzabc), else NULL.
+    robot_pose: Mapped[list[float] | None] = mapped_column(JSON, nullable=True)
+
+
+class CalibrationSession(Base):
+    """A technician's calibration run: its inputs accumulate, each solve makes a calibration."""
+
+    __tablename__ = "calibration_sessions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    kind: Mapped[str] = mapped_column(String(20))
+    params: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class SessionInput(Base):
+    """One sphere scan or target capture added to a session (never edited)."""
+
+    __tablename__ = "session_inputs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(
+        ForeignKey("calibration_sessions.id", ondelete="CASCADE"), index=True
+    )
+    kind: Mapped[str] = mapped_column(String(20))
+    sensor_id: Mapped[int | None] = mapped_column(ForeignKey("sensors.id"), nullable=True)
+    body: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class Calibration(Base):
+    """One solve's outcome, immutable: inputs, contract answer, residuals and warnings.
+
+    ``T`` is the pose the calibration gives its sensor: ``T_flange_sensor`` for the
+    flexible sensor, ``T_base_sensor`` for a stationary one (4x4 nested lists, mm).
+    """
+
+    __tablename__ = "calibrations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    sensor_id: Mapped[int] = mapped_column(ForeignKey("sensors.id"), index=True)
+    session_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration_sessions.id"), nullable=True
+    )
+    kind: Mapped[str] = mapped_column(String(20))
+    T: Mapped[list[list[float]]] = mapped_column(JSON)
+    inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
+    result: Mapped[dict[str, Any]] = mapped_column(JSON)
+    residuals: Mapped[Any] = mapped_column(JSON)
+    residual_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
+    warnings: Mapped[list[str]] = mapped_column(JSON)
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class ActiveCalibration(Base):
+    """The calibration in force for a sensor: the primary key makes it at most one."""
+
+    __tablename__ = "active_calibrations"
+
+    sensor_id: Mapped[int] = mapped_column(
+        ForeignKey("sensors.id", ondelete="CASCADE"), primary_key=True
+    )
+    calibration_id: Mapped[int] = mapped_column(ForeignKey("calibrations.id"))
+
+
+class OffsetSet(Base):
+    """Per-point Eq. 24 offsets computed from chosen products (values in ``offset_values``)."""
+
+    __tablename__ = "offset_sets"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    product_ids: Mapped[list[int]] = mapped_column(JSON)
+    note: Mapped[str] = mapped_column(Text, default="")
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class OffsetValue(Base):
+    """One point's offset (dx, dy, dz) in mm: the mean of CMM minus hybrid (Eq. 24)."""
+
+    __tablename__ = "offset_values"
+
+    offset_set_id: Mapped[int] = mapped_column(
+        ForeignKey("offset_sets.id", ondelete="CASCADE"), primary_key=True
+    )
+    point_id: Mapped[int] = mapped_column(ForeignKey("feature_points.id"), primary_key=True)
+    dx: Mapped[float] = mapped_column(Float)
+    dy: Mapped[float] = mapped_column(Float)
+    dz: Mapped[float] = mapped_column(Float)
+
+
+class ActiveOffsetSet(Base):
+    """The offset set in force for a station (at most one: the primary key)."""
+
+    __tablename__ = "active_offset_sets"
+
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), primary_key=True
+    )
+    offset_set_id: Mapped[int] = mapped_column(ForeignKey("offset_sets.id"))
+
+
+class ActivationEvent(Base):
+    """Audit trail: who put which calibration or offset set in force, when and why."""
+
+    __tablename__ = "activation_events"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    #: "calibration" or "offset_set".
+    subject: Mapped[str] = mapped_column(String(20))
+    #: "activate" or "rollback".
+    action: Mapped[str] = mapped_column(String(20))
+    sensor_id: Mapped[int | None] = mapped_column(ForeignKey("sensors.id"), nullable=True)
+    activated_id: Mapped[int] = mapped_column(Integer)
+    previous_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    who: Mapped[str] = mapped_column(String(100))
+    why: Mapped[str] = mapped_column(Text)
+    at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class Product(Base):
+    """One measured product (one cycle of the line); never rewritten."""
+
+    __tablename__ = "products"
+    __table_args__ = (
+        UniqueConstraint("station_id", "serial", "cycle"),
+        Index("ix_products_station_measured", "station_id", "measured_at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
+    serial: Mapped[str] = mapped_column(String(100), index=True)
+    cycle: Mapped[int] = mapped_column(Integer)
+    measured_at: Mapped[datetime] = mapped_column(Stamp)
+    received_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+    ok: Mapped[bool] = mapped_column(Boolean)
+    T_work_base: Mapped[list[list[float]]] = mapped_column(JSON)
+    rps_residuals: Mapped[dict[str, list[float]]] = mapped_column(JSON)
+    #: ``{sensor name: calibration id}`` of every calibration the product used.
+    calibration_ids: Mapped[dict[str, int]] = mapped_column(JSON)
+    offset_set_id: Mapped[int | None] = mapped_column(ForeignKey("offset_sets.id"), nullable=True)
+    #: The request body as received (the PLC's raw readings).
+    raw: Mapped[dict[str, Any]] = mapped_column(JSON)
+    request_hash: Mapped[str] = mapped_column(String(64))
+
+
+class PointMeasurement(Base):
+    """One point of one product: raw, base, work, compensated and deviation, mm; OK/NOK."""
+
+    __tablename__ = "point_measurements"
+    __table_args__ = (
+        UniqueConstraint("product_id", "point_id"),
+        Index("ix_point_measurements_point_measured", "point_id", "measured_at"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    product_id: Mapped[int] = mapped_column(ForeignKey("products.id", ondelete="CASCADE"))
+    point_id: Mapped[int] = mapped_column(ForeignKey("feature_points.id"))
+    #: Copied from the product so a time range is one index range per point.
+    measured_at: Mapped[datetime] = mapped_column(Stamp)
+    calibration_id: Mapped[int] = mapped_column(ForeignKey("calibrations.id"))
+    raw_x: Mapped[float] = mapped_column(Float)
+    raw_y: Mapped[float] = mapped_column(Float)
+    raw_z: Mapped[float] = mapped_column(Float)
+    base_x: Mapped[float] = mapped_column(Float)
+    base_y: Mapped[float] = mapped_column(Float)
+    base_z: Mapped[float] = mapped_column(Float)
+    work_x: Mapped[float] = mapped_column(Float)
+    work_y: Mapped[float] = mapped_column(Float)
+    work_z: Mapped[float] = mapped_column(Float)
+    comp_x: Mapped[float] = mapped_column(Float)
+    comp_y: Mapped[float] = mapped_column(Float)
+    comp_z: Mapped[float] = mapped_column(Float)
+    dev_x: Mapped[float] = mapped_column(Float)
+    dev_y: Mapped[float] = mapped_column(Float)
+    dev_z: Mapped[float] = mapped_column(Float)
+    ok: Mapped[bool] = mapped_column(Boolean)
+
+
+class CmmResult(Base):
+    """A CMM measurement of one point of one product, work frame, mm."""
+
+    __tablename__ = "cmm_results"
+    __table_args__ = (UniqueConstraint("product_id", "point_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    product_id: Mapped[int] = mapped_column(ForeignKey("products.id", ondelete="CASCADE"))
+    point_id: Mapped[int] = mapped_column(ForeignKey("feature_points.id"), index=True)
+    x: Mapped[float] = mapped_column(Float)
+    y: Mapped[float] = mapped_column(Float)
+    z: Mapped[float] = mapped_column(Float)
+    source: Mapped[str] = mapped_column(String(200))
+    imported_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class IdempotencyRecord(Base):
+    """An ``Idempotency-Key`` and the product it created; a retry is answered from it."""
+
+    __tablename__ = "idempotency_records"
+
+    key: Mapped[str] = mapped_column(String(200), primary_key=True)
+    #: SHA-256 of the canonical request (serial + body): the same key with another is 409.
+    request_hash: Mapped[str] = mapped_column(String(64))
+    product_id: Mapped[int] = mapped_column(ForeignKey("products.id", ondelete="CASCADE"))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class ApiKey(Base):
+    """An API key: only its SHA-256 is stored; ``prefix`` lets people tell keys apart."""
+
+    __tablename__ = "api_keys"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    prefix: Mapped[str] = mapped_column(String(16))
+    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(20))
+    name: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+    revoked_at: Mapped[datetime | None] = mapped_column(Stamp, nullable=True)

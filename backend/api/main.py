@@ -1,11 +1,12 @@
-"""The FastAPI application: wires settings, the store and the routers. Nothing else."""
+"""The FastAPI application: wires settings, the store, error handling and the routers."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, FastAPI
 
 from backend import __version__
-from backend.api.routes import health
+from backend.api.errors import BodyGuard, install_error_handlers
+from backend.api.routes import health, stations
 from backend.settings import Settings, get_settings
 from db.session import make_engine, make_sessionmaker
 
@@ -19,15 +20,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="Hybrid visual inspection station",
         version=__version__,
         description="Calibration, inspection and CMM correlation for a hybrid visual "
-        "inspection cell (Liu et al., Sensors 2017).",
+        "inspection cell (Liu et al., Sensors 2017). Every route but health needs an API "
+        "key (`X-API-Key` or `Authorization: Bearer`) of one of the roles it names.",
         openapi_url=f"{API_PREFIX}/openapi.json",
         docs_url=f"{API_PREFIX}/docs",
     )
     app.state.settings = settings
     app.state.engine = make_engine(settings.database_url)
     app.state.sessionmaker = make_sessionmaker(app.state.engine)
+    install_error_handlers(app)
+    app.add_middleware(BodyGuard, max_bytes=settings.max_body_bytes)
 
     api = APIRouter(prefix=API_PREFIX)
     api.include_router(health.router)
+    api.include_router(stations.router)
     app.include_router(api)
     return app

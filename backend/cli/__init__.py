@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from backend.cli import station
+from backend.cli import keys, station
 
 app = typer.Typer(
     name="hvi",
@@ -13,3 +13,4 @@ app = typer.Typer(
     add_completion=False,
 )
 station.register(app)
+keys.register(app)

@@ -1,0 +1,1 @@
+"""API schemas, apart from the ORM models: ``XCreate`` in, ``XPublic`` out."""

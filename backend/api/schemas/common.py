@@ -1,0 +1,54 @@
+"""Building blocks of the schemas: finite numbers only, clean text, poses."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
+
+
+class Strict(BaseModel):
+    """Input models: unknown fields refused, NaN and infinities refused."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _printable(text: str) -> str:
+    if any(ord(c) < 32 for c in text):
+        raise ValueError("control characters are not allowed")
+    return text
+
+
+#: A short name: 1-100 characters, no control characters.
+Name = Annotated[str, StringConstraints(min_length=1, max_length=100), AfterValidator(_printable)]
+
+
+def _text(text: str) -> str:
+    _printable(text.replace("\n", " ").replace("\t", " "))
+    return text
+
+
+#: Free text (reasons, notes): no control characters except newline and tab.
+Text = Annotated[str, StringConstraints(max_length=2000), AfterValidator(_text)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+Matrix4 = Annotated[
+    list[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]],
+    Field(min_length=4, max_length=4),
+]
+
+
+class XyzAbc(Strict):
+    """KUKA pose ``[x, y, z, a, b, c]``: mm and degrees, ``R = Rz(a) Ry(b) Rx(c)``."""
+
+    xyzabc: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
+
+
+Pose = Matrix4 | XyzAbc
+
+
+class Message(BaseModel):
+    """An error answer: what is wrong and the field at fault."""
+
+    error: str
+    field: str

@@ -1,0 +1,188 @@
+"""Calibrations: immutable records of solves, activation, rollback, history and difference.
+
+A calibration gives its sensor one pose: ``T_flange_sensor`` for the flexible sensor (the
+hand-eye, paper section 3.1, Eq. 9-14), ``T_base_sensor`` for a stationary one (section
+3.2, Eq. 23). Activation only moves the sensor's pointer in ``active_calibrations`` and
+writes an audit event; the calibration rows themselves are never changed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.engine.frames import (
+    as_nested_list,
+    invert,
+    parse_pose,
+    rotation_angle_deg,
+)
+from backend.services.errors import ConflictError, InvalidError, NotFoundError
+from db.models import ActivationEvent, ActiveCalibration, Calibration, Sensor
+
+#: Which pose a calibration of each sensor kind gives.
+POSE_OF_KIND = {"flexible": "T_flange_sensor", "stationary": "T_base_sensor"}
+
+
+def record_calibration(
+    session: Session,
+    sensor: Sensor,
+    T: Any,
+    *,
+    inputs: Mapping[str, Any],
+    result: Mapping[str, Any],
+    residuals: Any,
+    residual_rms: float | None,
+    warnings: Sequence[str],
+    who: str,
+    session_id: int | None = None,
+) -> Calibration:
+    """Store one solve's outcome for ``sensor`` (not active until :func:`activate`)."""
+    pose = parse_pose(T, POSE_OF_KIND[sensor.kind])
+    calibration = Calibration(
+        station_id=sensor.station_id,
+        sensor_id=sensor.id,
+        session_id=session_id,
+        kind=sensor.kind,
+        T=as_nested_list(pose),
+        inputs=dict(inputs),
+        result=dict(result),
+        residuals=residuals,
+        residual_rms=residual_rms,
+        warnings=list(warnings),
+        created_by=who,
+    )
+    session.add(calibration)
+    session.flush()
+    return calibration
+
+
+def get_calibration(session: Session, calibration_id: int) -> Calibration:
+    calibration = session.get(Calibration, calibration_id)
+    if calibration is None:
+        raise NotFoundError(f"no calibration {calibration_id}", "calibration_id")
+    return calibration
+
+
+def active_calibration_id(session: Session, sensor_id: int) -> int | None:
+    return session.scalar(
+        select(ActiveCalibration.calibration_id).where(ActiveCalibration.sensor_id == sensor_id)
+    )
+
+
+def _set_active(
+    session: Session, calibration: Calibration, action: str, who: str, why: str
+) -> ActivationEvent:
+    if not why.strip():
+        raise InvalidError("say why the calibration is put in force", "why")
+    row = session.get(ActiveCalibration, calibration.sensor_id)
+    previous = row.calibration_id if row is not None else None
+    if previous == calibration.id:
+        raise ConflictError(f"calibration {calibration.id} is already active", "calibration_id")
+    if row is None:
+        session.add(
+            ActiveCalibration(sensor_id=calibration.sensor_id, calibration_id=calibration.id)
+        )
+    else:
+        row.calibration_id = calibration.id
+    event = ActivationEvent(
+        station_id=calibration.station_id,
+        subject="calibration",
+        action=action,
+        sensor_id=calibration.sensor_id,
+        activated_id=calibration.id,
+        previous_id=previous,
+        who=who,
+        why=why,
+    )
+    session.add(event)
+    session.flush()
+    return event
+
+
+def activate(session: Session, calibration_id: int, who: str, why: str) -> ActivationEvent:
+    """Put a calibration in force for its sensor (audited)."""
+    return _set_active(session, get_calibration(session, calibration_id), "activate", who, why)
+
+
+def rollback(session: Session, sensor: Sensor, who: str, why: str) -> ActivationEvent:
+    """Put back the calibration that was in force before the current one was activated.
+
+    Rollbacks stack: each goes one activation further back, following the ``activate``
+    events (a rollback's own event is not a step to return to).
+    """
+    current = active_calibration_id(session, sensor.id)
+    if current is None:
+        raise ConflictError(f"sensor {sensor.name!r} has no active calibration", "sensor")
+    activated = session.scalar(
+        select(ActivationEvent)
+        .where(
+            ActivationEvent.subject == "calibration",
+            ActivationEvent.sensor_id == sensor.id,
+            ActivationEvent.action == "activate",
+            ActivationEvent.activated_id == current,
+        )
+        .order_by(ActivationEvent.id.desc())
+        .limit(1)
+    )
+    if activated is None or activated.previous_id is None:
+        raise ConflictError(
+            f"sensor {sensor.name!r} has no earlier calibration to roll back to", "sensor"
+        )
+    return _set_active(
+        session, get_calibration(session, activated.previous_id), "rollback", who, why
+    )
+
+
+def history(session: Session, sensor: Sensor) -> tuple[list[Calibration], list[ActivationEvent]]:
+    """Every calibration of ``sensor`` and every activation event, oldest first."""
+    calibrations = session.scalars(
+        select(Calibration).where(Calibration.sensor_id == sensor.id).order_by(Calibration.id)
+    )
+    events = session.scalars(
+        select(ActivationEvent)
+        .where(ActivationEvent.subject == "calibration", ActivationEvent.sensor_id == sensor.id)
+        .order_by(ActivationEvent.id)
+    )
+    return list(calibrations), list(events)
+
+
+@dataclass(frozen=True)
+class CalibrationDifference:
+    """How far calibration ``b`` moves its sensor from calibration ``a``.
+
+    ``T_a_b = T_a^-1 T_b`` is the pose of the sensor frame of ``b`` in the sensor frame of
+    ``a``; ``translation_mm`` is ``t_b - t_a`` in the parent frame (flange or base).
+    """
+
+    a: int
+    b: int
+    pose: str
+    translation_mm: tuple[float, float, float]
+    translation_norm_mm: float
+    rotation_deg: float
+    T_a_b: list[list[float]]
+
+
+def difference(session: Session, a_id: int, b_id: int) -> CalibrationDifference:
+    """The difference of two calibrations of the same sensor, mm and degrees."""
+    a, b = get_calibration(session, a_id), get_calibration(session, b_id)
+    if a.sensor_id != b.sensor_id:
+        raise InvalidError("the two calibrations are of different sensors", "b")
+    T_a, T_b = np.asarray(a.T, dtype=float), np.asarray(b.T, dtype=float)
+    dt = T_b[:3, 3] - T_a[:3, 3]
+    T_a_b = invert(T_a) @ T_b
+    return CalibrationDifference(
+        a=a.id,
+        b=b.id,
+        pose=POSE_OF_KIND[a.kind],
+        translation_mm=(float(dt[0]), float(dt[1]), float(dt[2])),
+        translation_norm_mm=float(np.linalg.norm(dt)),
+        rotation_deg=rotation_angle_deg(T_a_b[:3, :3]),
+        T_a_b=as_nested_list(T_a_b),
+    )

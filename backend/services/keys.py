@@ -1,0 +1,54 @@
+"""API keys per role, stored as SHA-256 digests.
+
+A key is ``hvi_<prefix>_<secret>`` with 256 random bits, so a plain SHA-256 is as strong
+as a slow password hash would be (there is nothing to brute-force) and lets a request
+find its key by one indexed lookup. Only the digest and the short prefix are kept.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.services.errors import InvalidError
+from db.models import ApiKey
+
+ROLES = ("admin", "technician", "quality", "plc")
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is calling: the key's id, role and name (the name is what audits record)."""
+
+    key_id: int
+    role: str
+    name: str
+
+
+def digest(key: str) -> str:
+    """Hex SHA-256 of a key as stored."""
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()
+
+
+def create_key(session: Session, role: str, name: str = "") -> tuple[ApiKey, str]:
+    """A new key for ``role``; returns the stored row and the key itself (shown once)."""
+    if role not in ROLES:
+        raise InvalidError(f"unknown role {role!r}; roles are {', '.join(ROLES)}", "role")
+    prefix = secrets.token_hex(4)
+    key = f"hvi_{prefix}_{secrets.token_urlsafe(32)}"
+    row = ApiKey(prefix=prefix, key_hash=digest(key), role=role, name=name or f"{role}-{prefix}")
+    session.add(row)
+    session.flush()
+    return row, key
+
+
+def authenticate(session: Session, key: str) -> Principal | None:
+    """The principal of ``key``, or ``None`` when it is unknown or revoked."""
+    row = session.scalar(select(ApiKey).where(ApiKey.key_hash == digest(key)))
+    if row is None or row.revoked_at is not None:
+        return None
+    return Principal(key_id=row.id, role=row.role, name=row.name)
