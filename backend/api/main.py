@@ -6,7 +6,7 @@ from fastapi import APIRouter, FastAPI
 
 from backend import __version__
 from backend.api.errors import BodyGuard, install_error_handlers
-from backend.api.routes import health, stations
+from backend.api.routes import calibrations, health, stations
 from backend.settings import Settings, get_settings
 from db.session import make_engine, make_sessionmaker
 
@@ -34,5 +34,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api = APIRouter(prefix=API_PREFIX)
     api.include_router(health.router)
     api.include_router(stations.router)
+    api.include_router(calibrations.router)
     app.include_router(api)
     return app

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
+from fastapi import Path as PathParam
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
 
 
@@ -52,3 +53,7 @@ class Message(BaseModel):
 
     error: str
     field: str
+
+
+#: A row id in a path: positive and within the store's 32-bit integers.
+RowId = Annotated[int, PathParam(ge=1, le=2**31 - 1)]
