@@ -1,0 +1,508 @@
+"""Flexible sensor hand-eye from sphere scans (the paper's section 3.1, Eq. 6-14).
+
+A standard sphere is fixed in the cell; the robot-carried sensor measures its centre
+``x_i`` (sensor frame) at flange poses ``T_base_flange_i = [R_i, t_i]``. With the hand-eye
+``T_flange_sensor = [R_F, T_F]`` every scan must map the centre onto one base point C
+(Eq. 7):
+
+    R_i (R_F x_i + T_F) + t_i = C.                                        (fixed point)
+
+``method="paper"`` is Eq. 9-14 exactly, with the ERRATA fixes: R_F by SVD of the
+difference vectors of the translation-only scans (Eq. 10-11, reflection guarded), then
+T_F by linear least squares over the rotation scans against the first of them (Eq. 12-14).
+
+``method="default"`` (the project's) solves the fixed-point equations of *all* scans
+jointly for ``R_F, T_F, C`` by Gauss-Newton on SO(3), weighted by a residual covariance
+that models the robot's pose error as correlated between nearby poses (a kinematic error
+moves neighbouring poses alike), with its size estimated from the scans themselves by
+restricted maximum likelihood; a robust weight per scan guards against a bad scan. Where
+the robot is ideal this is the least-squares solution over every equation; where it has
+kinematic errors the translation scans' differences keep their weight, as in the paper.
+It starts from the paper's decomposition when there are translation scans and from the
+linear form of the fixed-point equations otherwise (every pose differs).
+
+Standard deviations come from the (weighted) Jacobian at the solution:
+``cov = s^2 (J^T W J)^-1`` with ``s^2`` the weighted residual variance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.engine.errors import InputError
+from backend.engine.frames import (
+    orthonormalize,
+    rotation_between_deg,
+    rotation_from_rotvec,
+    rotvec_from_rotation,
+    transform_from_rt,
+)
+
+FloatArray = NDArray[np.float64]
+
+METHODS = ("default", "paper")
+MOTIONS = ("translation", "rotation")
+
+#: A "translation" scan whose flange orientation differs from the set's by more than this
+#: breaks Eq. 9 (R_01 = R_02).
+TRANSLATION_ORIENTATION_TOLERANCE_DEG = 0.01
+#: Translations whose second singular value is below this fraction of the first are
+#: collinear: R_F about the line is not fixed by them.
+COLLINEAR_RATIO = 0.05
+#: Translation spans below this (mm) make R_F from Eq. 10-11 noise-dominated.
+TINY_TRANSLATION_MM = 5.0
+#: Relative rotations below this (deg) fix nothing; below the warning level, T_F is weak.
+NO_ROTATION_DEG = 1.0
+SMALL_ROTATION_DEG = 10.0
+#: Rotation axes whose second singular value (of angle-weighted axes) is below this
+#: fraction of the first are "all about one axis": T_F along it is unobservable.
+ONE_AXIS_RATIO = 0.05
+#: Two scans closer than this in pose (mm, deg) and centre (mm) are duplicates.
+DUPLICATE_MM = 1e-6
+DUPLICATE_DEG = 1e-6
+
+#: Correlation lengths of the robot pose error model (flange position, orientation).
+ERROR_LENGTH_MM = 400.0
+ERROR_LENGTH_DEG = 30.0
+#: Outlier threshold, in robust standard deviations of the conditional residuals; beyond
+#: it a scan's weight falls as 1/u^2 (redescending, so one bad scan cannot pull the fit).
+OUTLIER_K = 3.5
+
+
+@dataclass(frozen=True)
+class HandEyeResult:
+    """A hand-eye solution with its fit quality.
+
+    Attributes
+    ----------
+    T_flange_sensor : ndarray, shape (4, 4)
+        Sensor frame into flange frame, mm.
+    sphere_centre_base_mm : ndarray, shape (3,)
+        The sphere centre C in the base frame.
+    residuals_mm : ndarray, shape (N,)
+        Per scan, ``|T_base_flange_i @ T_flange_sensor @ x_i - C|``.
+    residual_rms_mm : float
+    std_translation_mm : ndarray, shape (3,)
+        Standard deviation of ``T_F`` (flange axes), mm.
+    std_rotation_deg : ndarray, shape (3,)
+        Standard deviation of ``R_F`` as a small rotation about the flange axes, deg.
+    warnings : tuple of str
+    method : str
+    """
+
+    T_flange_sensor: FloatArray
+    sphere_centre_base_mm: FloatArray
+    residuals_mm: FloatArray
+    residual_rms_mm: float
+    std_translation_mm: FloatArray
+    std_rotation_deg: FloatArray
+    warnings: tuple[str, ...]
+    method: str
+
+
+def solve_flexible(
+    T_base_flange: FloatArray,
+    centres_sensor_mm: FloatArray,
+    motions: Sequence[str],
+    method: str = "default",
+) -> HandEyeResult:
+    """Hand-eye ``T_flange_sensor`` of the flexible sensor from sphere-centre scans.
+
+    Parameters
+    ----------
+    T_base_flange : ndarray, shape (N, 4, 4)
+        Flange poses as the robot controller reports them, mm.
+    centres_sensor_mm : ndarray, shape (N, 3)
+        The sphere centre measured at each pose, sensor frame, mm.
+    motions : sequence of str, length N
+        ``"translation"`` (the scan shares the translation set's flange orientation,
+        Eq. 9-11) or ``"rotation"`` (Eq. 12-14).
+    method : {"default", "paper"}
+
+    Raises
+    ------
+    InputError
+        Bad shapes, unknown method or motion, or a scan set from which the hand-eye
+        cannot be determined (the message names the cause).
+    """
+    T = np.asarray(T_base_flange, dtype=float)
+    x = np.asarray(centres_sensor_mm, dtype=float)
+    n = len(x)
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; use one of {list(METHODS)}", "method")
+    if T.shape != (n, 4, 4) or x.shape != (n, 3):
+        raise InputError(
+            f"need one pose (4x4) and one centre (3) per scan, got {T.shape} and {x.shape}",
+            "scans",
+        )
+    if len(motions) != n:
+        raise InputError(f"need one motion per scan, got {len(motions)} for {n}", "scans")
+    for i, motion in enumerate(motions):
+        if motion not in MOTIONS:
+            raise InputError(f"motion must be one of {list(MOTIONS)}", f"scans[{i}].motion")
+    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(x))):
+        raise InputError("NaN or infinite value in the scans", "scans")
+    if n < 4:
+        raise InputError(f"need at least 4 scans, got {n}", "scans")
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    warnings = _duplicate_warnings(R, t, x)
+    translation = [i for i, m in enumerate(motions) if m == "translation"]
+    rotation = [i for i, m in enumerate(motions) if m == "rotation"]
+    warnings += _rotation_checks(R, rotation if method == "paper" else range(n), method)
+    if method == "paper":
+        R_F, T_F, more = _paper(R, t, x, translation, rotation)
+        warnings += more
+        C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
+        weights = np.eye(3 * n)
+    else:
+        R_F, T_F, C, weights, more = _default(R, t, x, translation)
+        warnings += more
+    mapped = _mapped(R, t, x, R_F, T_F)
+    residuals = np.linalg.norm(mapped - C, axis=1)
+    std_t, std_r = _standard_deviations(R, t, x, R_F, T_F, C, weights)
+    return HandEyeResult(
+        T_flange_sensor=transform_from_rt(R_F, T_F),
+        sphere_centre_base_mm=C,
+        residuals_mm=residuals,
+        residual_rms_mm=float(np.sqrt(np.mean(residuals**2))),
+        std_translation_mm=std_t,
+        std_rotation_deg=std_r,
+        warnings=tuple(warnings),
+        method=method,
+    )
+
+
+def _mapped(R: FloatArray, t: FloatArray, x: FloatArray, R_F: FloatArray, T_F: FloatArray):
+    """Each scan's sphere centre in the base frame, ``R_i (R_F x_i + T_F) + t_i`` (N, 3)."""
+    return np.einsum("nij,nj->ni", R, x @ R_F.T + T_F) + t
+
+
+# --- the paper's method, Eq. 9-14 ----------------------------------------------------
+
+
+def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: FloatArray):
+    """R_F from translation-only scans (Eq. 10-11).
+
+    ``P1 = [X_F1 - X_F2, ..., X_F1 - X_Fn]``, ``P0 = R_0^T [T_02 - T_01, ..., T_0n - T_01]``,
+    ``K = (P0 - C0)(P1 - C1)^T = U S V^T``, ``R_F = U diag(1, 1, det(U V^T)) V^T``.
+
+    Parameters
+    ----------
+    R_0 : ndarray, shape (3, 3)
+        The flange orientation shared by the translation scans.
+    t_translation : ndarray, shape (n, 3)
+        Their flange positions, base frame, mm.
+    x_translation : ndarray, shape (n, 3)
+        Their sphere centres, sensor frame, mm.
+    """
+    P1 = (x_translation[0] - x_translation[1:]).T
+    P0 = R_0.T @ (t_translation[1:] - t_translation[0]).T
+    d0 = P0 - P0.mean(axis=1, keepdims=True)
+    d1 = P1 - P1.mean(axis=1, keepdims=True)
+    U, _, Vt = np.linalg.svd(d0 @ d1.T)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def paper_translation(R: FloatArray, t: FloatArray, x: FloatArray, R_F: FloatArray):
+    """T_F from scans with changing orientation (Eq. 12-14), the first as reference.
+
+    Row block k: ``(R_0k - R_01) T_F = R_01 R_F X_F1 - R_0k R_F X_Fk + T_01 - T_0k``;
+    ``T_F = (A^T A)^-1 A^T B``.
+    """
+    A = (R[1:] - R[0]).reshape(-1, 3)
+    b = (R[0] @ R_F @ x[0] - np.einsum("nij,nj->ni", R[1:], x[1:] @ R_F.T) + t[0] - t[1:]).reshape(
+        -1
+    )
+    if np.linalg.matrix_rank(A, tol=1e-9) < 3:
+        raise InputError("Eq. 13 is singular: the rotation scans do not fix T_F", "scans")
+    return np.linalg.solve(A.T @ A, A.T @ b)
+
+
+def _paper(R, t, x, translation: list[int], rotation: list[int]):
+    if len(translation) < 3:
+        raise InputError(
+            f"the paper's method needs at least 3 translation scans (Eq. 10), got "
+            f"{len(translation)}",
+            "scans",
+        )
+    if len(rotation) < 3:
+        raise InputError(
+            f"the paper's method needs at least 3 rotation scans (Eq. 13), got {len(rotation)}",
+            "scans",
+        )
+    warnings: list[str] = []
+    R_0 = R[translation[0]]
+    _check_translation_orientation(R, translation, strict=True)
+    more = _translation_spread(t[translation], strict=True)
+    warnings += more
+    R_F = paper_rotation(R_0, t[translation], x[translation])
+    T_F = paper_translation(R[rotation], t[rotation], x[rotation], R_F)
+    return R_F, T_F, warnings
+
+
+# --- the project's method -----------------------------------------------------------
+
+
+def linear_fixed_point(R: FloatArray, t: FloatArray, x: FloatArray):
+    """R_F, T_F, C from the fixed-point equations read as linear in (vec R_F, T_F, C).
+
+    ``R_i R_F x_i + R_i T_F - C = -t_i`` is linear in the 9 entries of R_F, T_F and C
+    (15 unknowns, 3 equations per scan); the R_F found is projected onto SO(3) and T_F, C
+    re-solved with it.
+    """
+    n = len(x)
+    A = np.zeros((3 * n, 15))
+    for i in range(n):
+        # (R_i R_F x_i)_a = sum_bc R_i[a,b] R_F[b,c] x_i[c] -> coefficient of R_F[b,c].
+        A[3 * i : 3 * i + 3, :9] = np.einsum("ab,c->abc", R[i], x[i]).reshape(3, 9)
+        A[3 * i : 3 * i + 3, 9:12] = R[i]
+        A[3 * i : 3 * i + 3, 12:] = -np.eye(3)
+    sv = np.linalg.svd(A, compute_uv=False)
+    if sv[-1] < 1e-9 * sv[0]:
+        raise InputError(
+            "the scans do not determine the hand-eye (the linear fixed-point system is "
+            "singular): vary the orientation about at least two axes and move the sensor",
+            "scans",
+        )
+    sol = np.linalg.lstsq(A, -t.reshape(-1), rcond=None)[0]
+    R_F = orthonormalize(np.asarray(sol[:9], dtype=float).reshape(3, 3))
+    T_F, C = translation_and_centre(R, t, x, R_F, np.eye(3 * n))
+    return R_F, T_F, C
+
+
+def translation_and_centre(R, t, x, R_F: FloatArray, W: FloatArray):
+    """T_F and C minimising the W-weighted fixed-point residuals for a fixed R_F."""
+    n = len(x)
+    A = np.concatenate([R, -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2).reshape(-1, 6)
+    b = -(np.einsum("nij,nj->ni", R, x @ R_F.T) + t).reshape(-1)
+    sol = np.linalg.solve(A.T @ W @ A, A.T @ W @ b)
+    return sol[:3], sol[3:]
+
+
+def pose_correlation(R: FloatArray, t: FloatArray) -> FloatArray:
+    """Correlation (N, N) of the robot's pose error between scans.
+
+    A kinematic error moves neighbouring poses alike: ``exp(-d^2 / 2)`` with
+    ``d^2 = |t_i - t_j|^2 / L_t^2 + angle(R_i, R_j)^2 / L_r^2``.
+    """
+    dt = np.linalg.norm(t[:, None] - t[None], axis=2) / ERROR_LENGTH_MM
+    cos = np.clip((np.einsum("nji,mji->nm", R, R) - 1.0) / 2.0, -1.0, 1.0)
+    dr = np.degrees(np.arccos(cos)) / ERROR_LENGTH_DEG
+    return np.exp(-0.5 * (dt**2 + dr**2))
+
+
+def _default(R, t, x, translation: list[int]):
+    n = len(x)
+    warnings: list[str] = []
+    start = None
+    if len(translation) >= 3:
+        if not _check_translation_orientation(R, translation, strict=False):
+            warnings.append(
+                "the 'translation' scans do not share one flange orientation (> "
+                f"{TRANSLATION_ORIENTATION_TOLERANCE_DEG} deg): solved as general poses"
+            )
+        else:
+            spread = _translation_spread(t[translation], strict=False)
+            warnings += spread
+            if not spread:
+                R_F0 = paper_rotation(R[translation[0]], t[translation], x[translation])
+                T_F0, C0 = translation_and_centre(R, t, x, R_F0, np.eye(3 * n))
+                start = (R_F0, T_F0, C0)
+    elif translation:
+        warnings.append(
+            f"only {len(translation)} translation scan(s): started from the linear "
+            "fixed-point solution"
+        )
+    if start is None:
+        if n < 5:
+            raise InputError(
+                f"with no usable translation set, need at least 5 scans, got {n}", "scans"
+            )
+        start = linear_fixed_point(R, t, x)
+    R_F, T_F, C = start
+    corr = pose_correlation(R, t)
+    ratio = 0.0
+    W = np.eye(3 * n)
+    for _ in range(3):
+        R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
+        robust = _outlier_weights(R, t, x, R_F, T_F, C, np.eye(n) + ratio * corr)
+        ratio = _variance_ratio(R, t, x, R_F, corr, robust)
+        # A down-weighted scan carries extra noise of its own, on top of the robot's.
+        W = np.linalg.inv(np.kron(np.diag(1.0 / robust) + ratio * corr, np.eye(3)))
+    R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
+    for i in np.flatnonzero(robust < 0.5):
+        warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
+    return R_F, T_F, C, W, warnings
+
+
+def _jacobian(R, x, R_F):
+    """d(residual)/d(omega, T_F, C), (3N, 9); R_F perturbed as Exp(omega) R_F."""
+    n = len(x)
+    y = x @ R_F.T
+    # [y_i]x, whose column k is y_i x e_k.
+    y_cross = np.cross(y[:, None, :], np.eye(3)[None], axis=2).transpose(0, 2, 1)
+    J = np.empty((n, 3, 9))
+    J[:, :, :3] = -np.einsum("nij,njk->nik", R, y_cross)
+    J[:, :, 3:6] = R
+    J[:, :, 6:] = -np.eye(3)
+    return J.reshape(3 * n, 9)
+
+
+def _gauss_newton(R, t, x, R_F, T_F, C, W, iterations: int = 20):
+    """Minimise ``r^T W r`` over (R_F on SO(3), T_F, C); ``r`` the fixed-point residuals."""
+    for _ in range(iterations):
+        r = (_mapped(R, t, x, R_F, T_F) - C).reshape(-1)
+        J = _jacobian(R, x, R_F)
+        step = np.linalg.solve(J.T @ W @ J, -J.T @ W @ r)
+        R_F = rotation_from_rotvec(step[:3]) @ R_F
+        T_F, C = T_F + step[3:6], C + step[6:]
+        if np.linalg.norm(step) < 1e-12:
+            break
+    return R_F, T_F, C
+
+
+def _variance_ratio(R, t, x, R_F, corr, robust) -> float:
+    """sigma_robot^2 / sigma_noise^2 of the residual model
+    ``s^2 (diag(1 / robust) + ratio * corr)``, by restricted maximum likelihood over a log
+    grid (R_F held at its current value, T_F and C profiled out). Whitened by the robust
+    weights, the model is ``I + ratio * corr'``, diagonalised once, so each grid point
+    costs a 6x6 solve."""
+    n = len(x)
+    h = np.sqrt(robust)
+    lam, Q = np.linalg.eigh(h[:, None] * corr * h[None])
+    lam = np.clip(lam, 0.0, None)
+    A = np.concatenate([R, -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2) * h[:, None, None]
+    b = -(np.einsum("nij,nj->ni", R, x @ R_F.T) + t) * h[:, None]
+    # Rotate scan space into corr's eigenbasis: (Q^T kron I3) A.
+    A_e = np.einsum("nk,nij->kij", Q, A).reshape(-1, 6)
+    b_e = np.einsum("nk,ni->ki", Q, b).reshape(-1)
+    dof = 3 * n - 6
+    ratios = np.concatenate([[0.0], np.logspace(-2, 4, 25)])
+    w = np.repeat(1.0 / (1.0 + ratios[:, None] * lam[None]), 3, axis=1)  # (G, 3n)
+    M = np.einsum("gr,ri,rj->gij", w, A_e, A_e)
+    rhs = np.einsum("gr,ri,r->gi", w, A_e, b_e)
+    sol = np.linalg.solve(M, rhs[..., None])[..., 0]
+    r = b_e[None] - sol @ A_e.T
+    s2 = np.einsum("gr,gr->g", w, r * r) / dof
+    if np.any(s2 <= 0.0):
+        return 0.0
+    nll = dof * np.log(s2) - np.sum(np.log(w), axis=1) + np.linalg.slogdet(M)[1]
+    return float(ratios[int(np.argmin(nll))])
+
+
+def _outlier_weights(R, t, x, R_F, T_F, C, corr) -> FloatArray:
+    """Per-scan robust weights from conditional residuals under the inlier model ``corr``
+    (N, N): how far each scan is from what the others predict for it, in units of its own
+    conditional standard deviation, ``(P r)_i / sqrt(P_ii)`` with ``P = corr^-1``
+    (robust scale: MAD)."""
+    r = _mapped(R, t, x, R_F, T_F) - C
+    P = np.linalg.inv(corr)
+    z = (P @ r) / np.sqrt(np.diag(P))[:, None]
+    norms = np.linalg.norm(z, axis=1)
+    # The median norm of a 3-D normal vector is 1.5382 sigma.
+    sigma = float(np.median(norms)) / 1.5382 + 1e-12
+    u = norms / (OUTLIER_K * sigma)
+    return np.where(u <= 1.0, 1.0, np.maximum(1.0 / np.maximum(u, 1e-12) ** 2, 1e-9))
+
+
+def _standard_deviations(R, t, x, R_F, T_F, C, W):
+    n = len(x)
+    r = (_mapped(R, t, x, R_F, T_F) - C).reshape(-1)
+    J = _jacobian(R, x, R_F)
+    info = J.T @ W @ J
+    dof = max(3 * n - 9, 1)
+    s2 = float(r @ W @ r) / dof
+    try:
+        cov = s2 * np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        cov = np.full((9, 9), np.inf)
+    var = np.clip(np.diag(cov), 0.0, None)
+    return np.sqrt(var[3:6]), np.degrees(np.sqrt(var[:3]))
+
+
+# --- degeneracy checks --------------------------------------------------------------
+
+
+def _check_translation_orientation(R, translation: list[int], strict: bool) -> bool:
+    R_0 = R[translation[0]]
+    for i in translation[1:]:
+        angle = rotation_between_deg(R_0, R[i])
+        if angle > TRANSLATION_ORIENTATION_TOLERANCE_DEG:
+            if strict:
+                raise InputError(
+                    f"'translation' scan {i} is turned {angle:.3g} deg from scan "
+                    f"{translation[0]} (more than {TRANSLATION_ORIENTATION_TOLERANCE_DEG} deg):"
+                    " Eq. 9 needs one flange orientation; mark it 'rotation' or use the "
+                    "default method",
+                    f"scans[{i}].T_base_flange",
+                )
+            return False
+    return True
+
+
+def _translation_spread(t_translation: FloatArray, strict: bool) -> list[str]:
+    """Collinear or tiny translations (Eq. 10 needs two independent directions)."""
+    sv = np.linalg.svd(t_translation - t_translation.mean(axis=0), compute_uv=False)
+    if sv[0] < TINY_TRANSLATION_MM or sv[1] < COLLINEAR_RATIO * sv[0]:
+        cause = (
+            f"tiny translations (span {sv[0]:.3g} mm < {TINY_TRANSLATION_MM} mm)"
+            if sv[0] < TINY_TRANSLATION_MM
+            else "collinear translations (they fix no rotation about their line)"
+        )
+        if strict:
+            raise InputError(f"the translation scans cannot fix R_F: {cause}", "scans")
+        return [f"translation scans not used for the start: {cause}"]
+    return []
+
+
+def _rotation_checks(R, indices, method: str) -> list[str]:
+    """Rotations too small, or all about one axis: T_F (along it) is unobservable."""
+    idx = list(indices)
+    if len(idx) < 2:
+        return []
+    rotvecs = np.array([rotvec_from_rotation(R[idx[0]].T @ R[i]) for i in idx[1:]])
+    angles = np.degrees(np.linalg.norm(rotvecs, axis=1))
+    largest = float(angles.max())
+    if largest < NO_ROTATION_DEG:
+        raise InputError(
+            f"rotations too small (largest {largest:.3g} deg < {NO_ROTATION_DEG} deg): "
+            "T_F is not determined; turn the flange between scans",
+            "scans",
+        )
+    # Relative rotations between every pair, so a set turned about one axis is seen
+    # whichever scan is taken as reference.
+    pair = []
+    for a in range(len(idx)):
+        for b in range(a + 1, len(idx)):
+            pair.append(rotvec_from_rotation(R[idx[a]].T @ R[idx[b]]))
+    sv = np.linalg.svd(np.array(pair), compute_uv=False)
+    if len(sv) < 2 or sv[1] < ONE_AXIS_RATIO * sv[0]:
+        raise InputError(
+            "rotations all about one axis: T_F along that axis is not determined; "
+            "turn the flange about a second axis",
+            "scans",
+        )
+    if largest < SMALL_ROTATION_DEG:
+        return [
+            f"rotations small (largest {largest:.3g} deg < {SMALL_ROTATION_DEG} deg): "
+            "T_F is poorly determined"
+        ]
+    return []
+
+
+def _duplicate_warnings(R, t, x) -> list[str]:
+    warnings = []
+    n = len(x)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if (
+                np.linalg.norm(t[i] - t[j]) < DUPLICATE_MM
+                and np.linalg.norm(R[i] - R[j]) < np.radians(DUPLICATE_DEG)
+                and np.linalg.norm(x[i] - x[j]) < DUPLICATE_MM
+            ):
+                warnings.append(f"scans {i} and {j} are duplicates: they add no information")
+    return warnings

@@ -1,0 +1,268 @@
+"""Hand-eye from sphere scans (section 3.1): exact recovery, noise bounds, degeneracies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from backend.engine.errors import InputError
+from backend.engine.frames import (
+    invert,
+    rot_z,
+    rotation_from_abc,
+    transform_from_rt,
+    transform_points,
+)
+from backend.engine.handeye import paper_rotation, paper_translation, solve_flexible
+from tests.utils.synthetic import (
+    random_rotation,
+    rotation_error_deg,
+    sphere_scans,
+    translation_error_mm,
+)
+
+METHODS = ["paper", "default"]
+
+
+def scans_from_poses(T_base_flange, T_flange_sensor, centre_base):
+    """Exact centres (sensor frame) of a sphere at ``centre_base`` seen from each pose."""
+    return np.array(
+        [transform_points(invert(T @ T_flange_sensor), centre_base) for T in T_base_flange]
+    )
+
+
+@pytest.fixture(scope="module")
+def exact():
+    return sphere_scans(seed=3)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_exact_scans_recover_the_truth(exact, method) -> None:
+    result = solve_flexible(exact.T_base_flange, exact.centres_sensor_mm, exact.motions, method)
+    assert np.allclose(result.T_flange_sensor, exact.T_flange_sensor, atol=1e-6)
+    assert np.allclose(result.sphere_centre_base_mm, exact.sphere_centre_base_mm, atol=1e-6)
+    assert result.residual_rms_mm < 1e-6
+    assert result.residuals_mm.shape == (10,)
+    assert result.warnings == ()
+    assert result.method == method
+
+
+def test_paper_steps_match_equations_10_to_14(exact) -> None:
+    R = exact.T_base_flange[:, :3, :3]
+    t = exact.T_base_flange[:, :3, 3]
+    x = exact.centres_sensor_mm
+    R_F = paper_rotation(R[0], t[:4], x[:4])
+    assert np.allclose(R_F, exact.T_flange_sensor[:3, :3], atol=1e-9)
+    assert np.isclose(np.linalg.det(R_F), 1.0)
+    T_F = paper_translation(R[4:], t[4:], x[4:], R_F)
+    assert np.allclose(T_F, exact.T_flange_sensor[:3, 3], atol=1e-8)
+
+
+def test_default_solves_sets_where_every_pose_differs() -> None:
+    data = sphere_scans(seed=5, n_translation=0, n_rotation=10)
+    result = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions)
+    assert np.allclose(result.T_flange_sensor, data.T_flange_sensor, atol=1e-6)
+    with pytest.raises(InputError, match="at least 3 translation scans") as info:
+        solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions, "paper")
+    assert info.value.field == "scans"
+
+
+@pytest.mark.parametrize(
+    ("method", "bound_mm", "bound_deg"), [("paper", 3.0, 1.0), ("default", 1.0, 0.3)]
+)
+def test_noisy_scans_stay_within_bounds(method, bound_mm, bound_deg) -> None:
+    # 0.03 mm centre noise, 0.02 mm repeatability, sensor 300 mm from the sphere: R_F's
+    # error times that lever dominates T_F's. Worst of 5 seeds: paper 2.3 mm / 0.72 deg,
+    # default 0.66 mm / 0.14 deg, within 2 sigma of its own standard deviations.
+    for seed in range(5):
+        data = sphere_scans(seed, centre_noise_mm=0.03, repeatability_mm=0.02)
+        result = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions, method)
+        error_mm = translation_error_mm(result.T_flange_sensor, data.T_flange_sensor)
+        error_deg = rotation_error_deg(result.T_flange_sensor, data.T_flange_sensor)
+        assert error_mm < bound_mm
+        assert error_deg < bound_deg
+        assert 0.01 < result.residual_rms_mm < 0.2
+        assert np.all(result.std_translation_mm > 0) and np.all(result.std_rotation_deg > 0)
+        if method == "default":
+            assert error_mm < 3.0 * np.linalg.norm(result.std_translation_mm)
+            assert error_deg < 3.0 * np.linalg.norm(result.std_rotation_deg)
+
+
+def test_default_beats_the_paper_where_the_robot_is_ideal() -> None:
+    errors = []
+    for seed in range(12):
+        data = sphere_scans(seed, centre_noise_mm=0.03, repeatability_mm=0.02)
+        row = []
+        for method in METHODS:
+            result = solve_flexible(
+                data.T_base_flange, data.centres_sensor_mm, data.motions, method
+            )
+            row.append(translation_error_mm(result.T_flange_sensor, data.T_flange_sensor))
+        errors.append(row)
+    paper, default = np.median(np.array(errors), axis=0)
+    assert default <= 0.7 * paper
+
+
+def test_default_does_not_degrade_with_kinematic_errors() -> None:
+    errors = []
+    for seed in range(12):
+        data = sphere_scans(
+            seed,
+            centre_noise_mm=0.03,
+            repeatability_mm=0.02,
+            kinematic_length_mm=0.5,
+            kinematic_angle_deg=0.05,
+        )
+        row = []
+        for method in METHODS:
+            result = solve_flexible(
+                data.T_base_flange, data.centres_sensor_mm, data.motions, method
+            )
+            row.append(translation_error_mm(result.T_flange_sensor, data.T_flange_sensor))
+        errors.append(row)
+    paper, default = np.median(np.array(errors), axis=0)
+    assert default <= paper
+
+
+def test_an_outlier_scan_is_named_and_down_weighted() -> None:
+    data = sphere_scans(seed=2, n_translation=4, n_rotation=8, centre_noise_mm=0.02)
+    centres = data.centres_sensor_mm.copy()
+    centres[7] += [3.0, 0.0, 0.0]
+    result = solve_flexible(data.T_base_flange, centres, data.motions)
+    assert any("scan 7 disagrees" in w for w in result.warnings)
+    assert translation_error_mm(result.T_flange_sensor, data.T_flange_sensor) < 1.0
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    lever=st.floats(50.0, 500.0),
+)
+@settings(max_examples=25, deadline=None)
+def test_random_hand_eyes_and_random_poses_are_recovered(seed: int, lever: float) -> None:
+    rng = np.random.default_rng(seed)
+    T_flange_sensor = transform_from_rt(random_rotation(rng), rng.uniform(-1, 1, 3) * lever)
+    centre = rng.uniform(-1000.0, 1000.0, 3)
+    poses = np.array(
+        [transform_from_rt(random_rotation(rng), rng.uniform(-800, 800, 3)) for _ in range(8)]
+    )
+    x = scans_from_poses(poses, T_flange_sensor, centre)
+    result = solve_flexible(poses, x, ["rotation"] * 8)
+    assert np.allclose(result.T_flange_sensor, T_flange_sensor, atol=1e-6)
+    assert np.allclose(result.sphere_centre_base_mm, centre, atol=1e-6)
+
+
+# --- degenerate scan sets -----------------------------------------------------------
+
+
+def layout(translations, rotations_abc):
+    """Flange poses: translation scans at one orientation, rotation scans at others."""
+    R0 = rotation_from_abc(0.0, 0.0, 180.0)
+    base = np.array([1000.0, 0.0, 700.0])
+    poses = [transform_from_rt(R0, base + np.asarray(d)) for d in translations]
+    poses += [
+        transform_from_rt(R0 @ rotation_from_abc(*abc), base + np.array([10.0 * k, 5.0, 0.0]))
+        for k, abc in enumerate(rotations_abc)
+    ]
+    motions = ["translation"] * len(translations) + ["rotation"] * len(rotations_abc)
+    T_flange_sensor = transform_from_rt(rotation_from_abc(-1.0, 50.0, 0.5), [-46.0, -4.5, 413.0])
+    centre = transform_points(poses[0] @ T_flange_sensor, np.array([0.0, 0.0, 300.0]))
+    return np.array(poses), scans_from_poses(poses, T_flange_sensor, centre), motions
+
+
+GOOD_T = [[0, 0, 0], [40, 0, 0], [0, 40, 0], [30, 30, 20]]
+GOOD_R = [(20, 0, 0), (0, 20, 0), (0, 0, 20), (15, -15, 10)]
+
+
+def test_the_layout_helper_is_solvable() -> None:
+    poses, x, motions = layout(GOOD_T, GOOD_R)
+    for method in METHODS:
+        assert solve_flexible(poses, x, motions, method).residual_rms_mm < 1e-6
+
+
+def test_too_few_translation_scans_for_the_paper() -> None:
+    poses, x, motions = layout(GOOD_T[:2], GOOD_R)
+    with pytest.raises(InputError, match=r"at least 3 translation scans \(Eq. 10\), got 2"):
+        solve_flexible(poses, x, motions, "paper")
+    result = solve_flexible(poses, x, motions)
+    assert any("only 2 translation scan" in w for w in result.warnings)
+    assert result.residual_rms_mm < 1e-6
+
+
+def test_collinear_translations() -> None:
+    poses, x, motions = layout([[0, 0, 0], [20, 0, 0], [40, 0, 0], [60, 0, 0]], GOOD_R)
+    with pytest.raises(InputError, match="collinear translations"):
+        solve_flexible(poses, x, motions, "paper")
+    result = solve_flexible(poses, x, motions)
+    assert any("collinear translations" in w for w in result.warnings)
+    assert result.residual_rms_mm < 1e-6
+
+
+def test_tiny_translations() -> None:
+    poses, x, motions = layout([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], GOOD_R)
+    with pytest.raises(InputError, match="tiny translations"):
+        solve_flexible(poses, x, motions, "paper")
+    assert any("tiny translations" in w for w in solve_flexible(poses, x, motions).warnings)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_rotations_too_small(method) -> None:
+    poses, x, motions = layout(GOOD_T, [(0.3, 0, 0), (0, 0.3, 0), (0, 0, 0.2)])
+    with pytest.raises(InputError, match="rotations too small"):
+        solve_flexible(poses, x, motions, method)
+
+
+def test_small_rotations_warn() -> None:
+    poses, x, motions = layout(GOOD_T, [(5, 0, 0), (0, 5, 0), (0, 0, 4)])
+    result = solve_flexible(poses, x, motions)
+    assert any("rotations small" in w for w in result.warnings)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_rotations_all_about_one_axis(method) -> None:
+    poses, x, motions = layout(GOOD_T, [(20, 0, 0), (-25, 0, 0), (40, 0, 0)])
+    with pytest.raises(InputError, match="all about one axis"):
+        solve_flexible(poses, x, motions, method)
+
+
+def test_translation_set_with_changing_orientation() -> None:
+    poses, x, motions = layout(GOOD_T, GOOD_R)
+    poses[2, :3, :3] = poses[2, :3, :3] @ rot_z(0.05)
+    # Re-measure scan 2 at its true pose, so only the labelling is wrong.
+    T_flange_sensor = solve_flexible(*layout(GOOD_T, GOOD_R)).T_flange_sensor
+    centre = transform_points(poses[0] @ T_flange_sensor, x[0])
+    x[2] = transform_points(invert(poses[2] @ T_flange_sensor), centre)
+    with pytest.raises(InputError, match=r"turned 0\.05 deg") as info:
+        solve_flexible(poses, x, motions, "paper")
+    assert info.value.field == "scans[2].T_base_flange"
+    result = solve_flexible(poses, x, motions)
+    assert any("do not share one flange orientation" in w for w in result.warnings)
+    assert np.allclose(result.T_flange_sensor, T_flange_sensor, atol=1e-6)
+
+
+def test_duplicated_scans_warn() -> None:
+    poses, x, motions = layout(GOOD_T, GOOD_R)
+    poses = np.concatenate([poses, poses[5:6]])
+    x = np.concatenate([x, x[5:6]])
+    result = solve_flexible(poses, x, [*motions, "rotation"])
+    assert "scans 5 and 8 are duplicates: they add no information" in result.warnings
+
+
+def test_bad_arguments_name_their_field() -> None:
+    poses, x, motions = layout(GOOD_T, GOOD_R)
+    with pytest.raises(InputError, match="unknown method") as info:
+        solve_flexible(poses, x, motions, "magic")
+    assert info.value.field == "method"
+    with pytest.raises(InputError, match="one pose") as info:
+        solve_flexible(poses, x[:-1], motions)
+    assert info.value.field == "scans"
+    with pytest.raises(InputError, match="motion must be") as info:
+        solve_flexible(poses, x, [*motions[:-1], "wobble"])
+    assert info.value.field == "scans[7].motion"
+    bad = x.copy()
+    bad[1, 1] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        solve_flexible(poses, bad, motions)
+    with pytest.raises(InputError, match="at least 4 scans"):
+        solve_flexible(poses[:3], x[:3], motions[:3])
