@@ -35,9 +35,6 @@ from backend.engine.frames import (
 )
 from backend.station.config import RobotConfig
 
-#: Steel's linear thermal expansion, 1/K: a robot's links grow with the shop temperature.
-STEEL_EXPANSION_PER_K = 11.5e-6
-
 
 def _rpy_rotation(rpy_deg: FloatArray) -> FloatArray:
     """URDF roll-pitch-yaw: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
@@ -219,9 +216,9 @@ class KinematicModel:
         zeros = self.zero_offsets_deg + rng.normal(0.0, zero_sigma_deg, 6)
         return replace(self, T_parent_joint=origins, T_link6_flange=flange, zero_offsets_deg=zeros)
 
-    def expanded(self, delta_temperature_k: float) -> KinematicModel:
-        """This model with every link grown by steel's expansion over ``delta_temperature_k``."""
-        scale = 1.0 + STEEL_EXPANSION_PER_K * delta_temperature_k
+    def expanded(self, growth: float) -> KinematicModel:
+        """This model with every link longer by the relative ``growth`` (1e-5 = 10 um/m)."""
+        scale = 1.0 + growth
         origins = self.T_parent_joint.copy()
         origins[:, :3, 3] *= scale
         flange = self.T_link6_flange.copy()
@@ -233,9 +230,9 @@ class KinematicModel:
 class RobotErrors:
     """How far one simulated robot is from its nominal model (drawn per seed)."""
 
-    link_sigma_mm: float = 0.3
-    origin_angle_sigma_deg: float = 0.01
-    zero_sigma_deg: float = 0.03
+    link_sigma_mm: float = 0.4
+    origin_angle_sigma_deg: float = 0.02
+    zero_sigma_deg: float = 0.04
     #: Per-move joint noise; 0.0006 deg at a 1.5 m lever is 0.016 mm, about +-0.05 mm at 3 sigma.
     joint_noise_deg: float = 0.0006
 
@@ -274,9 +271,13 @@ class SimRobot:
         self._q_commanded = self.home_deg.copy()
         self._q_actual = self.home_deg.copy()
 
-    def set_temperature_offset(self, delta_temperature_k: float) -> None:
-        """Grow the true links for a shop ``delta_temperature_k`` above the reference."""
-        self._true = self._true_reference.expanded(delta_temperature_k)
+    def set_link_growth(self, growth: float) -> None:
+        """Lengthen the true links by the relative ``growth`` from the reference state."""
+        self._true = self._true_reference.expanded(growth)
+
+    def set_rng(self, rng: np.random.Generator) -> None:
+        """Draw the joint noise of the next moves from ``rng``."""
+        self._rng = rng
 
     def move_joints(self, q_deg: FloatArray) -> None:
         """Command joint angles (6,), degrees; the arm lands within its repeatability."""

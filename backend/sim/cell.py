@@ -1,0 +1,446 @@
+"""The simulated inspection cell: the paper's station (section 4) with a ground truth.
+
+:class:`SimulatedCell` holds one virtual cell, drawn from a seed: a robot with this robot's
+kinematic errors (:mod:`backend.sim.robot`), the flexible sensor on its true hand-eye and
+ten stationary sensors on their true mounts (:mod:`backend.sim.sensors`), two standard
+spheres, the two-sided target on its rod, and the line's panels with their CMM
+(:mod:`backend.sim.panel`, :mod:`backend.sim.cmm`). It does what the real cell does:
+
+- move the robot (nominal inverse kinematics) and report the *nominal* flange pose;
+- capture a laser stripe (the visible, lit arc on a sphere) or a camera image (the target
+  face in view) from a sensor, rendered by :mod:`backend.sim.render`;
+- measure a feature point of the part in the fixture, in the sensor's frame.
+
+For the line PLC's bridge, :meth:`SimulatedCell.measure_product` measures a whole product
+(each flexible point from its taught pose) and :meth:`SimulatedCell.cmm_measure` gives the
+CMM's reading of the same part. Everything is deterministic for the cell seed and, per
+product, for ``(serial, seed)``.
+
+Time enters through the shop temperature: a product measured ``day`` days after the
+calibration sees the shop ``temperature_trend_k_per_day * day`` warmer (plus a daily
+scatter); the robot's links and the part grow with it. This is the drift a per-point
+offset fixed on early products cannot follow (section 4.3's one-month follow-up).
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.engine.errors import InputError
+from backend.engine.frames import (
+    FloatArray,
+    as_nested_list,
+    invert,
+    rotation_from_rotvec,
+    transform_from_rt,
+    transform_from_xyzabc,
+)
+from backend.sim.cmm import cmm_measure as cmm_read
+from backend.sim.panel import ClampedPart, PanelProcess, PanelVariation, Part
+from backend.sim.render import laser_stripe_on_sphere, render_target_image
+from backend.sim.robot import KinematicModel, RobotErrors, SimRobot
+from backend.sim.sensors import PAPER_T_FLANGE_SENSOR, SimSensor
+from backend.station.config import StationConfig
+
+#: How far from its stand-off (mm) a feature may be and still be in a sensor's view.
+DEPTH_OF_FIELD_MM = 60.0
+
+# Independent random streams of one cell seed (numpy SeedSequence spawn keys).
+_STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE = range(5)
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Every error and noise level of the simulated cell (mm, deg, K, grey levels)."""
+
+    robot: RobotErrors = field(default_factory=RobotErrors)
+    panel: PanelVariation = field(default_factory=PanelVariation)
+    stationary_mount_sigma_mm: float = 3.0
+    stationary_mount_sigma_deg: float = 0.5
+    target_mount_sigma_mm: float = 1.0
+    target_mount_sigma_deg: float = 0.5
+    sphere_place_sigma_mm: float = 2.0
+    feature_noise_mm: float = 0.02
+    profile_points: int = 400
+    profile_noise_mm: float = 0.01
+    profile_outlier_rate: float = 0.01
+    image_blur_px: float = 0.8
+    image_noise_sigma: float = 2.0
+    image_vignetting: float = 0.25
+    cmm_sigma_mm: float = 0.005
+    #: Effective growth of the arm per kelvin (cast aluminium links, warm motors).
+    robot_expansion_per_k: float = 23e-6
+    temperature_trend_k_per_day: float = 0.25
+    temperature_daily_sigma_k: float = 1.5
+
+    @classmethod
+    def noise_free(cls) -> SimParams:
+        """A perfect cell: nominal robot, exact sensors and CMM, constant temperature.
+
+        Mounting errors and part variation stay: they are truths to be recovered.
+        """
+        return cls(
+            robot=RobotErrors(0.0, 0.0, 0.0, 0.0),
+            panel=replace(PanelVariation(), clamp_deformation_sigma_mm=0.0),
+            feature_noise_mm=0.0,
+            profile_noise_mm=0.0,
+            profile_outlier_rate=0.0,
+            image_blur_px=0.0,
+            image_noise_sigma=0.0,
+            image_vignetting=0.0,
+            cmm_sigma_mm=0.0,
+            temperature_trend_k_per_day=0.0,
+            temperature_daily_sigma_k=0.0,
+        )
+
+
+@dataclass(frozen=True)
+class CellTruth:
+    """What the calibration should find, and what the cell really is.
+
+    Attributes
+    ----------
+    T_flange_flex : ndarray, shape (4, 4)
+        The flexible sensor's hand-eye (section 4.2's matrix on SO(3)).
+    T_base_sensor : dict of str to ndarray (4, 4)
+        Each stationary sensor's true mount.
+    T_flex_front : ndarray, shape (4, 4)
+        Where the rod holds the target's front face, flexible sensor frame.
+    T_front_back : ndarray, shape (4, 4)
+    sphere_centres_base_mm : dict of str to ndarray (3,)
+    robot : KinematicModel
+        This robot's true geometry at the calibration temperature.
+    """
+
+    T_flange_flex: FloatArray
+    T_base_sensor: dict[str, FloatArray]
+    T_flex_front: FloatArray
+    T_front_back: FloatArray
+    sphere_centres_base_mm: dict[str, FloatArray]
+    robot: KinematicModel
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON-safe truth (``truth.json`` of an export)."""
+        return {
+            "T_flange_flex": as_nested_list(self.T_flange_flex),
+            "T_base_sensor": {k: as_nested_list(v) for k, v in self.T_base_sensor.items()},
+            "T_flex_front": as_nested_list(self.T_flex_front),
+            "T_front_back": as_nested_list(self.T_front_back),
+            "sphere_centres_base_mm": {
+                k: [float(c) for c in v] for k, v in self.sphere_centres_base_mm.items()
+            },
+            "robot_zero_offsets_deg": [float(v) for v in self.robot.zero_offsets_deg],
+        }
+
+
+@dataclass(frozen=True)
+class PointReading:
+    """One feature point's raw reading, as the PLC bridge posts it.
+
+    Attributes
+    ----------
+    point, sensor : str
+    p_sensor_mm : ndarray, shape (3,)
+        The feature in the measuring sensor's frame.
+    T_base_flange : ndarray (4, 4) or None
+        The controller's reported flange pose, for flexible points.
+    """
+
+    point: str
+    sensor: str
+    p_sensor_mm: FloatArray
+    T_base_flange: FloatArray | None
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "point": self.point,
+            "sensor": self.sensor,
+            "p_sensor_mm": [float(v) for v in self.p_sensor_mm],
+            "T_base_flange": None
+            if self.T_base_flange is None
+            else as_nested_list(self.T_base_flange),
+        }
+
+
+@dataclass(frozen=True)
+class ProductReading:
+    """A whole product's raw readings, in the station's point order."""
+
+    serial: str
+    readings: tuple[PointReading, ...]
+
+    def as_json(self) -> dict[str, Any]:
+        return {"serial": self.serial, "readings": [r.as_json() for r in self.readings]}
+
+
+def _product_key(serial: str, seed: int) -> list[int]:
+    return [zlib.crc32(serial.encode("utf-8")), int(seed)]
+
+
+def _small_motion(rng: np.random.Generator, sigma_mm: float, sigma_deg: float) -> FloatArray:
+    return transform_from_rt(
+        rotation_from_rotvec(np.radians(rng.normal(0.0, sigma_deg, 3))),
+        rng.normal(0.0, sigma_mm, 3),
+    )
+
+
+class SimulatedCell:
+    """A virtual hybrid inspection cell with ground truth, deterministic for ``seed``.
+
+    Parameters
+    ----------
+    station : StationConfig
+        The cell's design (the default: ``backend/station/cells/paper_cell.yaml``).
+    seed : int
+        Draws this cell's robot errors, sensor mounts, sphere places and process mean.
+    params : SimParams
+        Error and noise levels; :meth:`SimParams.noise_free` for a perfect cell.
+    """
+
+    def __init__(self, station: StationConfig, seed: int, params: SimParams | None = None) -> None:
+        self.station = station
+        self.seed = int(seed)
+        self.params = params or SimParams()
+        p = self.params
+        rng = np.random.default_rng([self.seed, _STREAM_CELL])
+        nominal = KinematicModel.from_config(station.robot)
+        true_robot = nominal.with_errors(
+            rng, p.robot.link_sigma_mm, p.robot.origin_angle_sigma_deg, p.robot.zero_sigma_deg
+        )
+        self.sensors: dict[str, SimSensor] = {}
+        T_base_sensor: dict[str, FloatArray] = {}
+        for s in station.sensors:
+            if s.kind == "flexible":
+                mount = PAPER_T_FLANGE_SENSOR
+            else:
+                mount = s.design_pose() @ _small_motion(
+                    rng, p.stationary_mount_sigma_mm, p.stationary_mount_sigma_deg
+                )
+                T_base_sensor[s.name] = mount
+            normal, d = s.laser_plane.as_tuple()
+            self.sensors[s.name] = SimSensor(
+                s.name,
+                s.kind,
+                s.K_array(),
+                s.dist_array(),
+                s.image_size_wh,
+                normal,
+                d,
+                mount,
+                p.feature_noise_mm,
+            )
+        target = station.target
+        T_flex_front = transform_from_xyzabc(target.design_T_flex_front_xyzabc) @ _small_motion(
+            rng, p.target_mount_sigma_mm, p.target_mount_sigma_deg
+        )
+        spheres = {
+            s.name: np.asarray(s.centre_base_mm) + rng.normal(0.0, p.sphere_place_sigma_mm, 3)
+            for s in station.spheres
+        }
+        self.truth = CellTruth(
+            T_flange_flex=PAPER_T_FLANGE_SENSOR,
+            T_base_sensor=T_base_sensor,
+            T_flex_front=T_flex_front,
+            T_front_back=target.T_front_back_array(),
+            sphere_centres_base_mm=spheres,
+            robot=true_robot,
+        )
+        self.sphere_radius_mm = {s.name: s.radius_mm for s in station.spheres}
+        self.panels = PanelProcess(station, rng, p.panel)
+        self.T_base_work_fixture = transform_from_xyzabc(station.panel.design_T_base_work_xyzabc)
+        self.robot = SimRobot(
+            nominal,
+            true_robot,
+            p.robot.joint_noise_deg,
+            np.random.default_rng([self.seed, _STREAM_ROBOT]),
+            np.asarray(station.robot.home_deg, dtype=float),
+        )
+        self._captures = 0
+        self._product: ClampedPart | None = None
+        self._measure_rng: np.random.Generator | None = None
+        self._holes_front = np.asarray(target.holes_front_mm, dtype=float)
+        self._holes_back = np.asarray(target.holes_back_mm, dtype=float)
+        outline = np.asarray(target.plate_outline_mm, dtype=float)
+        self._outline_front = outline
+        T_back_front = invert(self.truth.T_front_back)
+        corners = np.column_stack([outline, np.full(len(outline), -target.thickness_mm)])
+        self._outline_back = (corners @ T_back_front[:3, :3].T + T_back_front[:3, 3])[:, :2]
+
+    # --- the robot -------------------------------------------------------------------
+    def move_flange(self, T_base_flange: FloatArray) -> FloatArray:
+        """Command a flange pose; returns the joint angles the controller chose (deg)."""
+        return self.robot.move_flange(np.asarray(T_base_flange, dtype=float))
+
+    def move_joints(self, q_deg: FloatArray) -> None:
+        """Command joint angles, degrees."""
+        self.robot.move_joints(q_deg)
+
+    def reported_flange_pose(self) -> FloatArray:
+        """The controller's ``T_base_flange``: the nominal model of the commanded joints."""
+        return self.robot.reported_flange_pose()
+
+    def _T_base_sensor_true(self, sensor: SimSensor) -> FloatArray:
+        if sensor.kind == "flexible":
+            return self.robot.true_flange_pose() @ sensor.T_mount_sensor
+        return sensor.T_mount_sensor
+
+    def sensor(self, name: str) -> SimSensor:
+        """The simulated sensor ``name``; :class:`InputError` naming ``sensor`` if unknown."""
+        if name not in self.sensors:
+            raise InputError(f"no sensor {name!r} in this cell", "sensor")
+        return self.sensors[name]
+
+    def _next_capture_seed(self) -> list[int]:
+        self._captures += 1
+        return [self.seed, _STREAM_CAPTURE, self._captures]
+
+    # --- captures --------------------------------------------------------------------
+    def capture_profile(self, sensor_name: str) -> FloatArray:
+        """The laser profile ``(N, 3)`` the sensor sees now (NaN rows: nothing seen).
+
+        The stripe is the visible, lit arc of the laser plane on the sphere in view (the
+        one giving the most points); with no sphere in view every row is NaN.
+        """
+        sensor = self.sensor(sensor_name)
+        p = self.params
+        T_sensor_base = invert(self._T_base_sensor_true(sensor))
+        seed = int(np.random.default_rng(self._next_capture_seed()).integers(2**31))
+        best = np.full((p.profile_points, 3), np.nan)
+        for name, centre in self.truth.sphere_centres_base_mm.items():
+            c_sensor = T_sensor_base[:3, :3] @ centre + T_sensor_base[:3, 3]
+            profile = laser_stripe_on_sphere(
+                c_sensor,
+                self.sphere_radius_mm[name],
+                sensor.laser_plane,
+                sensor.K,
+                sensor.image_size_wh,
+                p.profile_points,
+                p.profile_noise_mm,
+                p.profile_outlier_rate,
+                seed,
+            )
+            if np.sum(np.isfinite(profile[:, 0])) > np.sum(np.isfinite(best[:, 0])):
+                best = profile
+        return best
+
+    def target_face_pose(self, sensor_name: str) -> FloatArray:
+        """True ``T_sensor_face`` of the target face this sensor looks at (4, 4).
+
+        The flexible sensor sees the front face, a stationary sensor the back face.
+        """
+        sensor = self.sensor(sensor_name)
+        T_base_front = (
+            self.robot.true_flange_pose() @ self.truth.T_flange_flex @ self.truth.T_flex_front
+        )
+        T_base_face = (
+            T_base_front if sensor.kind == "flexible" else T_base_front @ self.truth.T_front_back
+        )
+        return invert(self._T_base_sensor_true(sensor)) @ T_base_face
+
+    def capture_image(self, sensor_name: str) -> NDArray[np.uint8]:
+        """The sensor camera's 8-bit grey image of the target face it looks at."""
+        sensor = self.sensor(sensor_name)
+        p = self.params
+        flexible = sensor.kind == "flexible"
+        seed = int(np.random.default_rng(self._next_capture_seed()).integers(2**31))
+        return render_target_image(
+            sensor.K,
+            sensor.dist,
+            self.target_face_pose(sensor_name),
+            self._holes_front if flexible else self._holes_back,
+            sensor.image_size_wh,
+            self._outline_front if flexible else self._outline_back,
+            seed,
+            blur_px=p.image_blur_px,
+            noise_sigma=p.image_noise_sigma,
+            vignetting=p.image_vignetting,
+        )
+
+    # --- products --------------------------------------------------------------------
+    def shop_delta_k(self, day: float, rng: np.random.Generator) -> float:
+        """Shop temperature above the calibration's, ``day`` days after it."""
+        p = self.params
+        scatter = rng.normal(0.0, p.temperature_daily_sigma_k) if day > 0 else 0.0
+        return float(p.temperature_trend_k_per_day * day + scatter)
+
+    def part(self, serial: str, seed: int) -> Part:
+        """The physical part ``(serial, seed)``: the same part every time it is asked for."""
+        rng = np.random.default_rng([self.seed, _STREAM_PART, *_product_key(serial, seed)])
+        return self.panels.make_part(serial, rng)
+
+    def load_product(self, serial: str, seed: int, day: float = 0.0) -> ClampedPart:
+        """Clamp part ``(serial, seed)`` in the fixture, ``day`` days after the calibration."""
+        rng = np.random.default_rng([self.seed, _STREAM_MEASURE, *_product_key(serial, seed)])
+        delta_k = self.shop_delta_k(day, rng)
+        self.robot.set_link_growth(delta_k * self.params.robot_expansion_per_k)
+        self.robot.set_rng(rng)
+        self._measure_rng = rng
+        self._product = self.panels.clamp(
+            self.part(serial, seed), self.T_base_work_fixture, delta_k, rng
+        )
+        return self._product
+
+    def unload_product(self) -> None:
+        """Take the part out of the fixture."""
+        self._product = None
+
+    def measure_feature(self, point_name: str) -> FloatArray:
+        """The point's reading ``(3,)`` in its sensor's frame, robot where it is now.
+
+        Raises
+        ------
+        InputError
+            No product in the fixture (``field="product"``); unknown point or the point not
+            in its sensor's view (``field="point"``).
+        """
+        if self._product is None:
+            raise InputError("no product in the fixture", "product")
+        names = self.panels.names
+        if point_name not in names:
+            raise InputError(f"no point {point_name!r} in this cell", "point")
+        config = self.station.points[names.index(point_name)]
+        sensor = self.sensors[config.sensor]
+        T_sensor_base = invert(self._T_base_sensor_true(sensor))
+        p_base = self._product.points_base_mm[names.index(point_name)]
+        p_sensor = T_sensor_base[:3, :3] @ p_base + T_sensor_base[:3, 3]
+        standoff = self.station.sensor(sensor.name).standoff_mm
+        if abs(p_sensor[2] - standoff) > DEPTH_OF_FIELD_MM:
+            raise InputError(
+                f"point {point_name} is {p_sensor[2]:.0f} mm in front of sensor {sensor.name}, "
+                f"outside its {standoff:.0f} +- {DEPTH_OF_FIELD_MM:.0f} mm view",
+                "point",
+            )
+        return sensor.read_feature(
+            p_sensor, self._measure_rng if self.params.feature_noise_mm else None
+        )
+
+    def measure_product(self, serial: str, seed: int, day: float = 0.0) -> ProductReading:
+        """Clamp part ``(serial, seed)`` and read every feature point, in station order.
+
+        Flexible points are read from their taught poses (the reported flange pose goes
+        with each reading); the part is unloaded afterwards.
+        """
+        self.load_product(serial, seed, day)
+        readings = []
+        try:
+            for point in self.station.points:
+                T_reported = None
+                if point.taught_pose_xyzabc is not None:
+                    self.move_flange(transform_from_xyzabc(point.taught_pose_xyzabc))
+                    T_reported = self.reported_flange_pose()
+                p_sensor = self.measure_feature(point.name)
+                readings.append(PointReading(point.name, point.sensor, p_sensor, T_reported))
+        finally:
+            self.unload_product()
+        return ProductReading(serial, tuple(readings))
+
+    def cmm_measure(self, serial: str, seed: int) -> dict[str, FloatArray]:
+        """The CMM's reading of part ``(serial, seed)``: point name to work-frame mm (3,)."""
+        rng = np.random.default_rng([self.seed, _STREAM_PART + 100, *_product_key(serial, seed)])
+        values = cmm_read(self.part(serial, seed), rng, self.params.cmm_sigma_mm)
+        return dict(zip(self.panels.names, values, strict=True))
