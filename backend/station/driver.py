@@ -1,0 +1,60 @@
+"""The ``StationDriver`` protocol: everything the station asks of a cell.
+
+Nothing above the driver knows whether it talks to the simulated cell
+(:class:`backend.station.sim_driver.SimDriver`), to captures recorded on a real cell
+(:class:`backend.station.file_driver.FileDriver`) or to a robot controller.
+
+Frames and units as in the contract (``docs/conventions.md``): poses ``T_base_flange`` are
+4x4 arrays mapping flange coordinates into the robot base frame, millimetres; joint angles
+in degrees; sensor readings in that sensor's frame (OpenCV camera axes).
+
+Every method raises :class:`backend.engine.errors.InputError` on a request the cell cannot
+carry out (unknown sensor or point: ``field="sensor"``/``"point"``; unreachable pose:
+``field="T_base_flange"``; nothing recorded for a step: the field of that request).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.engine.frames import FloatArray
+from backend.station.config import StationConfig
+
+
+@runtime_checkable
+class StationDriver(Protocol):
+    """A hybrid inspection cell: one robot with the flexible sensor, fixed sensors."""
+
+    @property
+    def station(self) -> StationConfig:
+        """The configuration of the cell this driver runs."""
+        ...
+
+    def move_to_pose(self, T_base_flange: FloatArray) -> None:
+        """Move the robot so that its flange is at ``T_base_flange`` (4, 4), mm."""
+        ...
+
+    def move_to_joints(self, joints_deg: FloatArray) -> None:
+        """Move the robot to joint angles ``joints_deg`` (6,), degrees."""
+        ...
+
+    def read_flange_pose(self) -> FloatArray:
+        """The flange pose ``T_base_flange`` (4, 4) as the robot controller reports it."""
+        ...
+
+    def capture_profile(self, sensor: str) -> FloatArray:
+        """A laser stripe profile ``(N, 3)`` from ``sensor``, its frame, mm; NaN rows where
+        the sensor saw nothing (the contract's ``null`` points)."""
+        ...
+
+    def capture_image(self, sensor: str) -> NDArray[np.uint8]:
+        """An 8-bit grey image ``(H, W)`` from ``sensor``'s camera."""
+        ...
+
+    def measure_point(self, point: str) -> FloatArray:
+        """The feature point ``point`` as its sensor measures it now, ``(3,)`` mm, sensor
+        frame (a flexible point from wherever the robot is: move to its taught pose first)."""
+        ...

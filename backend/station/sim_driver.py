@@ -1,0 +1,70 @@
+"""The simulated cell behind the :class:`~backend.station.driver.StationDriver` protocol.
+
+The station's default driver: a :class:`backend.sim.cell.SimulatedCell` drawn from a seed.
+The part in the fixture is loaded with :meth:`SimDriver.load_product` (the simulated PLC).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.engine.errors import InputError
+from backend.engine.frames import FloatArray
+from backend.sim.cell import SimParams, SimulatedCell
+from backend.station.config import StationConfig, load_station
+
+
+def _pose(value: FloatArray, field: str) -> FloatArray:
+    T = np.asarray(value, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise InputError("a pose is a finite 4x4 matrix", field)
+    return T
+
+
+class SimDriver:
+    """Drives a simulated cell.
+
+    Parameters
+    ----------
+    station : StationConfig, optional
+        Defaults to the paper's cell.
+    seed : int
+        The cell's seed (robot errors, mounts, noise).
+    params : SimParams, optional
+    """
+
+    def __init__(
+        self, station: StationConfig | None = None, seed: int = 0, params: SimParams | None = None
+    ) -> None:
+        self.cell = SimulatedCell(station or load_station(), seed, params)
+
+    @property
+    def station(self) -> StationConfig:
+        return self.cell.station
+
+    def move_to_pose(self, T_base_flange: FloatArray) -> None:
+        self.cell.move_flange(_pose(T_base_flange, "T_base_flange"))
+
+    def move_to_joints(self, joints_deg: FloatArray) -> None:
+        self.cell.move_joints(np.asarray(joints_deg, dtype=float))
+
+    def read_flange_pose(self) -> FloatArray:
+        return self.cell.reported_flange_pose()
+
+    def capture_profile(self, sensor: str) -> FloatArray:
+        return self.cell.capture_profile(sensor)
+
+    def capture_image(self, sensor: str) -> NDArray[np.uint8]:
+        return self.cell.capture_image(sensor)
+
+    def measure_point(self, point: str) -> FloatArray:
+        return self.cell.measure_feature(point)
+
+    def load_product(self, serial: str, seed: int, day: float = 0.0) -> None:
+        """Clamp part ``(serial, seed)`` in the fixture (what the line's PLC does)."""
+        self.cell.load_product(serial, seed, day)
+
+    def unload_product(self) -> None:
+        """Empty the fixture."""
+        self.cell.unload_product()
