@@ -1,0 +1,352 @@
+"""Quality dashboards, aggregated by the database (no product rows come into Python).
+
+- :func:`point_statistics`: per point and axis, the deviation from nominal of the
+  compensated value (n, mean, standard deviation, min, max), NOK counts, and Cp/Cpk
+  against the point's tolerance (+/- t: Cp = 2t / 6 sigma, Cpk = (t - |mean|) / 3 sigma).
+- :func:`correlation`: per point and axis over the products with a CMM result, the mean
+  deviation (compensated hybrid minus CMM), Pearson r (Eq. 26, in its sums form, on values
+  relative to nominal, which leaves r unchanged and keeps the sums well conditioned), the
+  Lilliefors statistic of the deviations (section 4.3) and its p-value, and the bins of
+  the paper's Table 1.
+- :func:`trend`: per time bucket (hour or day, UTC) and axis, mean deviation and NOK count.
+
+The Lilliefors statistic ``D = max_i max(i/n - F(z_i), F(z_i) - (i-1)/n)`` with
+``z_i`` the standardised sorted deviations is computed with window functions; the normal
+CDF ``F`` is Abramowitz & Stegun 26.2.17 (error < 7.5e-8). Only the p-value of each
+``(D, n)`` comes from statsmodels' Lilliefors table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import Float, and_, case, cast, func, literal, select, union_all
+from sqlalchemy.orm import Session
+from sqlalchemy.sql.elements import ColumnElement
+from statsmodels.stats._lilliefors import get_lilliefors_table
+
+from backend.services.errors import InvalidError
+from backend.services.stations import get_station
+from db.models import CmmResult, FeaturePoint, PointMeasurement, Product
+
+AXES = ("x", "y", "z")
+#: Table 1's deviation bins on |mean deviation| (mm), as the contract reports them.
+DEVIATION_BINS: tuple[tuple[float | None, float | None], ...] = (
+    (0.0, 0.1),
+    (0.1, 0.2),
+    (0.2, 0.3),
+    (0.3, 0.5),
+    (0.5, None),
+)
+#: Table 1's correlation bins: r > 0.9, [0.8, 0.9], [0.7, 0.8), [0.6, 0.7), < 0.6.
+CORRELATION_BINS: tuple[tuple[float | None, float | None], ...] = (
+    (0.9, None),
+    (0.8, 0.9),
+    (0.7, 0.8),
+    (0.6, 0.7),
+    (None, 0.6),
+)
+LILLIEFORS_MIN_N = 4
+
+
+def _utc(moment: datetime | None) -> datetime | None:
+    if moment is None:
+        return None
+    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
+
+
+def _range(column: Any, start: datetime | None, end: datetime | None) -> list[Any]:
+    start, end = _utc(start), _utc(end)
+    if start is not None and end is not None and end <= start:
+        raise InvalidError("end must be after start", "end")
+    conditions = []
+    if start is not None:
+        conditions.append(column >= start)
+    if end is not None:
+        conditions.append(column < end)
+    return conditions
+
+
+def _std(sum_: Any, sum_sq: Any, n: Any) -> ColumnElement[Any]:
+    """Sample standard deviation from sums, NULL below two values, never sqrt(< 0)."""
+    variance = (sum_sq - sum_ * sum_ / n) / (n - 1)
+    return case(
+        (n < 2, None),
+        (variance <= 0, literal(0.0)),
+        else_=func.sqrt(variance),
+    )
+
+
+def _capability(tol: float, mean: float | None, std: float | None) -> tuple[Any, Any]:
+    if mean is None or std is None or std <= 0:
+        return None, None
+    return 2 * tol / (6 * std), (tol - abs(mean)) / (3 * std)
+
+
+def point_statistics(
+    session: Session, station_name: str, start: datetime | None, end: datetime | None
+) -> list[dict[str, Any]]:
+    """Per point and axis: deviation statistics, NOK count and Cp/Cpk (compensated values)."""
+    station = get_station(session, station_name)
+    pm, fp = PointMeasurement, FeaturePoint
+    n = func.count(pm.id)
+    columns: list[Any] = [fp.name, fp.tol_x, fp.tol_y, fp.tol_z, n.label("n")]
+    columns.append(func.sum(case((pm.ok.is_(False), 1), else_=0)).label("nok"))
+    for a in AXES:
+        dev = cast(getattr(pm, f"dev_{a}"), Float)
+        columns += [
+            func.avg(dev).label(f"mean_{a}"),
+            _std(func.sum(dev), func.sum(dev * dev), n).label(f"std_{a}"),
+            func.min(dev).label(f"min_{a}"),
+            func.max(dev).label(f"max_{a}"),
+        ]
+    query = (
+        select(*columns)
+        .select_from(pm)
+        .join(fp, fp.id == pm.point_id)
+        .where(fp.station_id == station.id, *_range(pm.measured_at, start, end))
+        .group_by(fp.id, fp.name, fp.ordinal, fp.tol_x, fp.tol_y, fp.tol_z)
+        .order_by(fp.ordinal)
+    )
+    out = []
+    for row in session.execute(query).mappings():
+        axes = []
+        for a in AXES:
+            tol = row[f"tol_{a}"]
+            cp, cpk = _capability(tol, row[f"mean_{a}"], row[f"std_{a}"])
+            axes.append(
+                {
+                    "axis": a,
+                    "mean_deviation_mm": row[f"mean_{a}"],
+                    "std_mm": row[f"std_{a}"],
+                    "min_mm": row[f"min_{a}"],
+                    "max_mm": row[f"max_{a}"],
+                    "tolerance_mm": tol,
+                    "cp": cp,
+                    "cpk": cpk,
+                }
+            )
+        out.append({"point": row["name"], "n": row["n"], "nok": row["nok"], "axes": axes})
+    return out
+
+
+def _normal_cdf(z: Any) -> ColumnElement[Any]:
+    """Phi(z) by Abramowitz & Stegun 26.2.17, as an SQL expression."""
+    b = (0.319381530, -0.356563782, 1.781477937, -1.821255978, 1.330274429)
+    az = func.abs(z)
+    t = 1.0 / (1.0 + 0.2316419 * az)
+    poly = t * (b[0] + t * (b[1] + t * (b[2] + t * (b[3] + t * b[4]))))
+    upper = 1.0 - 0.3989422804014327 * func.exp(-0.5 * az * az) * poly
+    return case((z >= 0, upper), else_=1.0 - upper)
+
+
+def _pairs(station_id: int, start: datetime | None, end: datetime | None) -> Any:
+    """(point, axis, hybrid - nominal, CMM - nominal, hybrid - CMM) for every CMM'd point."""
+    pm, fp, cmm = PointMeasurement, FeaturePoint, CmmResult
+    selects = []
+    for i, a in enumerate(AXES):
+        nominal = getattr(fp, f"nominal_{a}")
+        hybrid = getattr(pm, f"comp_{a}")
+        measured = getattr(cmm, a)
+        selects.append(
+            select(
+                pm.point_id.label("point_id"),
+                literal(i).label("axis"),
+                (hybrid - nominal).label("h"),
+                (measured - nominal).label("c"),
+                (hybrid - measured).label("d"),
+            )
+            .select_from(pm)
+            .join(cmm, and_(cmm.product_id == pm.product_id, cmm.point_id == pm.point_id))
+            .join(fp, fp.id == pm.point_id)
+            .where(fp.station_id == station_id, *_range(pm.measured_at, start, end))
+        )
+    return union_all(*selects).subquery("pairs")
+
+
+@dataclass(frozen=True)
+class Correlation:
+    per_vector: list[dict[str, Any]]
+    deviation_bins: list[dict[str, Any]]
+    correlation_bins: list[dict[str, Any]]
+    products: int
+
+
+def _deviation_bin(abs_deviation_mm: float) -> int:
+    """Table 1 row of a |mean deviation|: [0, 0.1], (0.1, 0.2], (0.2, 0.3], (0.3, 0.5], > 0.5."""
+    for k, upper in enumerate((0.1, 0.2, 0.3, 0.5)):
+        if abs_deviation_mm <= upper:
+            return k
+    return 4
+
+
+def _correlation_bin(r: float) -> int:
+    """Table 1 row of a correlation: > 0.9, [0.8, 0.9], [0.7, 0.8), [0.6, 0.7), < 0.6."""
+    if r > 0.9:
+        return 0
+    for k, lower in enumerate((0.8, 0.7, 0.6), start=1):
+        if r >= lower:
+            return k
+    return 4
+
+
+def _bins(
+    values: list[float],
+    ranges: tuple[tuple[float | None, float | None], ...],
+    row_of: Any,
+    key: str,
+) -> list[dict[str, Any]]:
+    counts = [0] * len(ranges)
+    for v in values:
+        counts[row_of(v)] += 1
+    total = len(values)
+    return [
+        {key: [lo, hi], "count": c, "rate": c / total if total else 0.0}
+        for (lo, hi), c in zip(ranges, counts, strict=True)
+    ]
+
+
+def correlation(
+    session: Session, station_name: str, start: datetime | None, end: datetime | None
+) -> Correlation:
+    """Hybrid against CMM per vector (mean deviation, Pearson r, Lilliefors) and Table 1."""
+    station = get_station(session, station_name)
+    pairs = _pairs(station.id, start, end)
+    n = func.count()
+    sh, sc = func.sum(pairs.c.h), func.sum(pairs.c.c)
+    shh, scc, shc = (
+        func.sum(pairs.c.h * pairs.c.h),
+        func.sum(pairs.c.c * pairs.c.c),
+        func.sum(pairs.c.h * pairs.c.c),
+    )
+    denominator = (n * shh - sh * sh) * (n * scc - sc * sc)
+    pearson = case((denominator > 0, (n * shc - sh * sc) / func.sqrt(denominator)), else_=None)
+    sums = (
+        select(
+            pairs.c.point_id,
+            pairs.c.axis,
+            n.label("n"),
+            func.avg(pairs.c.d).label("mean_d"),
+            pearson.label("r"),
+        )
+        .group_by(pairs.c.point_id, pairs.c.axis)
+        .subquery("sums")
+    )
+
+    vector = (pairs.c.point_id, pairs.c.axis)
+    w_n = func.count().over(partition_by=vector)
+    w_mean = func.avg(pairs.c.d).over(partition_by=vector)
+    w_sq = func.sum(pairs.c.d * pairs.c.d).over(partition_by=vector)
+    ranked = select(
+        pairs.c.point_id,
+        pairs.c.axis,
+        pairs.c.d,
+        func.row_number().over(partition_by=vector, order_by=pairs.c.d).label("i"),
+        w_n.label("n"),
+        w_mean.label("mean"),
+        _std(w_mean * w_n, w_sq, w_n).label("sd"),
+    ).subquery("ranked")
+    phi = _normal_cdf((ranked.c.d - ranked.c.mean) / ranked.c.sd)
+    above = cast(ranked.c.i, Float) / ranked.c.n - phi
+    below = phi - cast(ranked.c.i - 1, Float) / ranked.c.n
+    gap = case((above > below, above), else_=below)
+    lillie = (
+        select(ranked.c.point_id, ranked.c.axis, func.max(gap).label("D"))
+        .where(ranked.c.sd > 0)
+        .group_by(ranked.c.point_id, ranked.c.axis)
+        .subquery("lillie")
+    )
+    fp = FeaturePoint
+    query = (
+        select(fp.name, sums.c.axis, sums.c.n, sums.c.mean_d, sums.c.r, lillie.c.D)
+        .select_from(sums)
+        .join(fp, fp.id == sums.c.point_id)
+        .outerjoin(lillie, and_(lillie.c.point_id == sums.c.point_id, lillie.c.axis == sums.c.axis))
+        .order_by(fp.ordinal, sums.c.axis)
+    )
+    per_vector = []
+    for name, axis, count, mean_d, r, d_stat in session.execute(query):
+        p = None
+        if d_stat is not None and count >= LILLIEFORS_MIN_N:
+            p = float(get_lilliefors_table("norm").prob(float(d_stat), int(count)))
+        per_vector.append(
+            {
+                "point": name,
+                "axis": AXES[int(axis)],
+                "n": int(count),
+                "mean_deviation_mm": float(mean_d),
+                "correlation": None if r is None else float(r),
+                "lilliefors_d": None if d_stat is None else float(d_stat),
+                "lilliefors_p": p,
+            }
+        )
+    products = session.scalar(
+        select(func.count(func.distinct(CmmResult.product_id)))
+        .join(Product, Product.id == CmmResult.product_id)
+        .where(Product.station_id == station.id, *_range(Product.measured_at, start, end))
+    )
+    deviations = [abs(v["mean_deviation_mm"]) for v in per_vector]
+    correlations = [v["correlation"] for v in per_vector if v["correlation"] is not None]
+    return Correlation(
+        per_vector=per_vector,
+        deviation_bins=_bins(deviations, DEVIATION_BINS, _deviation_bin, "range_mm"),
+        correlation_bins=_bins(correlations, CORRELATION_BINS, _correlation_bin, "range"),
+        products=int(products or 0),
+    )
+
+
+BUCKETS = ("hour", "day")
+
+
+def _bucket(session: Session, column: Any, bucket: str) -> ColumnElement[Any]:
+    if session.get_bind().dialect.name == "sqlite":
+        fmt = "%Y-%m-%dT%H:00:00" if bucket == "hour" else "%Y-%m-%dT00:00:00"
+        return func.strftime(fmt, column)
+    return func.to_char(
+        func.date_trunc(bucket, func.timezone("UTC", column)), 'YYYY-MM-DD"T"HH24:MI:SS'
+    )
+
+
+def trend(
+    session: Session,
+    station_name: str,
+    point: str,
+    start: datetime | None,
+    end: datetime | None,
+    bucket: str = "day",
+) -> list[dict[str, Any]]:
+    """Per ``bucket`` (UTC) for one point: n, NOK count, mean deviation per axis."""
+    if bucket not in BUCKETS:
+        raise InvalidError(f"bucket is one of {BUCKETS}", "bucket")
+    station = get_station(session, station_name)
+    point_id = session.scalar(
+        select(FeaturePoint.id).where(
+            FeaturePoint.station_id == station.id, FeaturePoint.name == point
+        )
+    )
+    if point_id is None:
+        raise InvalidError(f"unknown point {point!r}", "point")
+    pm = PointMeasurement
+    when = _bucket(session, pm.measured_at, bucket).label("bucket")
+    query = (
+        select(
+            when,
+            func.count(pm.id),
+            func.sum(case((pm.ok.is_(False), 1), else_=0)),
+            *(func.avg(getattr(pm, f"dev_{a}")) for a in AXES),
+        )
+        .where(pm.point_id == point_id, *_range(pm.measured_at, start, end))
+        .group_by(when)
+        .order_by(when)
+    )
+    return [
+        {
+            "start": f"{b}Z",
+            "n": int(count),
+            "nok": int(nok),
+            "mean_deviation_mm": [float(x), float(y), float(z)],
+        }
+        for b, count, nok, x, y, z in session.execute(query)
+    ]
