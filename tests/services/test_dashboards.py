@@ -40,7 +40,13 @@ def data(session: Session) -> dict[str, np.ndarray]:
     bias = rng.uniform(-0.6, 0.6, (P, 3))
     cmm_values = nominal + dev[:8] - bias + rng.normal(0.0, 0.05, (8, P, 3))
     rows = [
-        (f"SN{i:05d}", p.name, *map(float, cmm_values[i, k]))
+        (
+            f"SN{i:05d}",
+            p.name,
+            float(cmm_values[i, k, 0]),
+            float(cmm_values[i, k, 1]),
+            float(cmm_values[i, k, 2]),
+        )
         for i in range(8)
         for k, p in enumerate(points)
     ]
