@@ -6,7 +6,7 @@ from fastapi import APIRouter, FastAPI
 
 from backend import __version__
 from backend.api.errors import BodyGuard, install_error_handlers
-from backend.api.routes import calibrations, health, stations
+from backend.api.routes import calibrations, cmm, dashboards, exports, health, stations
 from backend.settings import Settings, get_settings
 from db.session import make_engine, make_sessionmaker
 
@@ -35,5 +35,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(health.router)
     api.include_router(stations.router)
     api.include_router(calibrations.router)
+    api.include_router(cmm.router)
+    api.include_router(dashboards.router)
+    api.include_router(exports.router)
     app.include_router(api)
     return app

@@ -57,7 +57,8 @@ def _utc(moment: datetime | None) -> datetime | None:
     return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
 
 
-def _range(column: Any, start: datetime | None, end: datetime | None) -> list[Any]:
+def time_range(column: Any, start: datetime | None, end: datetime | None) -> list[Any]:
+    """Conditions ``start <= column < end`` (UTC; either may be ``None``)."""
     start, end = _utc(start), _utc(end)
     if start is not None and end is not None and end <= start:
         raise InvalidError("end must be after start", "end")
@@ -106,7 +107,7 @@ def point_statistics(
         select(*columns)
         .select_from(pm)
         .join(fp, fp.id == pm.point_id)
-        .where(fp.station_id == station.id, *_range(pm.measured_at, start, end))
+        .where(fp.station_id == station.id, *time_range(pm.measured_at, start, end))
         .group_by(fp.id, fp.name, fp.ordinal, fp.tol_x, fp.tol_y, fp.tol_z)
         .order_by(fp.ordinal)
     )
@@ -161,7 +162,7 @@ def _pairs(station_id: int, start: datetime | None, end: datetime | None) -> Any
             .select_from(pm)
             .join(cmm, and_(cmm.product_id == pm.product_id, cmm.point_id == pm.point_id))
             .join(fp, fp.id == pm.point_id)
-            .where(fp.station_id == station_id, *_range(pm.measured_at, start, end))
+            .where(fp.station_id == station_id, *time_range(pm.measured_at, start, end))
         )
     return union_all(*selects).subquery("pairs")
 
@@ -285,7 +286,7 @@ def correlation(
     products = session.scalar(
         select(func.count(func.distinct(CmmResult.product_id)))
         .join(Product, Product.id == CmmResult.product_id)
-        .where(Product.station_id == station.id, *_range(Product.measured_at, start, end))
+        .where(Product.station_id == station.id, *time_range(Product.measured_at, start, end))
     )
     deviations = [abs(v["mean_deviation_mm"]) for v in per_vector]
     correlations = [v["correlation"] for v in per_vector if v["correlation"] is not None]
@@ -337,7 +338,7 @@ def trend(
             func.sum(case((pm.ok.is_(False), 1), else_=0)),
             *(func.avg(getattr(pm, f"dev_{a}")) for a in AXES),
         )
-        .where(pm.point_id == point_id, *_range(pm.measured_at, start, end))
+        .where(pm.point_id == point_id, *time_range(pm.measured_at, start, end))
         .group_by(when)
         .order_by(when)
     )
