@@ -6,7 +6,15 @@ from fastapi import APIRouter, FastAPI
 
 from backend import __version__
 from backend.api.errors import BodyGuard, install_error_handlers
-from backend.api.routes import calibrations, cmm, dashboards, exports, health, stations
+from backend.api.routes import (
+    calibrations,
+    cmm,
+    dashboards,
+    exports,
+    health,
+    products,
+    stations,
+)
 from backend.settings import Settings, get_settings
 from db.session import make_engine, make_sessionmaker
 
@@ -34,6 +42,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api = APIRouter(prefix=API_PREFIX)
     api.include_router(health.router)
     api.include_router(stations.router)
+    api.include_router(products.router)
     api.include_router(calibrations.router)
     api.include_router(cmm.router)
     api.include_router(dashboards.router)

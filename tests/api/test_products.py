@@ -1,0 +1,218 @@
+"""Product ingest: unify, 3-2-1, compensate, judge, store; idempotent; refusals name fields."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from backend.services.stations import get_station
+from db.models import ActiveOffsetSet, OffsetSet, OffsetValue, PointMeasurement, Product
+from db.session import transaction
+from tests.api.conftest import auth, factory_of
+from tests.services.station_builder import POINTS, Truth, readings
+
+URL = "/api/v1/products/{serial}/measurements"
+DEVIATION = {"P01": (0.3, -0.2, 0.1), "P02": (0.0, 1.4, 0.0), "P03": (-0.5, 0.25, 0.7)}
+
+
+def body(cell: Truth, cycle: int = 1, deviation: Any = None) -> dict[str, Any]:
+    return {
+        "station": "test_cell",
+        "cycle": cycle,
+        "measured_at": "2026-03-01T08:00:00Z",
+        "readings": readings(cell, DEVIATION if deviation is None else deviation),
+    }
+
+
+def post(client: TestClient, key: str, serial: str, payload: Any, idem: str | None = None) -> Any:
+    headers = auth(key)
+    if idem is not None:
+        headers["Idempotency-Key"] = idem
+    return client.post(URL.format(serial=serial), json=payload, headers=headers)
+
+
+def test_ingest_recovers_the_true_deviations(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    response = post(client, keys["plc"], "SN1", body(cell))
+    assert response.status_code == 201, response.text
+    answer = response.json()
+    assert answer["serial"] == "SN1"
+    assert answer["offset_set_id"] is None
+    assert set(answer["calibration_ids"]) == {"flex", "S1", "S2", "S3", "S4"}
+    by_point = {p["point"]: p for p in answer["points"]}
+    for name, *_ in POINTS:
+        expected = np.array(DEVIATION.get(name, (0.0, 0.0, 0.0)))
+        assert by_point[name]["deviation_mm"] == pytest.approx(expected, abs=1e-6)
+        assert by_point[name]["work_mm"] == pytest.approx(cell.nominal[name] + expected, abs=1e-6)
+    assert by_point["P01"]["ok"] is True
+    assert by_point["P02"]["ok"] is False  # 1.4 mm in y, tolerance 1.0
+    assert by_point["P03"]["ok"] is True  # 0.7 mm within 0.8
+    assert answer["ok"] is False
+    T_work_base = np.array(answer["T_work_base"])
+    assert T_work_base @ cell.T_base_work == pytest.approx(np.eye(4), abs=1e-6)
+
+
+def test_stored_whole_with_raw_and_ids(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    payload = body(cell)
+    answer = post(client, keys["plc"], "SN1", payload).json()
+    with transaction(factory_of(client)) as session:
+        product = session.get(Product, answer["product_id"])
+        assert product is not None
+        assert product.raw["readings"][3]["p_sensor_mm"] == payload["readings"][3]["p_sensor_mm"]
+        rows = session.scalars(
+            select(PointMeasurement).where(PointMeasurement.product_id == product.id)
+        ).all()
+        assert len(rows) == len(POINTS)
+        assert {r.calibration_id for r in rows} == set(answer["calibration_ids"].values())
+        p01 = next(r for r in rows if r.raw_x == payload["readings"][3]["p_sensor_mm"][0])
+        assert (p01.comp_x, p01.comp_y, p01.comp_z) == (p01.work_x, p01.work_y, p01.work_z)
+    listing = client.get("/api/v1/products/SN1?station=test_cell", headers=auth(keys["quality"]))
+    assert listing.status_code == 200
+    assert listing.json()[0]["product_id"] == answer["product_id"]
+
+
+def test_active_offset_set_compensates(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    with transaction(factory_of(client)) as session:
+        station = get_station(session, "test_cell")
+        offsets = OffsetSet(station_id=station.id, product_ids=[], created_by="t")
+        session.add(offsets)
+        session.flush()
+        from backend.services.stations import points_of
+
+        for p in points_of(session, station.id):
+            session.add(OffsetValue(offset_set_id=offsets.id, point_id=p.id, dx=-0.3, dy=0.2, dz=0))
+        session.add(ActiveOffsetSet(station_id=station.id, offset_set_id=offsets.id))
+        offset_set_id = offsets.id
+    answer = post(client, keys["plc"], "SN1", body(cell)).json()
+    assert answer["offset_set_id"] == offset_set_id
+    p01 = next(p for p in answer["points"] if p["point"] == "P01")
+    assert p01["work_mm"] == pytest.approx(cell.nominal["P01"] + [0.3, -0.2, 0.1], abs=1e-6)
+    assert p01["deviation_mm"] == pytest.approx([0.0, 0.0, 0.1], abs=1e-6)
+
+
+def test_idempotency(client: TestClient, keys: dict[str, str], cell: Truth) -> None:
+    payload = body(cell)
+    first = post(client, keys["plc"], "SN1", payload, idem="k-1")
+    again = post(client, keys["plc"], "SN1", payload, idem="k-1")
+    assert again.status_code == 201
+    assert again.headers["Idempotent-Replayed"] == "true"
+    assert again.json() == first.json()
+    other = body(cell, deviation={"P01": (0.5, 0.0, 0.0)})
+    conflict = post(client, keys["plc"], "SN1", other, idem="k-1")
+    assert conflict.status_code == 409
+    assert conflict.json()["field"] == "Idempotency-Key"
+    # Without a key, (station, serial, cycle) is the identity.
+    replay = post(client, keys["plc"], "SN1", payload)
+    assert replay.status_code == 201
+    assert replay.json()["product_id"] == first.json()["product_id"]
+    conflict = post(client, keys["plc"], "SN1", other)
+    assert conflict.status_code == 409
+    assert conflict.json()["field"] == "cycle"
+    assert post(client, keys["plc"], "SN1", body(cell, cycle=2)).status_code == 201
+    with transaction(factory_of(client)) as session:
+        assert session.scalar(select(func.count(Product.id))) == 2
+
+
+@pytest.mark.parametrize("role", ["admin", "technician", "quality"])
+def test_only_the_plc_posts(
+    client: TestClient, keys: dict[str, str], cell: Truth, role: str
+) -> None:
+    assert post(client, keys[role], "SN1", body(cell)).status_code == 403
+    assert client.post(URL.format(serial="SN1"), json=body(cell)).status_code == 401
+
+
+def test_plc_reads_no_products(client: TestClient, keys: dict[str, str], cell: Truth) -> None:
+    response = client.get("/api/v1/products/SN1?station=test_cell", headers=auth(keys["plc"]))
+    assert response.status_code == 403
+
+
+def _refused(client: TestClient, key: str, payload: Any, serial: str = "SN1") -> tuple[int, str]:
+    response = post(client, key, serial, payload)
+    assert response.status_code >= 400, response.text
+    return response.status_code, response.json().get("field", "")
+
+
+def test_bad_readings_are_refused_naming_the_field(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    plc = keys["plc"]
+    good = body(cell)
+
+    def variant(**change: Any) -> dict[str, Any]:
+        payload = {**good, "readings": [dict(r) for r in good["readings"]]}
+        for path, value in change.items():
+            index, name = path.split("__")
+            payload["readings"][int(index[1:])][name] = value
+        return payload
+
+    assert _refused(client, plc, variant(r2__point="P99")) == (422, "readings[2].point")
+    assert _refused(client, plc, variant(r2__point="P01")) == (422, "readings[3].point")
+    missing = {**good, "readings": good["readings"][:-1]}
+    assert _refused(client, plc, missing) == (422, "readings")
+    assert _refused(client, plc, variant(r3__p_sensor_mm=[1, 2])) == (
+        422,
+        "readings[3].p_sensor_mm[2]",
+    )
+    assert _refused(client, plc, variant(r3__p_sensor_mm=[1, "a", 3])) == (
+        422,
+        "readings[3].p_sensor_mm[1]",
+    )
+    no_pose = variant()
+    del no_pose["readings"][3]["T_base_flange"]
+    assert _refused(client, plc, no_pose) == (422, "readings[3].T_base_flange")
+    assert _refused(client, plc, variant(r0__T_base_flange={"xyzabc": [0, 0, 0, 0, 0, 0]})) == (
+        422,
+        "readings[0].T_base_flange",
+    )
+    skewed = np.eye(4)
+    skewed[0, 1] = 0.5
+    assert _refused(client, plc, variant(r3__T_base_flange=skewed.tolist())) == (
+        422,
+        "readings[3].T_base_flange",
+    )
+    assert _refused(client, plc, variant(r3__sensor="S1")) == (422, "readings[3].sensor")
+    assert _refused(client, plc, {**good, "station": "ghost"}) == (404, "station")
+    assert _refused(client, plc, {**good, "cycle": -1}) == (422, "cycle")
+    assert _refused(client, plc, {**good, "cycle": 2**40}) == (422, "cycle")
+    assert _refused(client, plc, {k: v for k, v in good.items() if k != "station"}) == (
+        422,
+        "station",
+    )
+    assert _refused(client, plc, good, serial="bad serial!") == (422, "serial")
+    assert _refused(client, plc, {**good, "measured_at": "noon"}) == (422, "measured_at")
+    with transaction(factory_of(client)) as session:
+        assert session.scalar(select(func.count(Product.id))) == 0
+
+
+def test_nan_reading_is_refused(client: TestClient, keys: dict[str, str], cell: Truth) -> None:
+    import json
+
+    text = json.dumps(body(cell)).replace(
+        str(body(cell)["readings"][4]["p_sensor_mm"][2]), "NaN", 1
+    )
+    response = client.post(
+        URL.format(serial="SN1"),
+        content=text,
+        headers={**auth(keys["plc"]), "Content-Type": "application/json"},
+    )
+    assert response.status_code == 422
+    assert response.json()["field"] == "readings[4].p_sensor_mm[2]"
+
+
+def test_without_active_calibration_is_409(
+    client: TestClient, keys: dict[str, str], station: str
+) -> None:
+    from tests.services.station_builder import truth
+
+    status, field = _refused(client, keys["plc"], body(truth()))
+    assert status == 409
+    assert field.startswith("readings[")
