@@ -65,7 +65,7 @@ class SimParams:
     target_mount_sigma_mm: float = 1.0
     target_mount_sigma_deg: float = 0.5
     sphere_place_sigma_mm: float = 2.0
-    feature_noise_mm: float = 0.02
+    feature_noise_mm: float = 0.04
     profile_points: int = 400
     profile_noise_mm: float = 0.01
     profile_outlier_rate: float = 0.01
@@ -85,7 +85,7 @@ class SimParams:
         Mounting errors and part variation stay: they are truths to be recovered.
         """
         return cls(
-            robot=RobotErrors(0.0, 0.0, 0.0, 0.0),
+            robot=RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0),
             panel=replace(PanelVariation(), clamp_deformation_sigma_mm=0.0),
             feature_noise_mm=0.0,
             profile_noise_mm=0.0,
@@ -252,6 +252,7 @@ class SimulatedCell:
         )
         self.sphere_radius_mm = {s.name: s.radius_mm for s in station.spheres}
         self.panels = PanelProcess(station, rng, p.panel)
+        self.thermal_zero_drift_deg_per_k = rng.normal(0.0, p.robot.thermal_zero_drift_deg_per_k, 6)
         self.T_base_work_fixture = transform_from_xyzabc(station.panel.design_T_base_work_xyzabc)
         self.robot = SimRobot(
             nominal,
@@ -377,7 +378,9 @@ class SimulatedCell:
         """Clamp part ``(serial, seed)`` in the fixture, ``day`` days after the calibration."""
         rng = np.random.default_rng([self.seed, _STREAM_MEASURE, *_product_key(serial, seed)])
         delta_k = self.shop_delta_k(day, rng)
-        self.robot.set_link_growth(delta_k * self.params.robot_expansion_per_k)
+        self.robot.set_thermal_state(
+            delta_k * self.params.robot_expansion_per_k, delta_k * self.thermal_zero_drift_deg_per_k
+        )
         self.robot.set_rng(rng)
         self._measure_rng = rng
         self._product = self.panels.clamp(

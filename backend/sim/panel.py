@@ -36,7 +36,9 @@ class PanelVariation:
     part_sigma_mm: float = 0.25
     seat_shift_sigma_mm: float = 0.2
     seat_rotation_sigma_deg: float = 0.01
-    clamp_deformation_sigma_mm: float = 0.08
+    clamp_deformation_sigma_mm: float = 0.15
+    #: Each point's and axis's part-to-part sigma is part_sigma_mm times U(1 - s, 1 + s).
+    part_sigma_spread: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -97,11 +99,15 @@ class PanelProcess:
         self.process_mean_mm = (
             rng.normal(0.0, variation.process_mean_sigma_mm, self.nominal_work_mm.shape) * self.free
         )
+        spread = variation.part_sigma_spread
+        self.part_sigma_mm = variation.part_sigma_mm * rng.uniform(
+            1.0 - spread, 1.0 + spread, self.nominal_work_mm.shape
+        )
 
     def make_part(self, serial: str, rng: np.random.Generator) -> Part:
         """A new part off the line."""
-        deviation = self.process_mean_mm + rng.normal(
-            0.0, self.variation.part_sigma_mm, self.nominal_work_mm.shape
+        deviation = self.process_mean_mm + self.part_sigma_mm * rng.standard_normal(
+            self.nominal_work_mm.shape
         )
         return Part(serial, self.nominal_work_mm + deviation * self.free)
 

@@ -216,14 +216,16 @@ class KinematicModel:
         zeros = self.zero_offsets_deg + rng.normal(0.0, zero_sigma_deg, 6)
         return replace(self, T_parent_joint=origins, T_link6_flange=flange, zero_offsets_deg=zeros)
 
-    def expanded(self, growth: float) -> KinematicModel:
-        """This model with every link longer by the relative ``growth`` (1e-5 = 10 um/m)."""
+    def warmed(self, growth: float, zero_drift_deg: FloatArray) -> KinematicModel:
+        """This model warmed up: links longer by the relative ``growth`` (1e-5 = 10 um/m)
+        and joint zeros drifted by ``zero_drift_deg`` (6,) (warm motors and gears)."""
         scale = 1.0 + growth
         origins = self.T_parent_joint.copy()
         origins[:, :3, 3] *= scale
         flange = self.T_link6_flange.copy()
         flange[:3, 3] *= scale
-        return replace(self, T_parent_joint=origins, T_link6_flange=flange)
+        zeros = self.zero_offsets_deg + np.asarray(zero_drift_deg, dtype=float)
+        return replace(self, T_parent_joint=origins, T_link6_flange=flange, zero_offsets_deg=zeros)
 
 
 @dataclass(frozen=True)
@@ -235,6 +237,8 @@ class RobotErrors:
     zero_sigma_deg: float = 0.04
     #: Per-move joint noise; 0.0006 deg at a 1.5 m lever is 0.016 mm, about +-0.05 mm at 3 sigma.
     joint_noise_deg: float = 0.0006
+    #: Spread over joints and robots of each joint zero's thermal drift, deg per kelvin.
+    thermal_zero_drift_deg_per_k: float = 0.002
 
 
 class SimRobot:
@@ -271,9 +275,9 @@ class SimRobot:
         self._q_commanded = self.home_deg.copy()
         self._q_actual = self.home_deg.copy()
 
-    def set_link_growth(self, growth: float) -> None:
-        """Lengthen the true links by the relative ``growth`` from the reference state."""
-        self._true = self._true_reference.expanded(growth)
+    def set_thermal_state(self, growth: float, zero_drift_deg: FloatArray) -> None:
+        """Warm the true arm from its reference state (see :meth:`KinematicModel.warmed`)."""
+        self._true = self._true_reference.warmed(growth, zero_drift_deg)
 
     def set_rng(self, rng: np.random.Generator) -> None:
         """Draw the joint noise of the next moves from ``rng``."""

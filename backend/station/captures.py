@@ -1,0 +1,104 @@
+"""The station's capture procedures, on any :class:`~backend.station.driver.StationDriver`.
+
+- :func:`capture_sphere_scans`: the flexible sensor's hand-eye data (section 4.2): the
+  robot visits the sphere's taught scan poses (four translations, six rotations) and the
+  flexible sensor takes one laser profile at each.
+- :func:`capture_stationary`: one stationary sensor's data (section 3.2): the robot holds
+  the target at the sensor's calibration pose; the flexible sensor images the front face,
+  the stationary sensor the back face.
+- :func:`capture_product`: one product's raw readings: every stationary point, and every
+  flexible point from its taught pose with the reported flange pose.
+
+Run on the simulated cell, a recording driver, or a replay, they give the same data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.engine.errors import InputError
+from backend.engine.frames import FloatArray, transform_from_xyzabc
+from backend.station.driver import StationDriver
+
+
+@dataclass(frozen=True)
+class SphereScan:
+    """One scan: the reported flange pose, the kind of motion, the laser profile."""
+
+    motion: str
+    T_base_flange: FloatArray
+    profile_mm: FloatArray
+
+
+@dataclass(frozen=True)
+class StationaryCapture:
+    """One stationary sensor's calibration capture."""
+
+    sensor: str
+    T_base_flange: FloatArray
+    flex_image: NDArray[np.uint8]
+    stationary_image: NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class PointCapture:
+    """One feature point's raw reading (``T_base_flange`` only for flexible points)."""
+
+    point: str
+    sensor: str
+    p_sensor_mm: FloatArray
+    T_base_flange: FloatArray | None
+
+
+def capture_sphere_scans(driver: StationDriver, sphere: str | None = None) -> list[SphereScan]:
+    """Scan a sphere (default: the station's first) from its taught scan poses."""
+    station = driver.station
+    config = station.spheres[0] if sphere is None else None
+    for s in station.spheres:
+        if s.name == sphere:
+            config = s
+    if config is None:
+        raise InputError(f"no sphere {sphere!r} in station {station.name!r}", "sphere")
+    if not config.scan_poses:
+        raise InputError(f"sphere {config.name} has no taught scan poses", "sphere")
+    flex = station.flexible_sensor.name
+    scans = []
+    for pose in config.scan_poses:
+        driver.move_to_pose(transform_from_xyzabc(pose.pose_xyzabc))
+        T_base_flange = driver.read_flange_pose()
+        scans.append(SphereScan(pose.motion, T_base_flange, driver.capture_profile(flex)))
+    return scans
+
+
+def capture_stationary(driver: StationDriver, sensor: str) -> StationaryCapture:
+    """The target capture that calibrates stationary sensor ``sensor``."""
+    station = driver.station
+    config = station.sensor(sensor)
+    if config.kind != "stationary" or config.calibration_pose_xyzabc is None:
+        raise InputError(f"{sensor} is not a stationary sensor with a calibration pose", "sensor")
+    driver.move_to_pose(transform_from_xyzabc(config.calibration_pose_xyzabc))
+    T_base_flange = driver.read_flange_pose()
+    flex_image = driver.capture_image(station.flexible_sensor.name)
+    return StationaryCapture(sensor, T_base_flange, flex_image, driver.capture_image(sensor))
+
+
+def capture_product(driver: StationDriver) -> list[PointCapture]:
+    """Every feature point of the part in the fixture: stationary ones first (the RPS
+    points fix the work frame before the robot moves), then flexible ones in station order."""
+    station = driver.station
+    kinds = {s.name: s.kind for s in station.sensors}
+    stationary = [p for p in station.points if kinds[p.sensor] == "stationary"]
+    flexible = [p for p in station.points if kinds[p.sensor] == "flexible"]
+    readings = {
+        p.name: PointCapture(p.name, p.sensor, driver.measure_point(p.name), None)
+        for p in stationary
+    }
+    for p in flexible:
+        assert p.taught_pose_xyzabc is not None  # guaranteed by StationConfig
+        driver.move_to_pose(transform_from_xyzabc(p.taught_pose_xyzabc))
+        T = driver.read_flange_pose()
+        readings[p.name] = PointCapture(p.name, p.sensor, driver.measure_point(p.name), T)
+    return [readings[p.name] for p in station.points]
