@@ -12,6 +12,7 @@ from backend.api.routes import (
     dashboards,
     exports,
     health,
+    offsets,
     products,
     stations,
 )
@@ -47,5 +48,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(cmm.router)
     api.include_router(dashboards.router)
     api.include_router(exports.router)
+    api.include_router(offsets.router)
     app.include_router(api)
     return app
