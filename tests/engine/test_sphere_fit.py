@@ -1,0 +1,135 @@
+"""Sphere centre from one stripe: exact truth from the renderer, robustness, refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from backend.engine.errors import InputError
+from backend.engine.sphere_fit import sphere_centre_from_profile
+from backend.sim.render import laser_stripe_on_sphere
+
+R = 12.7
+K = np.array([[1200.0, 0.0, 640.0], [0.0, 1200.0, 512.0], [0.0, 0.0, 1.0]])
+SIZE = (1280, 1024)
+PLANE_XZ = (np.array([0.0, 1.0, 0.0]), 0.0)  # a sensor with its origin in the laser plane
+
+
+def _stripe(centre, plane=PLANE_XZ, noise=0.0, outliers=0.0, seed=0, n=300):
+    return laser_stripe_on_sphere(
+        np.asarray(centre, float), R, plane, K, SIZE, n, noise, outliers, seed
+    )
+
+
+def test_noise_free_stripe_gives_the_exact_centre() -> None:
+    centre = np.array([3.0, 6.5, 160.0])
+    fit = sphere_centre_from_profile(_stripe(centre), R, centre_side=np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(fit.centre_mm, centre, atol=1e-6)
+    assert fit.offset_mm == pytest.approx(6.5, abs=1e-6)
+    assert fit.circle_radius_mm == pytest.approx(np.sqrt(R**2 - 6.5**2), abs=1e-6)
+    assert fit.fit_rms_mm < 1e-6
+    assert fit.side_determined
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_noise_and_reflections_within_20_microns(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    centre = np.array([rng.uniform(-5, 5), rng.uniform(4.0, 8.0), rng.uniform(140, 170)])
+    profile = _stripe(centre, noise=0.01, outliers=0.01, seed=seed)
+    fit = sphere_centre_from_profile(profile, R, centre_side=np.array([0.0, 1.0, 0.0]))
+    assert np.linalg.norm(fit.centre_mm - centre) < 0.02
+    assert fit.fit_rms_mm == pytest.approx(0.01, rel=0.3)  # outliers do not inflate it
+
+
+def test_stand_background_and_null_points_are_ignored() -> None:
+    centre = np.array([0.0, 5.0, 150.0])
+    arc = _stripe(centre, noise=0.01, outliers=0.02, seed=4)
+    # The stand below the sphere and a wall behind it, both in the laser plane (y = 0).
+    t = np.linspace(0.0, 1.0, 60)
+    stand = np.column_stack([np.full(60, 4.0) + 0.5 * t, np.zeros(60), 158.0 + 30.0 * t])
+    wall = np.column_stack([np.linspace(-40, 40, 80), np.zeros(80), np.full(80, 185.0)])
+    profile = np.vstack([wall[:40], arc, stand, np.full((10, 3), np.nan), wall[40:]])
+    fit = sphere_centre_from_profile(profile, R, centre_side=np.array([0.0, 1.0, 0.0]))
+    assert np.linalg.norm(fit.centre_mm - centre) < 0.02
+    assert fit.n_points_used <= np.sum(np.isfinite(arc[:, 0]))
+
+
+def test_null_points_as_none_items() -> None:
+    centre = np.array([1.0, 7.0, 150.0])
+    rows = [None if np.isnan(p[0]) else list(p) for p in _stripe(centre)]
+    fit = sphere_centre_from_profile(rows, R, centre_side=np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(fit.centre_mm, centre, atol=1e-6)
+
+
+def test_known_laser_plane_gives_the_same_centre() -> None:
+    centre = np.array([-2.0, 6.0, 155.0])
+    profile = _stripe(centre, noise=0.01, seed=2)
+    fitted = sphere_centre_from_profile(profile, R, centre_side=np.array([0.0, 1.0, 0.0]))
+    known = sphere_centre_from_profile(
+        profile, R, centre_side=np.array([0.0, 1.0, 0.0]), laser_plane=PLANE_XZ
+    )
+    np.testing.assert_allclose(known.plane_normal, [0.0, 1.0, 0.0])
+    assert np.linalg.norm(known.centre_mm - centre) < 0.02
+    assert np.linalg.norm(known.centre_mm - fitted.centre_mm) < 0.02
+
+
+def test_side_far_from_origin_when_the_plane_is_off_it() -> None:
+    # Plane y = -40: the sensor origin is on its +y side, so the centre lies at y < -40.
+    plane = (np.array([0.0, 1.0, 0.0]), -40.0)
+    centre = np.array([0.0, -46.0, 150.0])
+    fit = sphere_centre_from_profile(_stripe(centre, plane=plane), R)
+    assert fit.side_determined
+    np.testing.assert_allclose(fit.centre_mm, centre, atol=1e-6)
+
+
+def test_side_undetermined_when_the_origin_is_in_the_plane() -> None:
+    centre = np.array([0.0, -6.0, 150.0])
+    fit = sphere_centre_from_profile(_stripe(centre), R)
+    assert not fit.side_determined
+    np.testing.assert_allclose(fit.centre_mm @ fit.plane_normal, 6.0, atol=1e-6)  # +normal
+    np.testing.assert_allclose(fit.centre_on_side(np.array([0.0, -1.0, 0.0])), centre, atol=1e-6)
+    given = sphere_centre_from_profile(_stripe(centre), R, centre_side=np.array([0, -2.0, 0.3]))
+    np.testing.assert_allclose(given.centre_mm, centre, atol=1e-6)
+
+
+def test_refuses_a_too_short_arc() -> None:
+    profile = _stripe([0.0, 6.0, 150.0])
+    seen = np.flatnonzero(np.isfinite(profile[:, 0]))
+    short = profile[seen[: len(seen) // 6]]
+    with pytest.raises(InputError, match="arc too short") as err:
+        sphere_centre_from_profile(short, R, field="scans[2].profile_mm")
+    assert err.value.field == "scans[2].profile_mm"
+
+
+def test_refuses_a_stripe_near_the_equator() -> None:
+    with pytest.raises(InputError, match="equator"):
+        sphere_centre_from_profile(_stripe([0.0, 0.6, 150.0]), R)
+
+
+def test_refuses_a_stripe_near_the_rim() -> None:
+    with pytest.raises(InputError, match="rim"):
+        sphere_centre_from_profile(_stripe([0.0, 12.4, 150.0]), R)
+
+
+def test_refuses_a_circle_larger_than_the_sphere() -> None:
+    profile = _stripe([0.0, 5.0, 150.0])  # r = 11.67 mm
+    with pytest.raises(InputError, match="exceeds the sphere radius 11"):
+        sphere_centre_from_profile(profile, 11.0)
+
+
+def test_refuses_too_few_points_and_bad_input() -> None:
+    with pytest.raises(InputError, match="at least 12"):
+        sphere_centre_from_profile(np.full((40, 3), np.nan), R)
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        sphere_centre_from_profile(np.zeros((20, 2)), R)
+    with pytest.raises(InputError, match="positive"):
+        sphere_centre_from_profile(_stripe([0.0, 5.0, 150.0]), -1.0)
+    line = np.column_stack([np.linspace(0, 10, 30), np.zeros(30), np.full(30, 100.0)])
+    with pytest.raises(InputError, match="collinear"):
+        sphere_centre_from_profile(line, R)
+
+
+def test_refuses_a_side_lying_in_the_plane() -> None:
+    with pytest.raises(InputError, match="lies in the laser plane") as err:
+        sphere_centre_from_profile(_stripe([0.0, 5.0, 150.0]), R, centre_side=np.array([1.0, 0, 0]))
+    assert err.value.field == "centre_side"
