@@ -14,6 +14,7 @@ from backend.api.routes import (
     health,
     offsets,
     products,
+    solve,
     stations,
 )
 from backend.settings import Settings, get_settings
@@ -49,5 +50,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(dashboards.router)
     api.include_router(exports.router)
     api.include_router(offsets.router)
+    api.include_router(solve.router)
     app.include_router(api)
     return app

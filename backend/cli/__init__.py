@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from backend.cli import keys, station
+from backend.cli import keys, solve, station
 
 app = typer.Typer(
     name="hvi",
@@ -14,3 +14,4 @@ app = typer.Typer(
 )
 station.register(app)
 keys.register(app)
+solve.register(app)

@@ -1,0 +1,414 @@
+"""The solver contract (``../shared/CONTRACT.md``): JSON bodies in, JSON-safe answers out.
+
+:func:`solve` reads a body of kind ``flexible``, ``stationary``, ``workpiece`` or
+``accuracy``, checks every field (an :class:`InputError` names the offending one), runs
+the engine's solver and returns a dict that ``json.dumps`` accepts with no NaN or infinity.
+It is the one place in the engine that reads files: images named in a body, relative to
+the body's own file (``base_dir``); over REST there is no ``base_dir`` and the bytes come
+as ``image_base64`` instead.
+
+Raw inputs go to the sensing steps: a scan's ``profile_mm`` to
+:func:`backend.engine.sphere_fit.sphere_centre_from_profile`, a camera's image to
+:func:`backend.engine.holes.hole_centres_from_image`. When a stripe cannot tell which side
+of the laser plane the sphere centre is on (the plane passes through the sensor origin)
+and the body gives no ``centre_side``, both sides are solved and the one whose scans agree
+better (lower residual RMS) is kept and reported.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.engine.accuracy import evaluate_accuracy
+from backend.engine.errors import InputError
+from backend.engine.frames import as_nested_list, parse_pose, parse_vector
+from backend.engine.handeye import HandEyeResult, solve_flexible
+from backend.engine.stationary import solve_stationary
+from backend.engine.workpiece import solve_321, solve_rps
+
+FloatArray = NDArray[np.float64]
+
+KINDS = ("flexible", "stationary", "workpiece", "accuracy")
+#: When both sides of the laser plane are tried, a side is "clearly" better only if its
+#: residual RMS is below this fraction of the other's; else the answer warns.
+SIDE_CLEAR_RATIO = 0.5
+
+
+def solve(kind: str, body: Mapping[str, Any], base_dir: Path | None = None) -> dict[str, Any]:
+    """Answer one contract command.
+
+    Parameters
+    ----------
+    kind : {"flexible", "stationary", "workpiece", "accuracy"}
+    body : mapping
+        The command's JSON body (``CONTRACT.md``).
+    base_dir : Path, optional
+        Directory that relative file paths in ``body`` start from (the JSON file's);
+        ``None`` over REST, where files come as ``*_base64``.
+
+    Raises
+    ------
+    InputError
+        With the offending field, for anything the contract refuses.
+    """
+    if kind not in KINDS:
+        raise InputError(f"unknown command {kind!r}; use one of {list(KINDS)}", "kind")
+    if not isinstance(body, Mapping):
+        raise InputError("the body must be a JSON object", "")
+    answer = _SOLVERS[kind](body, base_dir)
+    return _json_safe(answer, kind)
+
+
+# --- field readers --------------------------------------------------------------------
+
+
+def _get(body: Mapping[str, Any], key: str, field: str) -> Any:
+    if key not in body or body[key] is None:
+        raise InputError("this field is required", field)
+    return body[key]
+
+
+def _object(value: Any, field: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise InputError("expected a JSON object", field)
+    return value
+
+
+def _list(value: Any, field: str) -> list[Any]:
+    if not isinstance(value, list) or not value:
+        raise InputError("expected a non-empty list", field)
+    return value
+
+
+def _array(value: Any, field: str, shape: tuple[int | None, ...]) -> FloatArray:
+    """A finite float array of ``shape`` (``None`` = any length)."""
+    if isinstance(value, (str, bytes, Mapping)):
+        raise InputError("expected numbers", field)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError("expected numbers (no nulls or strings)", field) from exc
+    if arr.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
+    ):
+        want = "x".join("N" if s is None else str(s) for s in shape)
+        raise InputError(f"expected shape {want}, got {'x'.join(map(str, arr.shape))}", field)
+    if not np.all(np.isfinite(arr)):
+        raise InputError("NaN or infinite value", field)
+    return arr
+
+
+def _positive(value: Any, field: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError("expected a number", field)
+    if not math.isfinite(value) or value <= 0:
+        raise InputError("must be a positive finite number", field)
+    return float(value)
+
+
+def _method(body: Mapping[str, Any], allowed: tuple[str, ...], default: str) -> str:
+    method = body.get("method")
+    if method is None:
+        return default
+    if method not in allowed:
+        raise InputError(f"unknown method {method!r}; use one of {list(allowed)}", "method")
+    return str(method)
+
+
+def _direction(value: Any, field: str) -> FloatArray:
+    v = parse_vector(value, field)
+    norm = float(np.linalg.norm(v))
+    if norm < 1e-12:
+        raise InputError("a direction must not be zero", field)
+    return v / norm
+
+
+def _profile(value: Any, field: str) -> FloatArray:
+    """A stripe: rows of [x, y, z] or null (NaN rows)."""
+    rows = _list(value, field)
+    out = np.full((len(rows), 3), np.nan)
+    for k, row in enumerate(rows):
+        if row is None:
+            continue
+        out[k] = _array(row, f"{field}[{k}]", (3,))
+    return out
+
+
+# --- flexible ---------------------------------------------------------------------
+
+
+def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
+    method = _method(body, ("paper", "default"), "default")
+    scans = _list(_get(body, "scans", "scans"), "scans")
+    side = (
+        None if body.get("centre_side") is None else _direction(body["centre_side"], "centre_side")
+    )
+    poses, motions, centres = [], [], {}
+    profiles: dict[int, FloatArray] = {}
+    for i, raw in enumerate(scans):
+        scan = _object(raw, f"scans[{i}]")
+        poses.append(
+            parse_pose(
+                _get(scan, "T_base_flange", f"scans[{i}].T_base_flange"),
+                f"scans[{i}].T_base_flange",
+            )
+        )
+        motion = _get(scan, "motion", f"scans[{i}].motion")
+        if motion not in ("translation", "rotation"):
+            raise InputError("motion must be 'translation' or 'rotation'", f"scans[{i}].motion")
+        motions.append(str(motion))
+        has_profile, has_centre = (
+            scan.get("profile_mm") is not None,
+            scan.get("centre_mm") is not None,
+        )
+        if has_profile == has_centre:
+            raise InputError("give exactly one of profile_mm and centre_mm", f"scans[{i}]")
+        if has_centre:
+            centres[i] = parse_vector(scan["centre_mm"], f"scans[{i}].centre_mm")
+        else:
+            profiles[i] = _profile(scan["profile_mm"], f"scans[{i}].profile_mm")
+    T_base_flange = np.array(poses)
+    reported_side = None if side is None else side
+    if not profiles:
+        x = np.array([centres[i] for i in range(len(scans))])
+        result = solve_flexible(T_base_flange, x, motions, method)
+        return _flexible_answer(result, x, reported_side, [])
+    radius = _positive(_get(body, "sphere_radius_mm", "sphere_radius_mm"), "sphere_radius_mm")
+    from backend.engine.sphere_fit import sphere_centre_from_profile
+
+    fits = {
+        i: sphere_centre_from_profile(
+            points, radius, centre_side=side, field=f"scans[{i}].profile_mm"
+        )
+        for i, points in profiles.items()
+    }
+    undetermined = [i for i, fit in fits.items() if not fit.side_determined]
+    if side is not None or not undetermined:
+        x = np.array([centres[i] if i in centres else fits[i].centre_mm for i in range(len(scans))])
+        if reported_side is None:
+            first = fits[min(fits)]
+            reported_side = _direction(first.centre_mm - first.circle_centre_mm, "centre_side")
+        result = solve_flexible(T_base_flange, x, motions, method)
+        return _flexible_answer(result, x, reported_side, [])
+    reference = fits[undetermined[0]].plane_normal
+    tried = []
+    failure: InputError | None = None
+    for direction in (reference, -reference):
+        x = np.array(
+            [
+                centres[i]
+                if i in centres
+                else fits[i].centre_on_side(direction)
+                if i in undetermined
+                else fits[i].centre_mm
+                for i in range(len(scans))
+            ]
+        )
+        try:
+            tried.append((solve_flexible(T_base_flange, x, motions, method), x, direction))
+        except InputError as exc:
+            failure = exc
+    if not tried:
+        assert failure is not None
+        raise failure
+    tried.sort(key=lambda item: item[0].residual_rms_mm)
+    result, x, direction = tried[0]
+    warnings = []
+    if len(tried) == 2 and result.residual_rms_mm > SIDE_CLEAR_RATIO * tried[1][0].residual_rms_mm:
+        warnings.append(
+            "centre_side: the two sides of the laser plane fit almost equally well "
+            f"({result.residual_rms_mm:.3g} against {tried[1][0].residual_rms_mm:.3g} mm RMS); "
+            "give centre_side"
+        )
+    return _flexible_answer(result, x, direction / np.linalg.norm(direction), warnings)
+
+
+def _flexible_answer(
+    result: HandEyeResult, x: FloatArray, side: FloatArray | None, warnings: list[str]
+) -> dict[str, Any]:
+    return {
+        "T_flange_sensor": as_nested_list(result.T_flange_sensor),
+        "sphere_centre_base_mm": [float(v) for v in result.sphere_centre_base_mm],
+        "centres_sensor_mm": as_nested_list(x),
+        "residuals_mm": [float(v) for v in result.residuals_mm],
+        "residual_rms_mm": float(result.residual_rms_mm),
+        "centre_side": None if side is None else [float(v) for v in side],
+        "warnings": [*result.warnings, *warnings],
+        "method": result.method,
+        "std_translation_mm": [float(v) for v in result.std_translation_mm],
+        "std_rotation_deg": [float(v) for v in result.std_rotation_deg],
+    }
+
+
+# --- stationary -------------------------------------------------------------------
+
+
+def _read_image(
+    camera: Mapping[str, Any], name: str, base_dir: Path | None
+) -> tuple[NDArray[np.uint8], str]:
+    if camera.get("image_base64") is not None:
+        field = f"{name}.image_base64"
+        if not isinstance(camera["image_base64"], str):
+            raise InputError("expected a base64 string", field)
+        try:
+            data = base64.b64decode(camera["image_base64"], validate=True)
+        except (binascii.Error, ValueError) as exc:
+            raise InputError("not valid base64", field) from exc
+    else:
+        field = f"{name}.image"
+        path = camera["image"]
+        if not isinstance(path, str) or not path:
+            raise InputError("expected a file path", field)
+        if base_dir is None:
+            raise InputError("no file access here: send the image bytes as image_base64", field)
+        try:
+            data = (base_dir / path).read_bytes()
+        except OSError as exc:
+            raise InputError(f"cannot read {path!r}: {exc.strerror or exc}", field) from exc
+    image = (
+        cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    )
+    if image is None:
+        raise InputError("not a readable image (PNG expected)", field)
+    if image.dtype != np.uint8:
+        raise InputError(f"expected an 8-bit image, got {image.dtype}", field)
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
+    elif image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    return np.ascontiguousarray(image), field
+
+
+def _camera(body: Mapping[str, Any], name: str, holes: FloatArray, base_dir: Path | None):
+    camera = _object(_get(body, name, name), name)
+    K = _array(_get(camera, "K", f"{name}.K"), f"{name}.K", (3, 3))
+    dist = None if camera.get("dist") is None else _array(camera["dist"], f"{name}.dist", (None,))
+    sources = [k for k in ("image", "image_base64", "hole_centres_px") if camera.get(k) is not None]
+    if len(sources) != 1:
+        raise InputError(
+            "give exactly one of image (image_base64 over REST) and hole_centres_px", name
+        )
+    if sources[0] == "hole_centres_px":
+        px = _array(camera["hole_centres_px"], f"{name}.hole_centres_px", (len(holes), 2))
+        return K, dist, px, []
+    image, field = _read_image(camera, name, base_dir)
+    from backend.engine.holes import hole_centres_from_image
+
+    detection = hole_centres_from_image(image, K, dist, holes, field=field)
+    return K, dist, np.asarray(detection.centres_px, dtype=float), list(detection.warnings)
+
+
+def _stationary(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
+    method = _method(body, ("paper", "default"), "default")
+    T_base_flange = parse_pose(_get(body, "T_base_flange", "T_base_flange"), "T_base_flange")
+    T_flange_flex = parse_pose(_get(body, "T_flange_flex", "T_flange_flex"), "T_flange_flex")
+    target = _object(_get(body, "target", "target"), "target")
+    front = _array(
+        _get(target, "holes_front_mm", "target.holes_front_mm"), "target.holes_front_mm", (None, 3)
+    )
+    back = _array(
+        _get(target, "holes_back_mm", "target.holes_back_mm"), "target.holes_back_mm", (None, 3)
+    )
+    if back.shape != front.shape:
+        raise InputError(
+            f"must list the same {len(front)} holes as holes_front_mm", "target.holes_back_mm"
+        )
+    T_front_back = parse_pose(
+        _get(target, "T_front_back", "target.T_front_back"), "target.T_front_back"
+    )
+    K_flex, dist_flex, px_flex, w_flex = _camera(body, "flex", front, base_dir)
+    K_stat, dist_stat, px_stat, w_stat = _camera(body, "stationary", back, base_dir)
+    result = solve_stationary(
+        T_base_flange,
+        T_flange_flex,
+        front,
+        back,
+        T_front_back,
+        K_flex,
+        dist_flex,
+        px_flex,
+        K_stat,
+        dist_stat,
+        px_stat,
+        method,
+    )
+    return {
+        "T_base_sensor": as_nested_list(result.T_base_sensor),
+        "T_flex_front": as_nested_list(result.T_flex_front),
+        "T_sensor_back": as_nested_list(result.T_sensor_back),
+        "hole_centres_px": {"flex": as_nested_list(px_flex), "stationary": as_nested_list(px_stat)},
+        "reprojection_rms_px": {k: float(v) for k, v in result.reprojection_rms_px.items()},
+        "warnings": [*w_flex, *w_stat, *result.warnings],
+        "method": method,
+    }
+
+
+# --- workpiece and accuracy ---------------------------------------------------------
+
+
+def _workpiece(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
+    method = _method(body, ("penalty", "so3"), "penalty")
+    nominal = _object(_get(body, "nominal_work_mm", "nominal_work_mm"), "nominal_work_mm")
+    measured = _object(_get(body, "measured_base_mm", "measured_base_mm"), "measured_base_mm")
+    if body.get("axes") is None:
+        result = solve_321(nominal, measured, method)
+    else:
+        axes = _object(body["axes"], "axes")
+        for name, chosen in axes.items():
+            if not isinstance(chosen, str):
+                raise InputError("expected a string of axes such as 'yz'", f"axes.{name}")
+        result = solve_rps(nominal, measured, {str(k): str(v) for k, v in axes.items()}, method)
+    return {
+        "T_work_base": as_nested_list(result.T_work_base),
+        "residuals_mm": {k: [float(c) for c in v] for k, v in result.residuals_mm.items()},
+        "warnings": list(result.warnings),
+        "method": result.method,
+    }
+
+
+def _accuracy(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
+    points = _list(_get(body, "points", "points"), "points")
+    for k, name in enumerate(points):
+        if not isinstance(name, str) or not name:
+            raise InputError("a point name is a non-empty string", f"points[{k}]")
+    hybrid = _array(_get(body, "hybrid_mm", "hybrid_mm"), "hybrid_mm", (None, len(points), 3))
+    cmm = _array(_get(body, "cmm_mm", "cmm_mm"), "cmm_mm", hybrid.shape)
+    offsets = None
+    if body.get("offsets_mm") is not None:
+        offsets = _array(body["offsets_mm"], "offsets_mm", (len(points), 3))
+    return evaluate_accuracy(points, hybrid, cmm, offsets).as_contract()
+
+
+_SOLVERS = {
+    "flexible": _flexible,
+    "stationary": _stationary,
+    "workpiece": _workpiece,
+    "accuracy": _accuracy,
+}
+
+
+def _json_safe(value: Any, kind: str) -> Any:
+    """``value`` with numpy scalars as Python numbers; a non-finite number is refused,
+    since the contract never answers NaN (it would mean a degenerate solve slipped by)."""
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v, kind) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v, kind) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        if not math.isfinite(float(value)):
+            raise InputError("the input is degenerate: the solution is not finite", kind)
+        return float(value)
+    return value
