@@ -7,6 +7,7 @@ from fastapi import APIRouter, FastAPI
 from backend import __version__
 from backend.api.errors import BodyGuard, install_error_handlers
 from backend.api.routes import (
+    calibration_sessions,
     calibrations,
     cmm,
     dashboards,
@@ -46,6 +47,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(stations.router)
     api.include_router(products.router)
     api.include_router(calibrations.router)
+    api.include_router(calibration_sessions.router)
     api.include_router(cmm.router)
     api.include_router(dashboards.router)
     api.include_router(exports.router)

@@ -60,7 +60,11 @@ def station_document(name: str = "test_cell") -> dict[str, Any]:
         }
         for i in range(6)
     ]
-    holes = [[-20.0, 0.0, 4.0], [0.0, 0.0, 4.0], [20.0, 0.0, 6.0]]
+    holes = [
+        [x, y, 6.0 if (x, y) == (20.0, 10.0) else 4.0]
+        for y in (-10.0, 10.0)
+        for x in (-20.0, 0.0, 20.0)
+    ]
     return {
         "name": name,
         "robot": {
@@ -74,14 +78,14 @@ def station_document(name: str = "test_cell") -> dict[str, Any]:
         + [_sensor(s, "stationary", [300.0 * i, 0, 0, 0, 0, 0]) for i, s in enumerate(STATIONARY)],
         "spheres": [{"name": "sphere", "radius_mm": 12.7, "centre_base_mm": [1000, 0, 500]}],
         "target": {
-            "rows": 1,
+            "rows": 2,
             "cols": 3,
             "holes_front_mm": holes,
             "holes_back_mm": [[-x, y, d] for x, y, d in holes],
             "T_front_back": [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, -5], [0, 0, 0, 1]],
             "thickness_mm": 5.0,
             "plate_outline_mm": [[-40, -20], [40, -20], [40, 20], [-40, 20]],
-            "design_T_flex_front_xyzabc": [0, 0, 200, 0, 180, 0],
+            "design_T_flex_front_xyzabc": [0, 0, 200, 0, 0, 180],
         },
         "panel": {"name": "panel", "size_mm": [1000, 800], "design_T_base_work_xyzabc": [0] * 6},
         "points": [

@@ -1,0 +1,192 @@
+"""Calibration sessions: create, add sphere scans or target captures, solve, review.
+
+The technician's wizard drives these; each solve answers the new calibrations (inactive),
+which are then activated through ``/calibrations/{id}/activate``.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, status
+from pydantic import BaseModel, Field, model_validator
+
+from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller
+from backend.api.routes.calibrations import CalibrationPublic, calibration_public
+from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, RowId, Strict, Vec3
+from backend.services import calibrations, sessions
+from db.models import SessionInput
+
+router = APIRouter(prefix="", tags=["calibration sessions"])
+ERRORS: dict[int | str, dict[str, Any]] = {
+    404: {"model": Message},
+    409: {"model": Message},
+    422: {"model": Message},
+}
+
+Pixel = tuple[FiniteFloat, FiniteFloat]
+Row3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+
+
+class SessionCreate(Strict):
+    kind: Literal["flexible", "stationary"]
+    method: Literal["paper", "default"] | None = None
+    sphere_radius_mm: Annotated[float, Field(gt=0, le=1000)] | None = None
+    centre_side: Vec3 | None = None
+
+
+class SphereScanCreate(Strict):
+    """One sphere scan: the flange pose and either the stripe or the sphere centre (sensor)."""
+
+    T_base_flange: Pose
+    motion: Literal["translation", "rotation"]
+    profile_mm: list[Row3 | None] | None = Field(default=None, max_length=100_000)
+    centre_mm: Vec3 | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> SphereScanCreate:
+        if (self.profile_mm is None) == (self.centre_mm is None):
+            raise ValueError("give exactly one of profile_mm and centre_mm")
+        return self
+
+
+class CameraView(Strict):
+    """What one camera saw of its target face: an image or the hole centres (pixels)."""
+
+    K: tuple[Row3, Row3, Row3] | None = None
+    dist: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
+    image_base64: str | None = None
+    hole_centres_px: list[Pixel] | None = Field(default=None, max_length=10_000)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> CameraView:
+        if (self.image_base64 is None) == (self.hole_centres_px is None):
+            raise ValueError("give exactly one of image_base64 and hole_centres_px")
+        return self
+
+
+class TargetCaptureCreate(Strict):
+    sensor: Name
+    T_base_flange: Pose
+    flex: CameraView
+    stationary: CameraView
+
+
+class InputPublic(BaseModel):
+    id: int
+    kind: str
+    sensor_id: int | None
+    created_at: datetime
+    body: dict[str, Any]
+
+
+class SessionPublic(BaseModel):
+    id: int
+    kind: str
+    params: dict[str, Any]
+    created_by: str
+    created_at: datetime
+    inputs: list[InputPublic]
+    calibrations: list[CalibrationPublic]
+
+
+def _input(item: SessionInput) -> InputPublic:
+    return InputPublic(
+        id=item.id,
+        kind=item.kind,
+        sensor_id=item.sensor_id,
+        created_at=item.created_at,
+        body=item.body,
+    )
+
+
+def _session_public(session: Any, session_id: int) -> SessionPublic:
+    run = sessions.get_session(session, session_id)
+    made = sessions.calibrations_of(session, run.id)
+    return SessionPublic(
+        id=run.id,
+        kind=run.kind,
+        params=run.params,
+        created_by=run.created_by,
+        created_at=run.created_at,
+        inputs=[_input(i) for i in sessions.inputs_of(session, run.id)],
+        calibrations=[
+            calibration_public(c, calibrations.active_calibration_id(session, c.sensor_id))
+            for c in made
+        ],
+    )
+
+
+@router.post(
+    "/stations/{station}/calibration-sessions",
+    status_code=status.HTTP_201_CREATED,
+    response_model=SessionPublic,
+    responses=ERRORS,
+)
+def create(
+    station: Name, body: SessionCreate, session: SessionDep, caller: TechnicianCaller
+) -> SessionPublic:
+    """Start a hand-eye (``flexible``) or a stationary-sensor (``stationary``) session."""
+    params = body.model_dump(exclude={"kind"}, exclude_none=True)
+    run = sessions.create_session(session, station, body.kind, params, caller.name)
+    answer = _session_public(session, run.id)
+    session.commit()
+    return answer
+
+
+@router.post(
+    "/calibration-sessions/{session_id}/sphere-scans",
+    status_code=status.HTTP_201_CREATED,
+    response_model=InputPublic,
+    responses=ERRORS,
+)
+def add_scan(
+    session_id: RowId, body: SphereScanCreate, session: SessionDep, _caller: TechnicianCaller
+) -> InputPublic:
+    """Add one sphere scan to a ``flexible`` session."""
+    item = sessions.add_input(
+        session, session_id, "sphere_scan", body.model_dump(mode="json", exclude_none=True), None
+    )
+    answer = _input(item)
+    session.commit()
+    return answer
+
+
+@router.post(
+    "/calibration-sessions/{session_id}/target-captures",
+    status_code=status.HTTP_201_CREATED,
+    response_model=InputPublic,
+    responses=ERRORS,
+)
+def add_capture(
+    session_id: RowId, body: TargetCaptureCreate, session: SessionDep, _caller: TechnicianCaller
+) -> InputPublic:
+    """Add one target capture for a stationary sensor to a ``stationary`` session."""
+    document = body.model_dump(mode="json", exclude_none=True, exclude={"sensor"})
+    item = sessions.add_input(session, session_id, "target_capture", document, body.sensor)
+    answer = _input(item)
+    session.commit()
+    return answer
+
+
+@router.post(
+    "/calibration-sessions/{session_id}/solve",
+    status_code=status.HTTP_201_CREATED,
+    response_model=list[CalibrationPublic],
+    responses=ERRORS,
+)
+def solve(
+    session_id: RowId, session: SessionDep, caller: TechnicianCaller
+) -> list[CalibrationPublic]:
+    """Solve the session: new calibrations (not active until activated)."""
+    made = sessions.solve_session(session, session_id, caller.name)
+    answer = [calibration_public(c, None) for c in made]
+    session.commit()
+    return answer
+
+
+@router.get("/calibration-sessions/{session_id}", response_model=SessionPublic, responses=ERRORS)
+def review(session_id: RowId, session: SessionDep, _caller: ReaderCaller) -> SessionPublic:
+    """A session's parameters, inputs and the calibrations its solves made."""
+    return _session_public(session, session_id)
