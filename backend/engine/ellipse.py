@@ -115,8 +115,10 @@ def ellipse_from_conic(C: FloatArray, field: str = "points") -> Ellipse:
     values, vectors = np.linalg.eigh(M)
     if k * values[0] >= 0:
         raise InputError("conic is an imaginary ellipse", field)
-    axes = np.sqrt(-k / values)  # ascending eigenvalues: major axis first
-    angle = float(np.degrees(np.arctan2(vectors[1, 0], vectors[0, 0])))
+    axes = np.sqrt(-k / values)
+    major = int(np.argmax(axes))
+    axes = axes[[major, 1 - major]]
+    angle = float(np.degrees(np.arctan2(vectors[1, major], vectors[0, major])))
     if angle <= -90.0:
         angle += 180.0
     elif angle > 90.0:

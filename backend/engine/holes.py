@@ -73,8 +73,8 @@ class HoleOptions:
     min_contrast : float
         Grey levels between plate and hole below which nothing is a hole.
     max_edge_width_px : float
-        A hole whose edge (contrast / steepest slope) is wider than this, or than half its
-        radius, is refused as blurred.
+        A hole whose edge (contrast / steepest slope) is wider than this, than its radius,
+        or than twice the median hole's (and 2 px), is refused as blurred.
     max_edge_rms_px : float
         A matched hole whose edge points scatter about its ellipse by more than this
         (occluded, damaged, dirty) is refused.
@@ -199,7 +199,7 @@ def _hole_name(holes: FloatArray, k: int) -> str:
 
 
 def _bright_mask(grey: NDArray[np.uint8], min_contrast: float) -> NDArray[np.uint8]:
-    """Pixels brighter than half-way between the darkest level and the local plate level."""
+    """Pixels brighter than 70 % of the way from the darkest level to the local plate level."""
     h, w = grey.shape
     block = max(4, round(max(h, w) / 48))
     ph, pw = -h % block, -w % block
@@ -214,7 +214,8 @@ def _bright_mask(grey: NDArray[np.uint8], min_contrast: float) -> NDArray[np.uin
     )
     field_ = field_[:h, :w]
     dark, light = (float(v) for v in np.percentile(grey[::2, ::2], [1.0, 99.5]))
-    threshold = dark + 0.5 * (field_ - dark)
+    # Well above half-way: a worn or glaring hole can be far lighter than the background.
+    threshold = dark + 0.7 * (field_ - dark)
     # Noise in a dark background must not pass for a lit plate.
     contrast = max(min_contrast, 0.25 * (light - dark))
     bright = (grey > threshold) & (field_ - dark > contrast)
@@ -223,7 +224,11 @@ def _bright_mask(grey: NDArray[np.uint8], min_contrast: float) -> NDArray[np.uin
 
 def _candidate_contours(grey: NDArray[np.uint8], options: HoleOptions) -> list[FloatArray]:
     """Inner contours of the bright mask that look like filled ellipses, pixels ``(n, 2)``."""
-    mask = _bright_mask(grey, options.min_contrast)
+    # A bright frame around the mask encloses a hole that the image border cuts, so it is
+    # found too; its edge is then measured on the rays that stay inside the image.
+    mask = cv2.copyMakeBorder(
+        _bright_mask(grey, options.min_contrast), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1
+    )
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     if hierarchy is None:
         return []
@@ -243,7 +248,7 @@ def _candidate_contours(grey: NDArray[np.uint8], options: HoleOptions) -> list[F
         # Inner contours run along the bright pixels around the hole: compare generously.
         if ellipse_area <= 0 or not 0.6 <= area / ellipse_area <= 1.25:
             continue
-        out.append(contour.reshape(-1, 2).astype(float))
+        out.append(contour.reshape(-1, 2).astype(float) - 1.0)
     return out
 
 
@@ -272,6 +277,8 @@ def _edge_points(
     rho = 1.0 / np.sqrt((along_major / a) ** 2 + (along_minor / b) ** 2)
     half = float(min(np.clip(0.25 * mean_r, 3.5, 8.0), 0.75 * rho.min()))
     step = 0.25
+    if half < 1.0:
+        return np.empty((0, 2)), np.inf
     offsets = np.arange(-half, half + step / 2, step)
     t = rho[:, None] + offsets[None, :]
     u = centre[0] + direction[:, :1] * t
@@ -292,8 +299,13 @@ def _edge_points(
     score = np.where(rises, np.abs(crossing), np.inf)
     best = np.argmin(score, axis=1)
     rows = np.arange(n_rays)
-    ok = np.isfinite(score[rows, best]) & (contrast > min_contrast)
-    t_edge = rho + crossing[rows, best]
+    h, w = grey_f.shape
+    inside = (u.min(axis=1) >= 0) & (u.max(axis=1) <= w - 1)
+    inside &= (v.min(axis=1) >= 0) & (v.max(axis=1) <= h - 1)
+    if np.mean(inside) < 0.5:
+        return np.empty((0, 2)), np.inf
+    ok = inside & np.isfinite(score[rows, best]) & (contrast > min_contrast)
+    t_edge = rho + np.where(ok, crossing[rows, best], 0.0)
     points = centre + direction * t_edge[:, None]
     slope = np.max(np.diff(profile, axis=1), axis=1) / step
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -505,6 +517,7 @@ def _match(
     neighbour_r = np.median(radii[neighbours[:, 1:]], axis=1)
     relative = radii / neighbour_r
     is_marker = relative > 1.0 + options.marker_ratio_margin * (ratio_expected - 1.0)
+    is_marker &= relative < 1.6 * ratio_expected
     marker_blobs = np.flatnonzero(is_marker)
     if marker_blobs.size == 0:
         raise InputError(
@@ -597,7 +610,9 @@ def _match(
 def _detect_blobs(
     grey: NDArray[np.uint8], K: FloatArray, dist: FloatArray, options: HoleOptions
 ) -> list[_Blob]:
-    grey_f = grey.astype(np.float64)
+    # A slight symmetric smoothing makes the bilinear profiles of sharp (unblurred) edges
+    # smooth, without moving an edge.
+    grey_f = cv2.GaussianBlur(grey.astype(np.float64), (0, 0), 0.7)
     blobs = []
     for contour in _candidate_contours(grey, options):
         blob = _measure_blob(grey_f, contour, K, dist, options)
@@ -649,11 +664,14 @@ def hole_centres_from_image(
     match = _match(holes, marker, blobs, Km, opts, field)
     chosen = [blobs[j] for j in match.assignment]
 
+    typical_width = float(np.median([b.edge_width for b in chosen]))
     for k, blob in enumerate(chosen):
-        if blob.edge_width > opts.max_edge_width_px or blob.edge_width > 0.5 * blob.radius:
+        limit = min(opts.max_edge_width_px, blob.radius, max(2.0 * typical_width, 2.0))
+        if blob.edge_width > limit:
             raise InputError(
-                f"{_hole_name(holes, k)} is blurred: edge width {blob.edge_width:.1f} px "
-                f"(at most {opts.max_edge_width_px:g} px and half the hole radius)",
+                f"{_hole_name(holes, k)} is blurred: edge width {blob.edge_width:.1f} px, "
+                f"at most {limit:.1f} px (the least of {opts.max_edge_width_px:g} px, the "
+                f"hole radius and 2 x the other holes' {typical_width:.1f} px)",
                 field,
             )
         if blob.edge_rms > opts.max_edge_rms_px:
