@@ -612,7 +612,7 @@ def _detect_blobs(
 ) -> list[_Blob]:
     # A slight symmetric smoothing makes the bilinear profiles of sharp (unblurred) edges
     # smooth, without moving an edge.
-    grey_f = cv2.GaussianBlur(grey.astype(np.float64), (0, 0), 0.7)
+    grey_f = np.asarray(cv2.GaussianBlur(grey.astype(np.float64), (0, 0), 0.7), dtype=np.float64)
     blobs = []
     for contour in _candidate_contours(grey, options):
         blob = _measure_blob(grey_f, contour, K, dist, options)
