@@ -66,6 +66,7 @@ class SimParams:
     target_mount_sigma_deg: float = 0.5
     sphere_place_sigma_mm: float = 2.0
     feature_noise_mm: float = 0.04
+    sensor_thermal_drift_mm_per_k: float = 0.015
     profile_points: int = 400
     profile_noise_mm: float = 0.01
     profile_outlier_rate: float = 0.01
@@ -76,7 +77,7 @@ class SimParams:
     #: Effective growth of the arm per kelvin (cast aluminium links, warm motors).
     robot_expansion_per_k: float = 23e-6
     temperature_trend_k_per_day: float = 0.25
-    temperature_daily_sigma_k: float = 1.5
+    temperature_daily_sigma_k: float = 1.0
 
     @classmethod
     def noise_free(cls) -> SimParams:
@@ -88,6 +89,7 @@ class SimParams:
             robot=RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0),
             panel=replace(PanelVariation(), clamp_deformation_sigma_mm=0.0),
             feature_noise_mm=0.0,
+            sensor_thermal_drift_mm_per_k=0.0,
             profile_noise_mm=0.0,
             profile_outlier_rate=0.0,
             image_blur_px=0.0,
@@ -233,6 +235,7 @@ class SimulatedCell:
                 d,
                 mount,
                 p.feature_noise_mm,
+                rng.normal(0.0, p.sensor_thermal_drift_mm_per_k, 3),
             )
         target = station.target
         T_flex_front = transform_from_xyzabc(target.design_T_flex_front_xyzabc) @ _small_motion(
@@ -264,6 +267,7 @@ class SimulatedCell:
         self._captures = 0
         self._product: ClampedPart | None = None
         self._measure_rng: np.random.Generator | None = None
+        self._delta_k = 0.0
         self._holes_front = np.asarray(target.holes_front_mm, dtype=float)
         self._holes_back = np.asarray(target.holes_back_mm, dtype=float)
         outline = np.asarray(target.plate_outline_mm, dtype=float)
@@ -383,6 +387,7 @@ class SimulatedCell:
         )
         self.robot.set_rng(rng)
         self._measure_rng = rng
+        self._delta_k = delta_k
         self._product = self.panels.clamp(
             self.part(serial, seed), self.T_base_work_fixture, delta_k, rng
         )
@@ -418,9 +423,7 @@ class SimulatedCell:
                 f"outside its {standoff:.0f} +- {DEPTH_OF_FIELD_MM:.0f} mm view",
                 "point",
             )
-        return sensor.read_feature(
-            p_sensor, self._measure_rng if self.params.feature_noise_mm else None
-        )
+        return sensor.read_feature(p_sensor, self._measure_rng, self._delta_k)
 
     def measure_product(self, serial: str, seed: int, day: float = 0.0) -> ProductReading:
         """Clamp part ``(serial, seed)`` and read every feature point, in station order.

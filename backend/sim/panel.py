@@ -36,7 +36,7 @@ class PanelVariation:
     part_sigma_mm: float = 0.25
     seat_shift_sigma_mm: float = 0.2
     seat_rotation_sigma_deg: float = 0.01
-    clamp_deformation_sigma_mm: float = 0.15
+    clamp_deformation_sigma_mm: float = 0.13
     #: Each point's and axis's part-to-part sigma is part_sigma_mm times U(1 - s, 1 + s).
     part_sigma_spread: float = 0.6
 

@@ -238,7 +238,7 @@ class RobotErrors:
     #: Per-move joint noise; 0.0006 deg at a 1.5 m lever is 0.016 mm, about +-0.05 mm at 3 sigma.
     joint_noise_deg: float = 0.0006
     #: Spread over joints and robots of each joint zero's thermal drift, deg per kelvin.
-    thermal_zero_drift_deg_per_k: float = 0.002
+    thermal_zero_drift_deg_per_k: float = 0.0015
 
 
 class SimRobot:

@@ -51,6 +51,9 @@ class SimSensor:
         Truth: ``T_flange_sensor`` (flexible) or ``T_base_sensor`` (stationary).
     feature_noise_mm : float
         Standard deviation of a feature point's reading per axis (edge/hole extraction).
+    thermal_drift_mm_per_k : ndarray, shape (3,)
+        How this sensor's readings shift per kelvin of shop temperature (its optics and
+        laser mount warm up), sensor frame.
     """
 
     name: str
@@ -62,6 +65,7 @@ class SimSensor:
     laser_d_mm: float
     T_mount_sensor: FloatArray
     feature_noise_mm: float
+    thermal_drift_mm_per_k: FloatArray
 
     @property
     def laser_plane(self) -> tuple[FloatArray, float]:
@@ -69,12 +73,14 @@ class SimSensor:
         return self.laser_normal, self.laser_d_mm
 
     def read_feature(
-        self, p_sensor_true: FloatArray, rng: np.random.Generator | None
+        self, p_sensor_true: FloatArray, rng: np.random.Generator | None, delta_k: float = 0.0
     ) -> FloatArray:
-        """The sensor's reading of a feature at ``p_sensor_true`` (3,), mm, sensor frame.
+        """The sensor's reading of a feature at ``p_sensor_true`` (3,), mm, sensor frame,
+        at a shop ``delta_k`` warmer than at the calibration.
 
-        With ``rng`` ``None`` the reading is exact (the noise-free cell).
+        With ``rng`` ``None`` the reading has no noise (the noise-free cell).
         """
+        reading = np.asarray(p_sensor_true, dtype=float) + delta_k * self.thermal_drift_mm_per_k
         if rng is None or self.feature_noise_mm == 0.0:
-            return np.asarray(p_sensor_true, dtype=float).copy()
-        return p_sensor_true + rng.normal(0.0, self.feature_noise_mm, 3)
+            return reading
+        return reading + rng.normal(0.0, self.feature_noise_mm, 3)
