@@ -137,6 +137,7 @@ def sphere_scans(
     kinematic_angle_deg: float = 0.0,
     rotation_deg: float = 25.0,
     translation_mm: float = 40.0,
+    centre_y_offset_mm: float = 0.0,
 ) -> SphereScans:
     """Scans of a fixed sphere by the flexible sensor, in the paper's layout (section 4.2).
 
@@ -145,6 +146,7 @@ def sphere_scans(
     reached through the nominal inverse kinematics, so with kinematic errors the real flange
     sits elsewhere than reported. Centres are measured by the real sensor with
     ``centre_noise_mm`` per coordinate; ``repeatability_mm`` jitters the real flange.
+    ``centre_y_offset_mm`` moves every centre off the laser plane (y = 0) to one side.
     """
     rng = np.random.default_rng(seed)
     real = (
@@ -167,13 +169,13 @@ def sphere_scans(
             4.0,
             translation_mm,
         ]
-        targets.append((R_look, x_target))
+        targets.append((R_look, x_target + np.array([0.0, centre_y_offset_mm, 0.0])))
     for _ in range(n_rotation):
         axis = rng.normal(size=3)
         angle = np.radians(rng.uniform(0.5, 1.0) * rotation_deg)
         tilt = rotation_from_rotvec(axis / np.linalg.norm(axis) * angle)
         x_target = np.array([0.0, 0.0, 300.0]) + rng.uniform(-1.0, 1.0, 3) * [15.0, 3.0, 15.0]
-        targets.append((R_look @ tilt, x_target))
+        targets.append((R_look @ tilt, x_target + np.array([0.0, centre_y_offset_mm, 0.0])))
     motions = ("translation",) * n_translation + ("rotation",) * n_rotation
     reported, centres, errors = [], [], []
     q_seed = HOME_Q_DEG
@@ -352,3 +354,19 @@ def products(
     bias = rng.uniform(-bias_mm, bias_mm, (n_points, 3))
     hybrid = cmm + bias + rng.normal(0.0, noise_mm, cmm.shape)
     return hybrid, cmm, bias
+
+
+def stripe_on_sphere(
+    centre_sensor_mm: FloatArray, radius_mm: float, n_points: int = 41, span_deg: float = 120.0
+) -> list[list[float] | None]:
+    """A noise-free laser stripe (the laser plane is the sensor's x-z plane) on the cap of
+    a sphere facing the sensor, as the contract's ``profile_mm`` with two ``null`` points."""
+    c = np.asarray(centre_sensor_mm, dtype=float)
+    r = np.sqrt(radius_mm**2 - c[1] ** 2)
+    theta = np.radians(np.linspace(-span_deg / 2, span_deg / 2, n_points))
+    points: list[list[float] | None] = [
+        [float(c[0] + r * np.sin(a)), 0.0, float(c[2] - r * np.cos(a))] for a in theta
+    ]
+    points[3] = None
+    points[-5] = None
+    return points

@@ -1,0 +1,100 @@
+"""Contract bodies (``../shared/CONTRACT.md``) built from seeded synthetic ground truth."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from backend.engine.frames import as_nested_list, xyzabc_from_transform
+from tests.utils.synthetic import (
+    DIST_FLEX,
+    DIST_STAT,
+    K_FLEX,
+    K_STAT,
+    SphereScans,
+    TargetCapture,
+    products,
+    rps_points,
+    sphere_scans,
+    stripe_on_sphere,
+    target_capture,
+)
+
+SPHERE_RADIUS_MM = 12.7
+
+
+def flexible_body(
+    seed: int = 0, method: str | None = None, profiles: bool = False, **scan_options: Any
+) -> tuple[dict[str, Any], SphereScans]:
+    """Scans with ``centre_mm`` (or ``profile_mm`` stripes), poses alternately as 4x4
+    lists and KUKA ``xyzabc``."""
+    if profiles:
+        scan_options.setdefault("centre_y_offset_mm", -7.0)
+    data = sphere_scans(seed, **scan_options)
+    scans = []
+    for k, (T, motion, x) in enumerate(
+        zip(data.T_base_flange, data.motions, data.centres_sensor_mm, strict=True)
+    ):
+        pose: Any = (
+            as_nested_list(T) if k % 2 else {"xyzabc": [float(v) for v in xyzabc_from_transform(T)]}
+        )
+        scan: dict[str, Any] = {"T_base_flange": pose, "motion": motion}
+        if profiles:
+            scan["profile_mm"] = stripe_on_sphere(x, SPHERE_RADIUS_MM)
+        else:
+            scan["centre_mm"] = [float(v) for v in x]
+        scans.append(scan)
+    body: dict[str, Any] = {"sphere_radius_mm": SPHERE_RADIUS_MM, "scans": scans}
+    if method is not None:
+        body["method"] = method
+    return body, data
+
+
+def stationary_body(
+    seed: int = 0, pixel_noise: float = 0.0
+) -> tuple[dict[str, Any], TargetCapture]:
+    c = target_capture(seed, pixel_noise)
+    body = {
+        "T_base_flange": as_nested_list(c.T_base_flange),
+        "T_flange_flex": as_nested_list(c.T_flange_flex),
+        "target": {
+            "holes_front_mm": c.holes_front_mm.tolist(),
+            "holes_back_mm": c.holes_back_mm.tolist(),
+            "T_front_back": as_nested_list(c.T_front_back),
+        },
+        "flex": {
+            "K": K_FLEX.tolist(),
+            "dist": DIST_FLEX.tolist(),
+            "hole_centres_px": c.px_flex.tolist(),
+        },
+        "stationary": {
+            "K": K_STAT.tolist(),
+            "dist": DIST_STAT.tolist(),
+            "hole_centres_px": c.px_stat.tolist(),
+        },
+    }
+    return body, c
+
+
+def workpiece_body(seed: int = 0, noise_mm: float = 0.0) -> tuple[dict[str, Any], np.ndarray]:
+    nominal, measured, T_work_base = rps_points(seed, noise_mm)
+    body = {
+        "nominal_work_mm": {k: v.tolist() for k, v in nominal.items()},
+        "measured_base_mm": {k: v.tolist() for k, v in measured.items()},
+    }
+    return body, T_work_base
+
+
+def accuracy_body(
+    seed: int = 0, n_products: int = 30, n_points: int = 58, offsets: bool = False
+) -> tuple[dict[str, Any], np.ndarray]:
+    hybrid, cmm, bias = products(seed, n_products, n_points, 0.4, 0.3, 0.08)
+    body: dict[str, Any] = {
+        "points": [f"P{k:02d}" for k in range(n_points)],
+        "hybrid_mm": hybrid.tolist(),
+        "cmm_mm": cmm.tolist(),
+    }
+    if offsets:
+        body["offsets_mm"] = (-bias).tolist()
+    return body, bias
