@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from backend.cli import keys, solve, station
+from backend.cli import keys, sim, solve, station
 
 app = typer.Typer(
     name="hvi",
@@ -15,3 +15,4 @@ app = typer.Typer(
 station.register(app)
 keys.register(app)
 solve.register(app)
+sim.register(app)

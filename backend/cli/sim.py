@@ -1,0 +1,57 @@
+"""``hvi sim export`` and ``hvi sim study``: the simulated cell from the command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from backend.engine.errors import InputError
+
+sim_app = typer.Typer(
+    name="sim",
+    help="The simulated cell: calibration sets and the accuracy study.",
+    no_args_is_help=True,
+)
+
+
+@sim_app.command("export")
+def export(
+    directory: Annotated[Path, typer.Argument(help="Folder to write (created if needed).")],
+    seed: Annotated[int, typer.Option(help="Seed of the simulated cell.")] = 0,
+    products: Annotated[int, typer.Option(min=1, help="Products to measure and export.")] = 3,
+) -> None:
+    """Write a full calibration set (contract JSON, images, profiles) and truth.json."""
+    from backend.sim.export import export_calibration_set
+
+    try:
+        summary = export_calibration_set(directory, seed, products)
+    except InputError as exc:
+        typer.echo(json.dumps(exc.as_json()), err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(json.dumps(summary))
+
+
+@sim_app.command("study")
+def study(
+    seed: Annotated[int, typer.Option(help="Seed of the simulated cell.")] = 0,
+    compensate: Annotated[int, typer.Option(min=2, help="Products that fix the offsets.")] = 10,
+    evaluate: Annotated[int, typer.Option(min=3, help="Products evaluated afterwards.")] = 30,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
+) -> None:
+    """Calibrate the simulated cell, compensate, and print the accuracy before and after."""
+    from backend.sim.study import format_report, run_study
+
+    try:
+        report = run_study(seed, compensate, evaluate)
+    except InputError as exc:
+        typer.echo(json.dumps(exc.as_json()), err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(json.dumps(report) if as_json else format_report(report))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``sim`` group to ``app``."""
+    app.add_typer(sim_app)
