@@ -61,6 +61,11 @@ FloatArray = NDArray[np.float64]
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-12)
 
+#: Gaussian smoothing (px) before the edge profiles: bilinear profiles of sharp edges
+#: become smooth, and a symmetric kernel moves no edge. Measured on the simulator's and
+#: the real photographs' holes, 1 px is best for both.
+_PRESMOOTH_PX = 1.0
+
 
 @dataclass(frozen=True)
 class HoleOptions:
@@ -204,22 +209,17 @@ def _bright_mask(grey: NDArray[np.uint8], min_contrast: float) -> NDArray[np.uin
     block = max(4, round(max(h, w) / 48))
     ph, pw = -h % block, -w % block
     padded = np.pad(grey, ((0, ph), (0, pw)), mode="edge")
-    blocks = padded.reshape(padded.shape[0] // block, block, padded.shape[1] // block, block)
-    envelope = blocks.max(axis=(1, 3)).astype(np.float32)
+    rows = padded.reshape(padded.shape[0] // block, block, padded.shape[1]).max(axis=1)
+    envelope = rows.reshape(rows.shape[0], -1, block).max(axis=2).astype(np.float32)
     # Reach two blocks further, so the envelope over a hole sees the plate around it.
-    envelope = cv2.dilate(envelope, np.ones((5, 5), np.uint8))
-    envelope = cv2.blur(envelope, (3, 3))
-    field_ = cv2.resize(
-        envelope, (padded.shape[1], padded.shape[0]), interpolation=cv2.INTER_LINEAR
-    )
-    field_ = field_[:h, :w]
-    dark, light = (float(v) for v in np.percentile(grey[::2, ::2], [1.0, 99.5]))
+    envelope = cv2.blur(cv2.dilate(envelope, np.ones((5, 5), np.uint8)), (3, 3))
+    dark, light = (float(v) for v in np.percentile(grey[::4, ::4], [1.0, 99.5]))
     # Well above half-way: a worn or glaring hole can be far lighter than the background.
-    threshold = dark + 0.7 * (field_ - dark)
+    threshold = dark + 0.7 * (envelope - dark)
     # Noise in a dark background must not pass for a lit plate.
-    contrast = max(min_contrast, 0.25 * (light - dark))
-    bright = (grey > threshold) & (field_ - dark > contrast)
-    return bright.astype(np.uint8)
+    threshold[envelope - dark <= max(min_contrast, 0.25 * (light - dark))] = 256.0
+    full = cv2.resize(threshold, (padded.shape[1], padded.shape[0]), interpolation=cv2.INTER_LINEAR)
+    return (grey > full[:h, :w]).astype(np.uint8)
 
 
 def _candidate_contours(grey: NDArray[np.uint8], options: HoleOptions) -> list[FloatArray]:
@@ -311,6 +311,8 @@ def _edge_points(
     with np.errstate(divide="ignore", invalid="ignore"):
         width = np.where(ok & (slope > 0), contrast / slope, np.nan)
     edge_width = float(np.nanmedian(width)) if np.any(np.isfinite(width)) else np.inf
+    # A Gaussian edge of sigma s is sqrt(2 pi) s wide; remove the pre-smoothing's share.
+    edge_width = float(np.sqrt(max(edge_width**2 - 2.0 * np.pi * _PRESMOOTH_PX**2, 0.0)))
     return points[ok], edge_width
 
 
@@ -350,13 +352,23 @@ def _fit_robust(points: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def _measure_blob(
-    grey_f: FloatArray,
+    grey: NDArray[np.uint8],
     contour: FloatArray,
     K: FloatArray,
     dist: FloatArray,
     options: HoleOptions,
 ) -> _Blob | None:
     """Sub-pixel ellipse of one candidate, or None when it is not measurable."""
+    # Work in a window around the candidate that holds every ray (<= 8 px past the edge).
+    h, w = grey.shape
+    margin = 14
+    x0 = max(int(contour[:, 0].min()) - margin, 0)
+    y0 = max(int(contour[:, 1].min()) - margin, 0)
+    x1 = min(int(contour[:, 0].max()) + margin + 1, w)
+    y1 = min(int(contour[:, 1].max()) + margin + 1, h)
+    window = grey[y0:y1, x0:x1].astype(np.float64)
+    grey_f = np.asarray(cv2.GaussianBlur(window, (0, 0), _PRESMOOTH_PX), dtype=np.float64)
+    corner = np.array([x0, y0], dtype=float)
     (cx, cy), (major, minor), angle = cv2.fitEllipse(contour.astype(np.float32))
     # Inner contours trace the bright pixels just outside the hole: half a pixel too big.
     seed = Ellipse(
@@ -370,8 +382,9 @@ def _measure_blob(
         # A coarse pass centres the rays; the fine pass measures.
         for rays_per_px in (0.5, 1.5):
             points, width = _edge_points(
-                grey_f, centre, ellipse_raw, options.min_contrast, rays_per_px
+                grey_f, centre - corner, ellipse_raw, options.min_contrast, rays_per_px
             )
+            points = points + corner
             if len(points) < 12:
                 return None
             C_raw, points = _fit_robust(points)
@@ -610,12 +623,9 @@ def _match(
 def _detect_blobs(
     grey: NDArray[np.uint8], K: FloatArray, dist: FloatArray, options: HoleOptions
 ) -> list[_Blob]:
-    # A slight symmetric smoothing makes the bilinear profiles of sharp (unblurred) edges
-    # smooth, without moving an edge.
-    grey_f = np.asarray(cv2.GaussianBlur(grey.astype(np.float64), (0, 0), 0.7), dtype=np.float64)
     blobs = []
     for contour in _candidate_contours(grey, options):
-        blob = _measure_blob(grey_f, contour, K, dist, options)
+        blob = _measure_blob(grey, contour, K, dist, options)
         if blob is not None:
             blobs.append(blob)
     return blobs
