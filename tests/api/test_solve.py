@@ -1,0 +1,117 @@
+"""``POST /api/v1/solve/{kind}``: the contract over REST, valid and invalid bodies."""
+
+from __future__ import annotations
+
+import base64
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.api.main import create_app
+from backend.settings import Settings
+from tests.utils.bodies import accuracy_body, flexible_body, stationary_body, workpiece_body
+
+
+@pytest.fixture(scope="module")
+def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """The API on an empty store: solving touches no table and needs no key."""
+    url = f"sqlite:///{tmp_path_factory.mktemp('solve') / 'hvi.db'}"
+    app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
+    with TestClient(app) as client:
+        yield client
+    app.state.engine.dispose()
+
+
+def post(api: TestClient, kind: str, body: Any) -> tuple[int, Any]:
+    response = api.post(f"/api/v1/solve/{kind}", json=body)
+    assert "Traceback" not in response.text
+    return response.status_code, response.json()
+
+
+def test_flexible(api: TestClient) -> None:
+    body, data = flexible_body(seed=1)
+    status, answer = post(api, "flexible", body)
+    assert status == 200
+    assert np.allclose(answer["T_flange_sensor"], data.T_flange_sensor, atol=1e-6)
+    assert len(answer["residuals_mm"]) == len(body["scans"])
+
+
+def test_stationary(api: TestClient) -> None:
+    body, c = stationary_body(seed=2, pixel_noise=0.1)
+    status, answer = post(api, "stationary", body)
+    assert status == 200
+    assert np.linalg.norm(np.array(answer["T_base_sensor"])[:3, 3] - c.T_base_sensor[:3, 3]) < 1.0
+    assert 0.05 < answer["reprojection_rms_px"]["stationary"] < 0.2
+
+
+def test_workpiece(api: TestClient) -> None:
+    body, T_work_base = workpiece_body(seed=3)
+    status, answer = post(api, "workpiece", body)
+    assert status == 200
+    assert np.allclose(answer["T_work_base"], T_work_base, atol=1e-8)
+
+
+def test_accuracy(api: TestClient) -> None:
+    body, _ = accuracy_body(seed=4, n_products=30, n_points=58)
+    status, answer = post(api, "accuracy", body)
+    assert status == 200
+    assert sum(b["count"] for b in answer["deviation_bins"]) == 174
+    assert len(answer["offsets_mm"]) == 58
+
+
+@pytest.mark.parametrize(
+    ("kind", "body", "field"),
+    [
+        ("flexible", {"scans": [{"motion": "rotation"}]}, "scans[0].T_base_flange"),
+        ("stationary", {}, "T_base_flange"),
+        ("workpiece", {"nominal_work_mm": [], "measured_base_mm": {}}, "nominal_work_mm"),
+        ("accuracy", {"points": []}, "points"),
+        ("nonsense", {}, "kind"),
+    ],
+)
+def test_bad_bodies_answer_422_with_the_field(api: TestClient, kind, body, field) -> None:
+    status, answer = post(api, kind, body)
+    assert status == 422
+    assert answer["field"] == field and answer["error"]
+
+
+def test_non_object_nan_and_malformed_bodies_answer_422(api: TestClient) -> None:
+    status, answer = post(api, "workpiece", [1, 2])
+    assert status == 422 and "error" in answer
+    response = api.post(
+        "/api/v1/solve/workpiece",
+        content=b'{"nominal_work_mm": {"A": [NaN, 0, 0]}}',
+        headers={"Content-Type": "application/json"},
+    )
+    assert response.status_code == 422
+    assert response.json()["field"] == "nominal_work_mm.A[0]"
+    response = api.post(
+        "/api/v1/solve/workpiece", content=b"{oops", headers={"Content-Type": "application/json"}
+    )
+    assert response.status_code == 422 and "field" in response.json()
+
+
+def test_files_come_as_base64_over_rest(api: TestClient, tmp_path: Path) -> None:
+    body, _ = stationary_body(seed=1)
+    body["flex"].pop("hole_centres_px")
+    body["flex"]["image"] = "flex.png"
+    status, answer = post(api, "stationary", body)
+    assert status == 422
+    assert answer["field"] == "flex.image" and "image_base64" in answer["error"]
+    body["flex"].pop("image")
+    body["flex"]["image_base64"] = base64.b64encode(b"no image").decode()
+    status, answer = post(api, "stationary", body)
+    assert (status, answer["field"]) == (422, "flex.image_base64")
+
+
+def test_answers_carry_no_nan(api: TestClient) -> None:
+    body, _ = accuracy_body(seed=5, n_products=3, n_points=2)
+    response = api.post("/api/v1/solve/accuracy", json=body)
+    assert response.status_code == 200
+    json.loads(response.text, parse_constant=lambda c: pytest.fail(f"{c} in answer"))
+    assert all(v["lilliefors_p"] is None for v in response.json()["per_vector"])
