@@ -1,0 +1,108 @@
+"""Real pixels: the 15 photographs of a printed 10 x 10 dot grid among clutter.
+
+``<repo>/../shared/realdata/circlegrid-10x10/`` (its SOURCE.md and LICENSE there): dark
+dots 12.7 mm across at 25.4 mm pitch, one 25.4 mm dot at the origin (bottom-left; +x along
+the bottom row, +y up the page), calibrated intrinsics, no distortion model. There is no
+ground truth for the centres, so the checks are those SOURCE.md suggests: the grid is
+found and ordered by its big dot in every image, the centres are those of a plane seen in
+perspective (homography residual) at least as well as OpenCV's ``findCirclesGrid`` finds
+them on the same image, no clutter blob is taken for a dot, and the pose puts the print
+facing the camera.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from backend.engine.holes import HoleDetection, dot_grid_holes_mm, find_dot_grid
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "realdata" / "circlegrid-10x10"
+pytestmark = pytest.mark.skipif(
+    not (DATA / "images").is_dir(), reason=f"real photographs not found at {DATA}"
+)
+
+ROWS = COLS = 10
+PITCH, DOT, BIG = 25.4, 12.7, 25.4
+HOLES = dot_grid_holes_mm(ROWS, COLS, PITCH, DOT, BIG)
+
+
+def _intrinsics() -> np.ndarray:
+    values: dict[str, float] = {}
+    for line in (DATA / "rct_camera_intr_calibrated.yaml").read_text().splitlines():
+        key, _, rest = line.partition(":")
+        if key.strip() in ("fx", "fy", "cx", "cy"):
+            values[key.strip()] = float(rest.split("#")[0])
+    return np.array(
+        [[values["fx"], 0.0, values["cx"]], [0.0, values["fy"], values["cy"]], [0.0, 0.0, 1.0]]
+    )
+
+
+K = _intrinsics() if (DATA / "images").is_dir() else np.eye(3)
+
+
+def _homography_rms(uv: np.ndarray) -> tuple[float, float]:
+    """RMS and largest residual (px) of the least-squares homography grid -> image."""
+    H, _ = cv2.findHomography(HOLES[:, :2], uv, 0)
+    q = np.column_stack([HOLES[:, :2], np.ones(len(HOLES))]) @ H.T
+    r = np.linalg.norm(q[:, :2] / q[:, 2:] - uv, axis=1)
+    return float(np.sqrt(np.mean(r**2))), float(r.max())
+
+
+def _opencv(grey: np.ndarray) -> np.ndarray | None:
+    found, centres = cv2.findCirclesGrid(grey, (COLS, ROWS), flags=cv2.CALIB_CB_SYMMETRIC_GRID)
+    return centres.reshape(-1, 2) if found else None
+
+
+@pytest.fixture(scope="module")
+def detections() -> dict[int, tuple[np.ndarray, HoleDetection]]:
+    out = {}
+    for i in range(15):
+        image = cv2.imread(str(DATA / "images" / f"{i}.png"), cv2.IMREAD_COLOR)
+        assert image is not None, f"cannot read image {i}"
+        out[i] = (image, find_dot_grid(image, ROWS, COLS, PITCH, DOT, BIG, K))
+    return out
+
+
+def test_grid_found_in_every_image_and_ordered_by_its_big_dot(detections) -> None:
+    for i, (image, det) in detections.items():
+        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        radii = np.array([e.mean_radius_px for e in det.ellipses])
+        assert det.centres_px.shape == (100, 2)
+        # Index 0 is the big dot: twice the neighbours' diameter.
+        assert radii[0] / np.median(radii[1:]) == pytest.approx(2.0, rel=0.3), i
+        assert np.all(radii[1:] / np.median(radii[1:]) < 1.4), i
+        ours = det.centres_px
+        theirs = _opencv(grey)
+        assert theirs is not None, i
+        nearest = np.linalg.norm(ours[:, None] - theirs[None], axis=2)
+        # Every dot found is one of OpenCV's dots (no clutter blob), each used once.
+        assert nearest.min(axis=1).max() < 0.5, i
+        assert len(set(nearest.argmin(axis=1).tolist())) == 100, i
+
+
+def test_homography_residual_no_worse_than_opencv(detections) -> None:
+    for i, (image, det) in detections.items():
+        theirs = _opencv(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+        assert theirs is not None
+        matched = theirs[np.linalg.norm(det.centres_px[:, None] - theirs[None], axis=2).argmin(1)]
+        ours_rms, ours_max = _homography_rms(det.centres_px)
+        theirs_rms, _ = _homography_rms(matched)
+        assert ours_rms <= theirs_rms, f"image {i}: {ours_rms:.4f} px vs OpenCV {theirs_rms:.4f}"
+        assert ours_max < 4.0, i  # a wrong dot would stand out by a pitch (>= 12 px)
+
+
+def test_pose_has_the_print_facing_the_camera(detections) -> None:
+    # With the grid ordered as printed (x along the big dot's row, y up the page), the
+    # sheet's +z axis, out of the print, must point back at the camera.
+    obj = np.column_stack([HOLES[:, :2], np.zeros(len(HOLES))])
+    for i, (_, det) in detections.items():
+        ok, rvec, tvec = cv2.solvePnP(obj, det.centres_px, K, None)
+        assert ok, i
+        R, _ = cv2.Rodrigues(rvec)
+        assert R[2, 2] < 0 and float(tvec[2, 0]) > 0, i
+        proj, _ = cv2.projectPoints(obj, rvec, tvec, K, None)
+        assert np.sqrt(np.mean((proj.reshape(-1, 2) - det.centres_px) ** 2)) < 1.0, i
