@@ -61,8 +61,10 @@ def _opencv(grey: np.ndarray) -> np.ndarray | None:
 def detections() -> dict[int, tuple[np.ndarray, HoleDetection]]:
     out = {}
     for i in range(15):
-        image = cv2.imread(str(DATA / "images" / f"{i}.png"), cv2.IMREAD_COLOR)
-        assert image is not None, f"cannot read image {i}"
+        image = np.asarray(
+            cv2.imread(str(DATA / "images" / f"{i}.png"), cv2.IMREAD_COLOR), np.uint8
+        )
+        assert image.ndim == 3, f"cannot read image {i}"
         out[i] = (image, find_dot_grid(image, ROWS, COLS, PITCH, DOT, BIG, K))
     return out
 
