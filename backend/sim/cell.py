@@ -73,6 +73,8 @@ class SimParams:
     image_blur_px: float = 0.8
     image_noise_sigma: float = 2.0
     image_vignetting: float = 0.25
+    #: Samples per axis in edge pixels (anti-aliasing to 1 / s^2 of a grey step).
+    image_supersample: int = 8
     cmm_sigma_mm: float = 0.005
     #: Effective growth of the arm per kelvin (cast aluminium links, warm motors).
     robot_expansion_per_k: float = 23e-6
@@ -364,6 +366,7 @@ class SimulatedCell:
             blur_px=p.image_blur_px,
             noise_sigma=p.image_noise_sigma,
             vignetting=p.image_vignetting,
+            supersample=p.image_supersample,
         )
 
     # --- products --------------------------------------------------------------------

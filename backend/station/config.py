@@ -284,6 +284,25 @@ class StationConfig(_Model):
                 return point
         raise InputError(f"no point {name!r} in station {self.name!r}", "point")
 
+    def with_image_scale(self, scale: float) -> StationConfig:
+        """This station with every camera's resolution scaled by ``scale`` (same field of
+        view, same lens): ``K`` scaled about the pixel-centre convention's origin
+        (``c' = (c + 0.5) s - 0.5``), image sizes rounded. For fast simulations."""
+        sensors = []
+        for sensor in self.sensors:
+            K = sensor.K_array()
+            K_scaled = K.copy()
+            K_scaled[:2, :2] *= scale
+            K_scaled[:2, 2] = (K[:2, 2] + 0.5) * scale - 0.5
+            w, h = sensor.image_size_wh
+            rows = tuple(tuple(float(v) for v in row) for row in K_scaled)
+            sensors.append(
+                sensor.model_copy(
+                    update={"K": rows, "image_size_wh": (round(w * scale), round(h * scale))}
+                )
+            )
+        return self.model_copy(update={"sensors": tuple(sensors)})
+
     def rps_point(self, role: str) -> PointConfig:
         """The locating point with RPS role ``role`` (``"A"``, ``"B"`` or ``"C"``)."""
         return next(p for p in self.points if p.rps == role)

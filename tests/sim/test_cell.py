@@ -1,0 +1,128 @@
+"""The simulated cell: its truths, determinism per seed, and the physics of its readings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from backend.engine.errors import InputError
+from backend.engine.frames import invert, rotation_between_deg, transform_from_xyzabc
+from backend.sim.cell import SimParams, SimulatedCell
+from backend.sim.sensors import PAPER_HAND_EYE_PRINTED, PAPER_T_FLANGE_SENSOR
+from backend.station.config import load_station
+
+STATION = load_station().with_image_scale(0.25)
+
+
+def test_flexible_truth_is_the_papers_hand_eye_on_so3() -> None:
+    R = PAPER_T_FLANGE_SENSOR[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    assert np.abs(R - PAPER_HAND_EYE_PRINTED[:3, :3]).max() < 1e-4
+    np.testing.assert_array_equal(PAPER_T_FLANGE_SENSOR[:3, 3], PAPER_HAND_EYE_PRINTED[:3, 3])
+    cell = SimulatedCell(STATION, 0)
+    np.testing.assert_array_equal(cell.truth.T_flange_flex, PAPER_T_FLANGE_SENSOR)
+
+
+def test_same_seed_same_cell_and_products() -> None:
+    a, b, c = SimulatedCell(STATION, 11), SimulatedCell(STATION, 11), SimulatedCell(STATION, 12)
+    assert a.truth.as_json() == b.truth.as_json() != c.truth.as_json()
+    ra, rb = a.measure_product("S-1", 4, day=3.0), b.measure_product("S-1", 4, day=3.0)
+    for x, y in zip(ra.readings, rb.readings, strict=True):
+        np.testing.assert_array_equal(x.p_sensor_mm, y.p_sensor_mm)
+    ca, cb = a.cmm_measure("S-1", 4), b.cmm_measure("S-1", 4)
+    assert all(np.array_equal(ca[k], cb[k]) for k in ca)
+    other = a.cmm_measure("S-2", 4)
+    assert not np.allclose(other["P01"], ca["P01"])
+    a.move_flange(transform_from_xyzabc(STATION.stationary_sensors[0].calibration_pose_xyzabc))
+    b.move_flange(transform_from_xyzabc(STATION.stationary_sensors[0].calibration_pose_xyzabc))
+    np.testing.assert_array_equal(a.capture_image("flex"), b.capture_image("flex"))
+    np.testing.assert_array_equal(a.capture_profile("flex"), b.capture_profile("flex"))
+
+
+def test_stationary_mounts_differ_from_design_by_millimetres() -> None:
+    cell = SimulatedCell(STATION, 5)
+    for sensor in STATION.stationary_sensors:
+        T_true, T_design = cell.truth.T_base_sensor[sensor.name], sensor.design_pose()
+        assert 0.05 < np.linalg.norm(T_true[:3, 3] - T_design[:3, 3]) < 15.0
+        assert rotation_between_deg(T_true[:3, :3], T_design[:3, :3]) < 3.0
+
+
+def test_part_variation_respects_the_rps_frame() -> None:
+    cell = SimulatedCell(STATION, 2)
+    nominal = np.array([p.nominal_work_mm for p in STATION.points])
+    parts = np.array([cell.part(f"X{i}", i).points_work_mm for i in range(40)])
+    for role, fixed in (("A", [1, 2]), ("B", [0, 1, 2]), ("C", [2])):
+        k = [p.name for p in STATION.points].index(STATION.rps_point(role).name)
+        np.testing.assert_array_equal(
+            parts[:, k, fixed], np.broadcast_to(nominal[k, fixed], (40, len(fixed)))
+        )
+    free = parts[:, 0, :]
+    assert free.std(axis=0).min() > 0.05 and free.std(axis=0).max() < 0.6
+    assert np.abs(parts - nominal).max() < 2.0
+
+
+def test_cmm_reads_the_free_part_to_five_microns() -> None:
+    cell = SimulatedCell(STATION, 2)
+    part = cell.part("X1", 1).points_work_mm
+    readings = np.array(list(cell.cmm_measure("X1", 1).values()))
+    assert 0.003 < np.std(readings - part) < 0.007
+
+
+def test_noise_free_readings_are_the_clamped_part_in_sensor_frames() -> None:
+    cell = SimulatedCell(STATION, 8, SimParams.noise_free())
+    reading = cell.measure_product("N-1", 1)
+    clamped = cell.load_product("N-1", 1)
+    for r, p_base in zip(reading.readings, clamped.points_base_mm, strict=True):
+        if r.T_base_flange is None:
+            T_base_sensor = cell.truth.T_base_sensor[r.sensor]
+        else:
+            T_base_sensor = r.T_base_flange @ cell.truth.T_flange_flex
+        p = T_base_sensor[:3, :3] @ r.p_sensor_mm + T_base_sensor[:3, 3]
+        np.testing.assert_allclose(p, p_base, atol=1e-8)
+        assert abs(r.p_sensor_mm[2] - 250.0) < 20.0
+
+
+def test_profiles_lie_on_the_sphere() -> None:
+    cell = SimulatedCell(STATION, 4, SimParams.noise_free())
+    sphere = STATION.spheres[0]
+    for pose in sphere.scan_poses:
+        cell.move_flange(transform_from_xyzabc(pose.pose_xyzabc))
+        profile = cell.capture_profile("flex")
+        seen = profile[np.isfinite(profile[:, 0])]
+        assert len(seen) > 100
+        T_sensor_base = invert(cell.robot.true_flange_pose() @ cell.truth.T_flange_flex)
+        c = (
+            T_sensor_base[:3, :3] @ cell.truth.sphere_centres_base_mm[sphere.name]
+            + T_sensor_base[:3, 3]
+        )
+        np.testing.assert_allclose(np.linalg.norm(seen - c, axis=1), sphere.radius_mm, atol=1e-9)
+        normal, d = STATION.flexible_sensor.laser_plane.as_tuple()
+        np.testing.assert_allclose(seen @ normal, d, atol=1e-9)
+
+
+def test_nothing_in_view_gives_empty_profiles_and_refusals() -> None:
+    cell = SimulatedCell(STATION, 4)
+    cell.move_flange(transform_from_xyzabc(STATION.stationary_sensors[0].calibration_pose_xyzabc))
+    assert np.all(np.isnan(cell.capture_profile("flex")))
+    with pytest.raises(InputError) as info:
+        cell.measure_feature("P01")
+    assert info.value.field == "product"
+    cell.load_product("Q-1", 1)
+    with pytest.raises(InputError) as info:
+        cell.measure_feature("P01")
+    assert info.value.field == "point" and "outside" in info.value.message
+    with pytest.raises(InputError) as info:
+        cell.measure_feature("P99")
+    assert info.value.field == "point"
+    with pytest.raises(InputError) as info:
+        cell.capture_image("S99")
+    assert info.value.field == "sensor"
+
+
+def test_shop_warms_over_the_month() -> None:
+    cell = SimulatedCell(STATION, 1)
+    rng = np.random.default_rng(0)
+    assert cell.shop_delta_k(0.0, rng) == 0.0
+    warm = [cell.shop_delta_k(30.0, rng) for _ in range(200)]
+    assert np.mean(warm) == pytest.approx(30 * cell.params.temperature_trend_k_per_day, abs=0.3)
