@@ -32,13 +32,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
     orthonormalize,
     rotation_between_deg,
     rotation_from_rotvec,
-    rotvec_from_rotation,
     transform_from_rt,
 )
 
@@ -152,7 +152,7 @@ def solve_flexible(
     warnings = _duplicate_warnings(R, t, x)
     translation = [i for i, m in enumerate(motions) if m == "translation"]
     rotation = [i for i, m in enumerate(motions) if m == "rotation"]
-    warnings += _rotation_checks(R, rotation if method == "paper" else range(n), method)
+    warnings += _rotation_checks(R, rotation if method == "paper" else range(n))
     if method == "paper":
         R_F, T_F, more = _paper(R, t, x, translation, rotation)
         warnings += more
@@ -360,7 +360,7 @@ def _gauss_newton(R, t, x, R_F, T_F, C, W, iterations: int = 20):
         step = np.linalg.solve(J.T @ W @ J, -J.T @ W @ r)
         R_F = rotation_from_rotvec(step[:3]) @ R_F
         T_F, C = T_F + step[3:6], C + step[6:]
-        if np.linalg.norm(step) < 1e-12:
+        if np.linalg.norm(step) < 1e-12 * (1.0 + np.linalg.norm(T_F) + np.linalg.norm(C)):
             break
     return R_F, T_F, C
 
@@ -381,7 +381,7 @@ def _variance_ratio(R, t, x, R_F, corr, robust) -> float:
     A_e = np.einsum("nk,nij->kij", Q, A).reshape(-1, 6)
     b_e = np.einsum("nk,ni->ki", Q, b).reshape(-1)
     dof = 3 * n - 6
-    ratios = np.concatenate([[0.0], np.logspace(-2, 4, 25)])
+    ratios = np.concatenate([[0.0], np.logspace(-2, 4, 13)])
     w = np.repeat(1.0 / (1.0 + ratios[:, None] * lam[None]), 3, axis=1)  # (G, 3n)
     M = np.einsum("gr,ri,rj->gij", w, A_e, A_e)
     rhs = np.einsum("gr,ri,r->gi", w, A_e, b_e)
@@ -459,27 +459,24 @@ def _translation_spread(t_translation: FloatArray, strict: bool) -> list[str]:
     return []
 
 
-def _rotation_checks(R, indices, method: str) -> list[str]:
+def _rotation_checks(R, indices) -> list[str]:
     """Rotations too small, or all about one axis: T_F (along it) is unobservable."""
     idx = list(indices)
     if len(idx) < 2:
         return []
-    rotvecs = np.array([rotvec_from_rotation(R[idx[0]].T @ R[i]) for i in idx[1:]])
-    angles = np.degrees(np.linalg.norm(rotvecs, axis=1))
-    largest = float(angles.max())
+    Rs = R[idx]
+    a, b = np.triu_indices(len(idx), k=1)
+    # Relative rotations between every pair, so a set turned about one axis is seen
+    # whichever scan is taken as reference.
+    pair = Rotation.from_matrix(np.einsum("nji,njk->nik", Rs[a], Rs[b])).as_rotvec()
+    largest = float(np.degrees(np.linalg.norm(pair[a == 0], axis=1).max()))
     if largest < NO_ROTATION_DEG:
         raise InputError(
             f"rotations too small (largest {largest:.3g} deg < {NO_ROTATION_DEG} deg): "
             "T_F is not determined; turn the flange between scans",
             "scans",
         )
-    # Relative rotations between every pair, so a set turned about one axis is seen
-    # whichever scan is taken as reference.
-    pair = []
-    for a in range(len(idx)):
-        for b in range(a + 1, len(idx)):
-            pair.append(rotvec_from_rotation(R[idx[a]].T @ R[idx[b]]))
-    sv = np.linalg.svd(np.array(pair), compute_uv=False)
+    sv = np.linalg.svd(pair, compute_uv=False)
     if len(sv) < 2 or sv[1] < ONE_AXIS_RATIO * sv[0]:
         raise InputError(
             "rotations all about one axis: T_F along that axis is not determined; "

@@ -11,7 +11,8 @@ hole centres it sees:
 3. extrinsics by Eq. 19: ``r1 = g A^-1 h1``, ``r2 = g A^-1 h2``, ``r3 = r1 x r2``,
    ``t = g A^-1 h3``, with ``g = +-1 / |A^-1 h1|`` signed so that ``t_z > 0`` (the target
    is in front of the camera), then ``[r1 r2 r3]`` projected onto SO(3);
-4. Levenberg-Marquardt on the reprojection error of the raw (distorted) hole centres;
+4. Levenberg-Marquardt on the reprojection error of the raw (distorted) hole centres
+   (OpenCV's ``solvePnPRefineLM``);
 5. the planar two-fold ambiguity checked: the second pose that a plane seen from afar
    admits (mirrored tilt about the line of sight, from OpenCV's IPPE) is refined too and
    must fit clearly worse, else the answer warns.
@@ -44,6 +45,7 @@ AMBIGUITY_RATIO = 2.0
 AMBIGUITY_MARGIN_PX = 0.1
 #: Above this reprojection RMS the hole centres do not fit the target.
 BAD_FIT_PX = 2.0
+REFINE_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-15)
 
 
 @dataclass(frozen=True)
@@ -144,39 +146,18 @@ def _rms(T_cam_face, holes_xy, px, K, dist) -> float:
 
 
 def refine_pose(
-    T_cam_face: FloatArray,
-    holes_xy: FloatArray,
-    px: FloatArray,
-    K: FloatArray,
-    dist: FloatArray,
-    iterations: int = 30,
+    T_cam_face: FloatArray, holes_xy: FloatArray, px: FloatArray, K: FloatArray, dist: FloatArray
 ) -> FloatArray:
-    """Levenberg-Marquardt on the reprojection error of the raw pixels, over the pose as
-    a rotation vector and a translation, with OpenCV's analytic Jacobian."""
+    """Levenberg-Marquardt on the reprojection error of the raw (distorted) pixels, from
+    ``T_cam_face``: OpenCV's ``solvePnPRefineLM`` (analytic Jacobian, C++), with the
+    stopping tolerance tightened so exact data come back to machine precision."""
     pts = np.column_stack([holes_xy, np.zeros(len(holes_xy))])
-    target = px.reshape(-1)
-
-    def evaluate(p: FloatArray) -> tuple[FloatArray, FloatArray]:
-        proj, J = cv2.projectPoints(pts, p[:3], p[3:], K, dist)
-        return np.asarray(proj, dtype=float).reshape(-1) - target, np.asarray(J[:, :6], dtype=float)
-
-    p = np.concatenate([cv2.Rodrigues(T_cam_face[:3, :3])[0].ravel(), T_cam_face[:3, 3]])
-    r, J = evaluate(p)
-    cost, damping = float(r @ r), 1e-3
-    for _ in range(iterations):
-        JtJ, g = J.T @ J, J.T @ r
-        step = -np.linalg.solve(JtJ + damping * np.diag(np.diag(JtJ)), g)
-        r_new, J_new = evaluate(p + step)
-        cost_new = float(r_new @ r_new)
-        if cost_new < cost:
-            p, r, J, cost, damping = p + step, r_new, J_new, cost_new, damping / 10.0
-            if np.linalg.norm(step) < 1e-12 * (1.0 + np.linalg.norm(p)):
-                break
-        else:
-            damping *= 10.0
-            if damping > 1e8:
-                break
-    return transform_from_rt(rotation_from_opencv(p[:3]), p[3:])
+    rvec = np.asarray(cv2.Rodrigues(T_cam_face[:3, :3])[0], dtype=float)
+    tvec = T_cam_face[:3, 3].reshape(3, 1).copy()
+    r_out, t_out = cv2.solvePnPRefineLM(pts, px, K, dist, rvec, tvec, REFINE_CRITERIA)
+    return transform_from_rt(
+        rotation_from_opencv(np.asarray(r_out, dtype=float)), np.asarray(t_out, dtype=float).ravel()
+    )
 
 
 def _check_points(holes_mm, px, field: str, holes_field: str) -> tuple[FloatArray, FloatArray]:

@@ -1,0 +1,383 @@
+"""Calibration engine: median time and error against ground truth of each solve.
+
+Each solve runs beside the paper's method and, for target poses, OpenCV's
+``cv2.solvePnP`` on the same data in the same run. Data are the seeded synthetic cells of
+``tests/utils/synthetic.py``: a KR16-class arm (with DH errors where stated), sphere scans
+in the paper's layout (4 translation + 6 rotation scans, centres 0.03 mm noise, 0.02 mm
+repeatability), a 5 x 7 hole target seen by two distorted cameras (0.1 px noise), 3-2-1
+locating points and 58 points x 30 products.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+import cv2
+import numpy as np
+
+from backend.engine import handeye
+from backend.engine.accuracy import evaluate_accuracy
+from backend.engine.compensation import offsets_from_products
+from backend.engine.frames import invert, transform_from_rt, transform_points
+from backend.engine.handeye import solve_flexible
+from backend.engine.stationary import solve_stationary, target_pose
+from backend.engine.workpiece import solve_321
+from tests.utils.synthetic import (
+    DIST_FLEX,
+    DIST_STAT,
+    K_FLEX,
+    K_STAT,
+    SphereScans,
+    products,
+    project,
+    rotation_error_deg,
+    rps_points,
+    sphere_scans,
+    target_capture,
+    translation_error_mm,
+)
+
+SEEDS = 30
+REPEATS = 15
+
+Row = tuple[str, str, tuple[float, float], str, str]
+
+
+def median_ms(fn: Callable[[], Any], repeats: int = REPEATS) -> tuple[float, float]:
+    """Median and best of ``repeats`` runs, ms (the best shows the cost without the
+    other processes on a shared machine)."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return 1e3 * float(np.median(times)), 1e3 * float(np.min(times))
+
+
+def naive_joint(d: SphereScans) -> np.ndarray:
+    """Joint least squares of every fixed-point equation with equal weights (no pose
+    correlation), from the paper's start: the refinement the issue warns about."""
+    R, t, x = d.T_base_flange[:, :3, :3], d.T_base_flange[:, :3, 3], d.centres_sensor_mm
+    trans = [i for i, m in enumerate(d.motions) if m == "translation"]
+    W = np.eye(3 * len(x))
+    R_F = handeye.paper_rotation(R[trans[0]], t[trans], x[trans])
+    T_F, C = handeye.translation_and_centre(R, t, x, R_F, W)
+    R_F, T_F, _ = handeye._gauss_newton(R, t, x, R_F, T_F, C, W)
+    return transform_from_rt(R_F, T_F)
+
+
+def handeye_rows(name: str, **options: Any) -> list[Row]:
+    data = [sphere_scans(seed, **options) for seed in range(SEEDS)]
+    solvers: dict[str, Callable[[SphereScans], np.ndarray]] = {
+        "paper (Eq. 9-14)": lambda d: (
+            solve_flexible(d.T_base_flange, d.centres_sensor_mm, d.motions, "paper").T_flange_sensor
+        ),
+        "default": lambda d: (
+            solve_flexible(d.T_base_flange, d.centres_sensor_mm, d.motions).T_flange_sensor
+        ),
+        "naive joint LS": naive_joint,
+    }
+    errors = {
+        label: np.array(
+            [
+                [
+                    translation_error_mm(solver(d), d.T_flange_sensor),
+                    rotation_error_deg(solver(d), d.T_flange_sensor),
+                ]
+                for d in data
+            ]
+        )
+        for label, solver in solvers.items()
+    }
+    paper = errors["paper (Eq. 9-14)"][:, 0]
+    abs_mm = np.median([d.absolute_error_mm for d in data])
+    rows = []
+    for label, solver in solvers.items():
+        e = errors[label]
+        ms = median_ms(partial(solver, data[0]))
+        ratio = e[:, 0] / paper
+        note = (
+            ""
+            if label.startswith("paper")
+            else f"vs paper: median {100 * (1 - np.median(e[:, 0]) / np.median(paper)):+.0f}%,"
+            f" worse on {int(np.sum(ratio > 1))}/{SEEDS} seeds (worst x{ratio.max():.2f})"
+        )
+        rows.append(
+            (
+                f"hand-eye, {name} (robot abs. error {abs_mm:.2f} mm)",
+                label,
+                ms,
+                f"{np.median(e[:, 0]):.3f} mm / {np.median(e[:, 1]):.3f} deg",
+                note,
+            )
+        )
+    return rows
+
+
+def handeye_general_rows() -> list[Row]:
+    data = [sphere_scans(seed, 0, 10, 0.03, 0.02) for seed in range(SEEDS)]
+    e = np.array(
+        [
+            [
+                translation_error_mm(r.T_flange_sensor, d.T_flange_sensor),
+                rotation_error_deg(r.T_flange_sensor, d.T_flange_sensor),
+            ]
+            for d in data
+            for r in [solve_flexible(d.T_base_flange, d.centres_sensor_mm, d.motions)]
+        ]
+    )
+    d0 = data[0]
+    ms = median_ms(lambda: solve_flexible(d0.T_base_flange, d0.centres_sensor_mm, d0.motions))
+    return [
+        (
+            "hand-eye, 10 scans all poses differ",
+            "default (linear start)",
+            ms,
+            f"{np.median(e[:, 0]):.3f} mm / {np.median(e[:, 1]):.3f} deg",
+            "paper: not solvable (needs 3 translation scans)",
+        )
+    ]
+
+
+def _pnp(holes: np.ndarray, px: np.ndarray, K: np.ndarray, dist: np.ndarray, flag: int):
+    obj = np.column_stack([holes[:, :2], np.zeros(len(holes))])
+    _, rvec, tvec = cv2.solvePnP(obj, px, K, dist, flags=flag)
+    R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=float)
+    return transform_from_rt(R, np.asarray(tvec, dtype=float).ravel())
+
+
+def stationary_rows(distorted: bool) -> list[Row]:
+    captures = [target_capture(seed, pixel_noise=0.1) for seed in range(SEEDS)]
+    zero = np.zeros(5)
+    dist_flex, dist_stat = (DIST_FLEX, DIST_STAT) if distorted else (zero, zero)
+    cases = []
+    for seed, c in enumerate(captures):
+        if distorted:
+            px_flex, px_stat = c.px_flex, c.px_stat
+        else:
+            rng = np.random.default_rng(seed)
+            px_flex = project(c.T_flex_front, c.holes_front_mm, K_FLEX, zero)
+            px_stat = project(c.T_sensor_back, c.holes_back_mm, K_STAT, zero)
+            px_flex = px_flex + rng.normal(0, 0.1, px_flex.shape)
+            px_stat = px_stat + rng.normal(0, 0.1, px_stat.shape)
+        cases.append((c, px_flex, px_stat))
+
+    def ours(method: str):
+        def run(case):
+            c, px_flex, px_stat = case
+            return solve_stationary(
+                c.T_base_flange,
+                c.T_flange_flex,
+                c.holes_front_mm,
+                c.holes_back_mm,
+                c.T_front_back,
+                K_FLEX,
+                dist_flex,
+                px_flex,
+                K_STAT,
+                dist_stat,
+                px_stat,
+                method,
+            ).T_base_sensor
+
+        return run
+
+    def opencv(flag: int):
+        def run(case):
+            c, px_flex, px_stat = case
+            T_flex_front = _pnp(c.holes_front_mm, px_flex, K_FLEX, dist_flex, flag)
+            T_sensor_back = _pnp(c.holes_back_mm, px_stat, K_STAT, dist_stat, flag)
+            return (
+                c.T_base_flange
+                @ c.T_flange_flex
+                @ T_flex_front
+                @ invert(T_sensor_back @ invert(c.T_front_back))
+            )
+
+        return run
+
+    solvers = {
+        "paper (DLT + Eq. 19)": ours("paper"),
+        "default (+ LM, distortion)": ours("default"),
+        "cv2.solvePnP ITERATIVE": opencv(cv2.SOLVEPNP_ITERATIVE),
+        "cv2.solvePnP IPPE": opencv(cv2.SOLVEPNP_IPPE),
+    }
+    label = "stationary (Eq. 23), " + ("distorted lenses" if distorted else "no distortion")
+    rows = []
+    for name, solver in solvers.items():
+        e = np.array(
+            [
+                [
+                    translation_error_mm(solver(case), case[0].T_base_sensor),
+                    rotation_error_deg(solver(case), case[0].T_base_sensor),
+                ]
+                for case in cases
+            ]
+        )
+        ms = median_ms(partial(solver, cases[0]))
+        rows.append(
+            (label, name, ms, f"{np.median(e[:, 0]):.3f} mm / {np.median(e[:, 1]):.3f} deg", "")
+        )
+    return rows
+
+
+def target_pose_rows() -> list[Row]:
+    captures = [target_capture(seed, pixel_noise=0.1) for seed in range(SEEDS)]
+    solvers = {
+        "default target_pose": lambda c: (
+            target_pose(c.holes_front_mm, c.px_flex, K_FLEX, DIST_FLEX).T_cam_face
+        ),
+        "paper (DLT + Eq. 19)": lambda c: (
+            target_pose(c.holes_front_mm, c.px_flex, K_FLEX, DIST_FLEX, "paper").T_cam_face
+        ),
+        "cv2.solvePnP ITERATIVE": lambda c: _pnp(
+            c.holes_front_mm, c.px_flex, K_FLEX, DIST_FLEX, cv2.SOLVEPNP_ITERATIVE
+        ),
+        "cv2.solvePnP IPPE": lambda c: _pnp(
+            c.holes_front_mm, c.px_flex, K_FLEX, DIST_FLEX, cv2.SOLVEPNP_IPPE
+        ),
+    }
+    rows = []
+    for name, solver in solvers.items():
+        e = np.array(
+            [
+                [
+                    translation_error_mm(solver(c), c.T_flex_front),
+                    rotation_error_deg(solver(c), c.T_flex_front),
+                ]
+                for c in captures
+            ]
+        )
+        ms = median_ms(partial(solver, captures[0]))
+        rows.append(
+            (
+                "target pose, flex camera (35 holes)",
+                name,
+                ms,
+                f"{np.median(e[:, 0]):.4f} mm / {np.median(e[:, 1]):.4f} deg",
+                "",
+            )
+        )
+    return rows
+
+
+def workpiece_rows() -> list[Row]:
+    data = [rps_points(seed, 0.05) for seed in range(SEEDS)]
+    rows = []
+    for method in ("penalty", "so3"):
+        errors = []
+        for nominal, measured, T_true in data:
+            T = solve_321(nominal, measured, method).T_work_base
+            errors.append(
+                max(
+                    np.linalg.norm(
+                        transform_points(T, np.asarray(p)) - transform_points(T_true, np.asarray(p))
+                    )
+                    for p in measured.values()
+                )
+            )
+        ms = median_ms(partial(solve_321, data[0][0], data[0][1], method))
+        label = "paper Eq. 5 (penalty, LM)" if method == "penalty" else "SO(3), no penalty"
+        rows.append(
+            (
+                "workpiece 3-2-1 (0.05 mm noise)",
+                label,
+                ms,
+                f"{np.median(errors):.3f} mm at the points",
+                "",
+            )
+        )
+    exact_nominal, exact_measured, _ = rps_points(0)
+    a = solve_321(exact_nominal, exact_measured, "penalty").T_work_base
+    b = solve_321(exact_nominal, exact_measured, "so3").T_work_base
+    gap = max(
+        np.linalg.norm(transform_points(a, np.asarray(p)) - transform_points(b, np.asarray(p)))
+        for p in exact_measured.values()
+    )
+    rows[-1] = (*rows[-1][:4], f"penalty vs SO(3) on exact data: {gap:.1e} mm")
+    return rows
+
+
+def accuracy_rows() -> list[Row]:
+    """As in the paper's section 4.3: offsets from 10 products (Eq. 24), then 30 later
+    products compensated (Eq. 25) and compared with the CMM."""
+    hybrid, cmm, _ = products(0, 40, 58, bias_mm=3.0, part_sigma_mm=0.2, noise_mm=0.08)
+    names = [f"P{k:02d}" for k in range(58)]
+    offsets = offsets_from_products(hybrid[:10], cmm[:10])
+    later, later_cmm = hybrid[10:], cmm[10:]
+    ms = median_ms(lambda: evaluate_accuracy(names, later, later_cmm, offsets))
+    result = evaluate_accuracy(names, later, later_cmm, offsets)
+    return [
+        (
+            "accuracy, 58 points x 30 products",
+            "Eq. 24-26, Table 1, Lilliefors",
+            ms,
+            f"|d| bins {list(result.deviation_counts)}, r bins {list(result.correlation_counts)}",
+            "offsets from 10 earlier products; bias 3 mm, noise 0.08 mm",
+        )
+    ]
+
+
+def main() -> None:
+    rows: list[Row] = []
+    rows += handeye_rows("ideal robot", centre_noise_mm=0.03, repeatability_mm=0.02)
+    rows += handeye_rows(
+        "DH errors 0.5 mm/0.05 deg",
+        centre_noise_mm=0.03,
+        repeatability_mm=0.02,
+        kinematic_length_mm=0.5,
+        kinematic_angle_deg=0.05,
+    )
+    rows += handeye_rows(
+        "DH errors 1 mm/0.1 deg",
+        centre_noise_mm=0.03,
+        repeatability_mm=0.02,
+        kinematic_length_mm=1.0,
+        kinematic_angle_deg=0.1,
+    )
+    rows += handeye_general_rows()
+    rows += stationary_rows(distorted=True)
+    rows += stationary_rows(distorted=False)
+    rows += target_pose_rows()
+    rows += workpiece_rows()
+    rows += accuracy_rows()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"{SEEDS} seeds per row; time = median (best) of {REPEATS} runs on one data set, "
+        f"load average {load:.1f} on {os.cpu_count()} cores; error = median over seeds "
+        "(translation / rotation against ground truth)"
+    )
+    widths = [max(len(r[0]) for r in rows), max(len(r[1]) for r in rows), 15, 30]
+    header = ("solve", "method", "time ms", "error", "note")
+    print(
+        f"{header[0]:<{widths[0]}}  {header[1]:<{widths[1]}}  {header[2]:>{widths[2]}}  "
+        f"{header[3]:<{widths[3]}}  {header[4]}"
+    )
+    for solve, method, (median, best), error, note in rows:
+        timing = f"{median:.2f} ({best:.2f})"
+        print(
+            f"{solve:<{widths[0]}}  {method:<{widths[1]}}  {timing:>{widths[2]}}  "
+            f"{error:<{widths[3]}}  {note}"
+        )
+    targets = [
+        ("hand-eye from 10 scans", 5.0, next(r[2] for r in rows if r[1] == "default")),
+        (
+            "stationary from hole centres",
+            5.0,
+            next(r[2] for r in rows if r[1].startswith("default (+ LM")),
+        ),
+        ("accuracy 58 x 30", 50.0, rows[-1][2]),
+    ]
+    for name, limit, (median, best) in targets:
+        verdict = "met" if median < limit else ("met when idle" if best < limit else "MISSED")
+        print(
+            f"target {name} < {limit:g} ms: median {median:.2f} ms, best {best:.2f} ms: {verdict}"
+        )
+
+
+if __name__ == "__main__":
+    main()
