@@ -10,6 +10,8 @@ from backend.api.routes import (
     calibration_sessions,
     calibrations,
     cmm,
+    dashboard_page,
+    dashboard_views,
     dashboards,
     exports,
     health,
@@ -50,8 +52,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(calibration_sessions.router)
     api.include_router(cmm.router)
     api.include_router(dashboards.router)
+    api.include_router(dashboard_views.router)
     api.include_router(exports.router)
     api.include_router(offsets.router)
     api.include_router(solve.router)
     app.include_router(api)
+    app.include_router(dashboard_page.router)
     return app

@@ -1,0 +1,158 @@
+// CMM: import a CSV or DFQ file of CMM results; compute an offset set (Eq. 24) from
+// chosen products with CMM results; activate an offset set (audited, with a reason).
+
+import { el, fmt, note, table, when } from "../format.js";
+
+export async function render(root, ctx) {
+  root.append(el("h2", {}, "CMM results and offset sets"));
+  root.append(importForm(ctx), el("hr"));
+  const chooser = el("div", { id: "offset-chooser" });
+  root.append(el("h3", {}, "Compute an offset set (Eq. 24) from chosen products"), chooser);
+  await fillChooser(chooser, ctx);
+  root.append(el("hr"), el("h3", {}, "Offset sets"));
+  const sets = el("div", { id: "offset-sets" });
+  root.append(sets);
+  await fillSets(sets, ctx);
+}
+
+function importForm(ctx) {
+  const file = el("input", { id: "cmm-file", type: "file", accept: ".csv,.dfq,.dfd,.dfx,text/plain" });
+  const format = el("select", { id: "cmm-format" }, el("option", { value: "" }, "by file name"), el("option", { value: "csv" }, "CSV"), el("option", { value: "dfq" }, "DFQ (Q-DAS)"));
+  const result = el("p", { id: "cmm-result", role: "status" });
+  const submit = async (event) => {
+    event.preventDefault();
+    result.className = "";
+    const chosen = file.files[0];
+    if (!chosen) {
+      result.textContent = "Choose a file first.";
+      result.className = "error";
+      return;
+    }
+    const kind = format.value || (/\.(dfq|dfd|dfx)$/i.test(chosen.name) ? "dfq" : "csv");
+    try {
+      const answer = await ctx.api.postText(ctx.stationPath("cmm-results"), await chosen.text(), { format: kind });
+      result.textContent = `Imported ${answer.points} point results of ${answer.products} products (${answer.unchanged} already stored).`;
+      await ctx.reloadContext();
+      await fillChooser(document.getElementById("offset-chooser"), ctx);
+    } catch (error) {
+      result.textContent = `Not imported: ${error.message}`;
+      result.className = "error";
+    }
+  };
+  return el(
+    "form",
+    { id: "cmm-import", class: "inline", onsubmit: submit },
+    el("h3", {}, "Import CMM results"),
+    el("label", {}, "File ", file),
+    el("label", {}, "Format ", format),
+    el("button", { id: "cmm-import-button", type: "submit" }, "Import"),
+    result,
+    note("CSV: serial, point, x, y, z[, cycle] (work frame, mm). DFQ: Q-DAS AQDEF with characteristics named <point>.<axis>."),
+  );
+}
+
+async function fillChooser(root, ctx) {
+  if (ctx.window.empty) {
+    root.replaceChildren(note("No product matches the filters."));
+    return;
+  }
+  const list = await ctx.api.get(ctx.path("products"), { ...ctx.range, cmm_only: true, limit: 5000 });
+  if (!list.data.length) {
+    root.replaceChildren(note("No product of the window has a CMM result: import one first."));
+    return;
+  }
+  const boxes = new Map();
+  const rows = table(
+    [
+      {
+        key: "use", label: "Use",
+        cell: (p) => {
+          const box = el("input", { type: "checkbox", checked: true, value: String(p.id), dataset: { serial: p.serial } });
+          boxes.set(p.id, box);
+          return box;
+        },
+        sort: (p) => p.id,
+      },
+      { key: "serial", label: "Serial", cell: (p) => p.serial },
+      { key: "cycle", label: "Cycle", cell: (p) => p.cycle },
+      { key: "measured", label: "Measured", cell: (p) => when(p.measured_at), sort: (p) => p.measured_at },
+      { key: "offset", label: "Compensated by", cell: (p) => (p.offset_set_id === null ? "–" : `#${p.offset_set_id}`) },
+    ],
+    list.data,
+    { id: "cmm-products", sortable: false },
+  );
+  const noteInput = el("input", { id: "offset-note", placeholder: "note", size: "30" });
+  const result = el("div", { id: "offset-result", role: "status" });
+  const compute = async (event) => {
+    event.preventDefault();
+    const ids = [...boxes.values()].filter((b) => b.checked).map((b) => Number(b.value));
+    try {
+      const made = await ctx.api.post(ctx.stationPath("offset-sets"), { product_ids: ids, note: noteInput.value });
+      result.replaceChildren(note(`Offset set #${made.id} computed from ${made.product_ids.length} products.`, "ok-text"), offsetTable(made));
+      await ctx.reloadContext();
+      await fillSets(document.getElementById("offset-sets"), ctx);
+    } catch (error) {
+      result.replaceChildren(note(`Not computed: ${error.message}`, "error"));
+    }
+  };
+  root.replaceChildren(
+    note(`${list.count} products of the window have CMM results${list.count > list.data.length ? ` (the latest ${list.data.length} listed)` : ""}.`),
+    el("div", { class: "scroll" }, rows),
+    el("form", { id: "offset-form", class: "inline", onsubmit: compute },
+      el("label", {}, "Note ", noteInput),
+      el("button", { id: "compute-offsets", type: "submit" }, "Compute offset set")),
+    result,
+  );
+}
+
+function offsetTable(set) {
+  const rows = Object.entries(set.offsets_mm).map(([point, d]) => ({ point, d }));
+  return table(
+    [
+      { key: "point", label: "Point", cell: (r) => r.point },
+      { key: "dx", label: "dx (mm)", cell: (r) => fmt(r.d[0]), sort: (r) => r.d[0] },
+      { key: "dy", label: "dy (mm)", cell: (r) => fmt(r.d[1]), sort: (r) => r.d[1] },
+      { key: "dz", label: "dz (mm)", cell: (r) => fmt(r.d[2]), sort: (r) => r.d[2] },
+    ],
+    rows,
+    { id: `offsets-${set.id}` },
+  );
+}
+
+async function fillSets(root, ctx) {
+  const sets = await ctx.api.get(ctx.stationPath("offset-sets"));
+  if (!sets.data.length) {
+    root.replaceChildren(note("No offset set yet."));
+    return;
+  }
+  const why = el("input", { id: "activate-why", placeholder: "reason (audited)", size: "30" });
+  const status = el("p", { id: "activate-result", role: "status" });
+  const activate = async (id) => {
+    try {
+      const event = await ctx.api.post(`/offset-sets/${id}/activate`, { why: why.value || "activated from the quality dashboard" });
+      status.textContent = `Offset set #${event.activated_id} is in force (by ${event.who}, ${when(event.at)}).`;
+      status.className = "ok-text";
+      await ctx.reloadContext();
+      await fillSets(root, ctx);
+    } catch (error) {
+      status.textContent = `Not activated: ${error.message}`;
+      status.className = "error";
+    }
+  };
+  const list = table(
+    [
+      { key: "id", label: "Set", cell: (s) => `#${s.id}`, sort: (s) => s.id },
+      { key: "made", label: "Made", cell: (s) => when(s.created_at), sort: (s) => s.created_at },
+      { key: "by", label: "By", cell: (s) => s.created_by },
+      { key: "products", label: "Products", cell: (s) => s.product_ids.length },
+      { key: "note", label: "Note", cell: (s) => s.note },
+      {
+        key: "state", label: "",
+        cell: (s) => (s.active ? el("strong", {}, "in force") : el("button", { type: "button", class: "activate", dataset: { id: String(s.id) }, onclick: () => activate(s.id) }, "Activate")),
+      },
+    ],
+    sets.data,
+    { id: "offset-set-list", rowClass: (s) => (s.active ? "band-ok" : "") },
+  );
+  root.replaceChildren(el("label", {}, "Reason ", why), list, status);
+}

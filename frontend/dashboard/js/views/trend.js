@@ -1,0 +1,85 @@
+// Trend of one point: the individuals chart of its deviation per product, with the
+// tolerance and the I-chart's control limits (mean ± 2.66 MR).
+
+import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT } from "../format.js";
+
+export function pointAndAxis(root, ctx, onChange) {
+  const point = el("select", { id: "v-point" }, ctx.points.map((p) => el("option", { value: p }, p)));
+  const axis = el("select", { id: "v-axis" }, ctx.axes.map((a) => el("option", { value: a }, a)));
+  if (ctx.axes.length === 3) axis.value = "z";
+  point.addEventListener("change", onChange);
+  axis.addEventListener("change", onChange);
+  root.append(el("div", { class: "inline" }, el("label", {}, "Point ", point), el("label", {}, "Axis ", axis)));
+  return { point, axis };
+}
+
+export async function render(root, ctx) {
+  root.append(el("h2", {}, "Trend of one point"));
+  if (ctx.window.empty) {
+    root.append(note("No product matches the filters."));
+    return;
+  }
+  const body = el("div");
+  const chart = el("div", { id: "trend-chart", class: "chart" });
+  const choice = pointAndAxis(root, ctx, () => draw().catch((e) => body.replaceChildren(note(e.message, "error"))));
+  root.append(body, chart);
+  const draw = async () => {
+    const data = await ctx.api.get(ctx.path("individuals"), {
+      ...ctx.range,
+      point: choice.point.value,
+      axis: choice.axis.value,
+    });
+    body.replaceChildren(summary(data));
+    await plot(chart, data);
+    chart.dataset.drawn = `${data.point}.${data.axis}`;
+  };
+  await draw();
+}
+
+function summary(d) {
+  const items = [
+    ["n", String(d.n)],
+    ["centre (mm)", fmt(d.centre_mm)],
+    ["mean moving range (mm)", fmt(d.moving_range_mm)],
+    ["UCL (mm)", fmt(d.ucl_mm)],
+    ["LCL (mm)", fmt(d.lcl_mm)],
+    ["tolerance (mm)", `± ${fmt(d.tolerance_mm, 2)}`],
+  ];
+  return el(
+    "div",
+    {},
+    el("dl", { id: "trend-summary", class: "summary" }, items.flatMap(([k, v]) => [el("dt", {}, k), el("dd", { dataset: { key: k } }, v)])),
+    d.truncated ? note(`The chart draws the latest ${d.data.length} of ${d.n} products; the limits use all of them.`) : null,
+  );
+}
+
+async function plot(chart, d) {
+  const x = d.data.map((p) => p.measured_at);
+  const first = x[0];
+  const last = x[x.length - 1];
+  const line = (y, name, color, dash) => ({
+    x: [first, last], y: [y, y], name, mode: "lines", type: "scatter",
+    line: { color, dash, width: 1.5 }, hoverinfo: "name+y",
+  });
+  const traces = [
+    {
+      x, y: d.data.map((p) => p.deviation_mm), text: d.data.map((p) => p.serial),
+      name: "deviation", mode: d.data.length > 300 ? "markers" : "lines+markers",
+      type: d.data.length > 2000 ? "scattergl" : "scatter",
+      marker: { size: 5, color: d.data.map((p) => (p.ok ? "#1f77b4" : "#d62728")) },
+      line: { width: 1, color: "#1f77b4" },
+    },
+    line(d.centre_mm, "centre", "#2ca02c", "solid"),
+    line(d.ucl_mm, "UCL", "#ff7f0e", "dash"),
+    line(d.lcl_mm, "LCL", "#ff7f0e", "dash"),
+    line(d.tolerance_mm, "+tolerance", "#d62728", "solid"),
+    line(-d.tolerance_mm, "−tolerance", "#d62728", "solid"),
+  ];
+  await Plotly.react(chart, traces, {
+    ...PLOT_LAYOUT,
+    title: { text: `${d.point} ${d.axis}: deviation per product (individuals chart)` },
+    xaxis: { title: { text: "measured (UTC)" } },
+    yaxis: { title: { text: "deviation from nominal (mm)" }, zeroline: true },
+    height: 460,
+  }, PLOT_CONFIG);
+}
