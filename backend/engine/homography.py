@@ -77,8 +77,10 @@ def homography_from_points(
     A = np.empty((2 * n, 9))
     A[0::2] = np.column_stack([sh, zeros, -d[:, :1] * sh])
     A[1::2] = np.column_stack([zeros, sh, -d[:, 1:] * sh])
-    _, sv, Vt = np.linalg.svd(A, full_matrices=False)
-    if sv[-2] < 1e-12 * sv[0]:
+    # Four points give 8 rows: the null vector is then the ninth row of a full V^T.
+    _, sv, Vt = np.linalg.svd(A, full_matrices=len(A) < 9)
+    # h is determined when A has rank 8 (its 8th singular value is not zero).
+    if sv[7] < 1e-12 * sv[0]:
         raise InputError("the correspondences do not determine a homography", field)
     H = np.linalg.inv(N_dst) @ Vt[-1].reshape(3, 3) @ N_src
     H /= np.linalg.norm(H)
