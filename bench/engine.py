@@ -304,11 +304,13 @@ def workpiece_rows() -> list[Row]:
 
 def accuracy_rows() -> list[Row]:
     """As in the paper's section 4.3: offsets from 10 products (Eq. 24), then 30 later
-    products compensated (Eq. 25) and compared with the CMM."""
+    products compensated (Eq. 25) and compared with the CMM, the cell having drifted by
+    0.15 mm per vector since the offsets were taken."""
     hybrid, cmm, _ = products(0, 40, 58, bias_mm=3.0, part_sigma_mm=0.2, noise_mm=0.08)
     names = [f"P{k:02d}" for k in range(58)]
     offsets = offsets_from_products(hybrid[:10], cmm[:10])
-    later, later_cmm = hybrid[10:], cmm[10:]
+    drift = np.random.default_rng(1).normal(0.0, 0.15, (58, 3))
+    later, later_cmm = hybrid[10:] + drift, cmm[10:]
     ms = median_ms(lambda: evaluate_accuracy(names, later, later_cmm, offsets))
     result = evaluate_accuracy(names, later, later_cmm, offsets)
     return [
@@ -317,7 +319,7 @@ def accuracy_rows() -> list[Row]:
             "Eq. 24-26, Table 1, Lilliefors",
             ms,
             f"|d| bins {list(result.deviation_counts)}, r bins {list(result.correlation_counts)}",
-            "offsets from 10 earlier products; bias 3 mm, noise 0.08 mm",
+            "offsets from 10 earlier products; bias 3 mm, drift 0.15 mm, noise 0.08 mm",
         )
     ]
 
