@@ -77,9 +77,9 @@ def capture_stationary(driver: StationDriver, sensor: str) -> StationaryCapture:
     """The target capture that calibrates stationary sensor ``sensor``."""
     station = driver.station
     config = station.sensor(sensor)
-    if config.kind != "stationary" or config.calibration_pose_xyzabc is None:
-        raise InputError(f"{sensor} is not a stationary sensor with a calibration pose", "sensor")
-    driver.move_to_pose(transform_from_xyzabc(config.calibration_pose_xyzabc))
+    if config.kind != "stationary":
+        raise InputError(f"{sensor} is not a stationary sensor", "sensor")
+    driver.move_to_pose(config.calibration_pose())
     T_base_flange = driver.read_flange_pose()
     flex_image = driver.capture_image(station.flexible_sensor.name)
     return StationaryCapture(sensor, T_base_flange, flex_image, driver.capture_image(sensor))

@@ -145,6 +145,12 @@ class SensorConfig(_Model):
         """The design mounting pose as a (4, 4) transform."""
         return transform_from_xyzabc(self.design_pose_xyzabc)
 
+    def calibration_pose(self) -> FloatArray:
+        """The taught target-holding flange pose (4, 4); :class:`InputError` if none."""
+        if self.calibration_pose_xyzabc is None:
+            raise InputError(f"sensor {self.name} has no calibration pose", "sensor")
+        return transform_from_xyzabc(self.calibration_pose_xyzabc)
+
 
 class ScanPoseConfig(_Model):
     """One taught flange pose of the sphere scan and its kind of motion (Eq. 9-14)."""

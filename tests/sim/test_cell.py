@@ -34,8 +34,8 @@ def test_same_seed_same_cell_and_products() -> None:
     assert all(np.array_equal(ca[k], cb[k]) for k in ca)
     other = a.cmm_measure("S-2", 4)
     assert not np.allclose(other["P01"], ca["P01"])
-    a.move_flange(transform_from_xyzabc(STATION.stationary_sensors[0].calibration_pose_xyzabc))
-    b.move_flange(transform_from_xyzabc(STATION.stationary_sensors[0].calibration_pose_xyzabc))
+    a.move_flange(STATION.stationary_sensors[0].calibration_pose())
+    b.move_flange(STATION.stationary_sensors[0].calibration_pose())
     np.testing.assert_array_equal(a.capture_image("flex"), b.capture_image("flex"))
     np.testing.assert_array_equal(a.capture_profile("flex"), b.capture_profile("flex"))
 
@@ -103,7 +103,7 @@ def test_profiles_lie_on_the_sphere() -> None:
 
 def test_nothing_in_view_gives_empty_profiles_and_refusals() -> None:
     cell = SimulatedCell(STATION, 4)
-    cell.move_flange(transform_from_xyzabc(STATION.stationary_sensors[0].calibration_pose_xyzabc))
+    cell.move_flange(STATION.stationary_sensors[0].calibration_pose())
     assert np.all(np.isnan(cell.capture_profile("flex")))
     with pytest.raises(InputError) as info:
         cell.measure_feature("P01")

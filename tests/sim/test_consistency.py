@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from backend.engine.frames import rotation_between_deg, transform_from_xyzabc
+from backend.engine.frames import rotation_between_deg
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.sim.cell import CellTruth, SimParams
 from backend.sim.render import true_hole_centres_px
@@ -26,7 +26,7 @@ from backend.station.captures import (
     capture_sphere_scans,
     capture_stationary,
 )
-from backend.station.config import load_station
+from backend.station.config import StationConfig, load_station
 from backend.station.sim_driver import SimDriver
 
 FULL = load_station().with_image_scale(0.25)
@@ -93,7 +93,7 @@ def test_exact_pixels_recover_the_truth_without_distortion(method: str) -> None:
     captures = [
         StationaryCapture(
             s,
-            transform_from_xyzabc(undistorted.sensor(s).calibration_pose_xyzabc),
+            undistorted.sensor(s).calibration_pose(),
             np.zeros((1, 1), np.uint8),
             np.zeros((1, 1), np.uint8),
         )
@@ -148,15 +148,16 @@ def test_whole_chain_recovers_the_truth(cell: SimDriver) -> None:
         np.testing.assert_allclose(hybrid, expected, atol=1e-5)
 
 
-class SimDriverView:
+class SimDriverView(SimDriver):
     """The same simulated cell seen through a station with fewer points."""
 
-    def __init__(self, driver: SimDriver, station: object) -> None:
-        self._driver = driver
-        self.station = station
+    def __init__(self, driver: SimDriver, station: StationConfig) -> None:
+        self.cell = driver.cell
+        self._station = station
 
-    def __getattr__(self, name: str) -> object:
-        return getattr(self._driver, name)
+    @property
+    def station(self) -> StationConfig:
+        return self._station
 
 
 def test_noise_free_study_has_no_deviations() -> None:
