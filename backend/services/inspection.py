@@ -26,11 +26,18 @@ from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
 
 from backend.engine.compensation import compensate
-from backend.engine.frames import FloatArray, as_nested_list, parse_pose, transform_points
+from backend.engine.errors import InputError
+from backend.engine.frames import (
+    ORTHONORMALITY_TOLERANCE,
+    FloatArray,
+    as_nested_list,
+    parse_pose,
+    transform_points,
+)
 from backend.engine.unification import base_from_flexible, base_from_stationary
 from backend.engine.workpiece import solve_321
 from backend.services.errors import ConflictError, InvalidError
-from backend.services.stations import get_station, points_of, sensors_of
+from backend.services.stations import get_station
 from db.models import (
     ActiveCalibration,
     ActiveOffsetSet,
@@ -119,7 +126,7 @@ def _replay(session: Session, product_id: int, station: Station | None = None) -
 
 
 def _index_readings(
-    readings: Sequence[Reading], points: Sequence[FeaturePoint]
+    readings: Sequence[Reading], points: Sequence[Any]
 ) -> dict[int, tuple[int, Reading]]:
     """Readings by point id; unknown, repeated or missing points are refused."""
     by_name = {p.name: p for p in points}
@@ -137,12 +144,12 @@ def _index_readings(
     return indexed
 
 
-def _active_poses(session: Session, sensors: Sequence[Sensor]) -> dict[int, tuple[int, FloatArray]]:
+def _active_poses(session: Session, sensor_ids: Sequence[int]) -> dict[int, tuple[int, FloatArray]]:
     """``{sensor id: (calibration id, pose 4x4)}`` of the calibrations in force."""
     rows = session.execute(
         select(Calibration.sensor_id, Calibration.id, Calibration.T)
         .join(ActiveCalibration, ActiveCalibration.calibration_id == Calibration.id)
-        .where(Calibration.sensor_id.in_([s.id for s in sensors]))
+        .where(Calibration.sensor_id.in_(sensor_ids))
     ).all()
     return {sensor_id: (cal_id, np.asarray(T, dtype=float)) for sensor_id, cal_id, T in rows}
 
@@ -159,6 +166,47 @@ def _active_offsets(session: Session, station_id: int) -> tuple[int | None, dict
         )
     ).all()
     return offset_set_id, {pid: np.array([dx, dy, dz]) for pid, dx, dy, dz in values}
+
+
+def _flange_poses(values: Sequence[tuple[int, Any]]) -> list[FloatArray]:
+    """The flange poses of the flexible readings, validated as ``frames.parse_pose`` does.
+
+    4x4 matrices are checked and projected onto SO(3) as one stack (a product has some
+    fifty: one at a time costs more than the rest of the ingest); a pose the batch check
+    refuses, and every ``xyzabc`` pose, goes through ``parse_pose`` itself, which raises
+    the error naming ``readings[i].T_base_flange``.
+    """
+    out: list[FloatArray | None] = [None] * len(values)
+    stack = [
+        (k, np.asarray(v, dtype=float))
+        for k, (_, v) in enumerate(values)
+        if isinstance(v, list | tuple)
+    ]
+    stack = [(k, T) for k, T in stack if T.shape == (4, 4)]
+    if stack:
+        T = np.stack([T for _, T in stack])
+        R = T[:, :3, :3]
+        error = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+        fine = (
+            np.isfinite(T).all(axis=(1, 2))
+            & (np.abs(T[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) <= 1e-9)
+            & (error <= ORTHONORMALITY_TOLERANCE)
+            & (np.linalg.det(R) > 0)
+        )
+        U, _, Vt = np.linalg.svd(R)
+        sign = np.sign(np.linalg.det(U @ Vt))
+        U[:, :, 2] *= sign[:, None]
+        projected = T.copy()
+        projected[:, :3, :3] = U @ Vt
+        for (k, _), ok, P in zip(stack, fine, projected, strict=True):
+            if ok:
+                out[k] = P
+    return [
+        pose
+        if pose is not None
+        else parse_pose(values[k][1], f"readings[{values[k][0]}].T_base_flange")
+        for k, pose in enumerate(out)
+    ]
 
 
 def ingest_product(
@@ -209,15 +257,23 @@ def ingest_product(
             )
         return _replay(session, existing.id, station)
 
-    points = points_of(session, station.id)
-    sensors = {s.id: s for s in sensors_of(session, station.id)}
+    points = session.execute(
+        select(FeaturePoint.__table__)
+        .where(FeaturePoint.station_id == station.id)
+        .order_by(FeaturePoint.ordinal)
+    ).all()
+    sensors = {
+        s.id: s
+        for s in session.execute(select(Sensor.__table__).where(Sensor.station_id == station.id))
+    }
     indexed = _index_readings(readings, points)
-    poses = _active_poses(session, list(sensors.values()))
+    poses = _active_poses(session, list(sensors))
 
     n = len(points)
     raw = np.empty((n, 3))
-    base = np.empty((n, 3))
     calibration_of_point: list[int] = []
+    flexible: list[tuple[int, int, Any]] = []
+    stationary: list[int] = []
     for k, point in enumerate(points):
         i, reading = indexed[point.id]
         sensor = sensors[point.sensor_id]
@@ -225,31 +281,37 @@ def ingest_product(
             raise ConflictError(
                 f"sensor {sensor.name!r} has no active calibration", f"readings[{i}].point"
             )
-        calibration_id, T = poses[sensor.id]
+        calibration_of_point.append(poses[sensor.id][0])
         raw[k] = reading.p_sensor_mm
+        field = f"readings[{i}].T_base_flange"
         if sensor.kind == "flexible":
             if reading.T_base_flange is None:
-                raise InvalidError(
-                    "a flexible-sensor reading needs the flange pose",
-                    f"readings[{i}].T_base_flange",
-                )
-            T_base_flange = parse_pose(reading.T_base_flange, f"readings[{i}].T_base_flange")
-            base[k] = base_from_flexible(T_base_flange, T, raw[k])
+                raise InvalidError("a flexible-sensor reading needs the flange pose", field)
+            flexible.append((k, i, reading.T_base_flange))
         else:
             if reading.T_base_flange is not None:
-                raise InvalidError(
-                    "a stationary-sensor reading has no flange pose",
-                    f"readings[{i}].T_base_flange",
-                )
-            base[k] = base_from_stationary(T, raw[k])
-        calibration_of_point.append(calibration_id)
+                raise InvalidError("a stationary-sensor reading has no flange pose", field)
+            stationary.append(k)
+
+    base = np.empty((n, 3))
+    flange = _flange_poses([(i, value) for _, i, value in flexible])
+    for (k, _, _), T_base_flange in zip(flexible, flange, strict=True):
+        T_flange_sensor = poses[points[k].sensor_id][1]
+        base[k] = base_from_flexible(T_base_flange, T_flange_sensor, raw[k])
+    for k in stationary:
+        base[k] = base_from_stationary(poses[points[k].sensor_id][1], raw[k])
 
     nominal = np.array([[p.nominal_x, p.nominal_y, p.nominal_z] for p in points])
     datum = {p.rps_role: k for k, p in enumerate(points) if p.rps_role is not None}
-    frame = solve_321(
-        {role: nominal[k] for role, k in datum.items()},
-        {role: base[k] for role, k in datum.items()},
-    )
+    try:
+        frame = solve_321(
+            {role: nominal[k] for role, k in datum.items()},
+            {role: base[k] for role, k in datum.items()},
+        )
+    except InputError as exc:
+        raise InvalidError(
+            f"the locating points give no workpiece frame: {exc.message}", "readings"
+        ) from exc
     work = transform_points(frame.T_work_base, base)
     offset_set_id, offsets = _active_offsets(session, station.id)
     offsets_mm = np.array([offsets.get(p.id, np.zeros(3)) for p in points])
@@ -275,6 +337,7 @@ def ingest_product(
     )
     session.add(product)
     session.flush()
+    values = {"raw": raw, "base": base, "work": work, "comp": comp, "dev": dev}
     session.execute(
         insert(PointMeasurement),
         [
@@ -283,11 +346,11 @@ def ingest_product(
                 "point_id": p.id,
                 "measured_at": moment,
                 "calibration_id": calibration_of_point[k],
-                **{f"raw_{a}": float(raw[k, j]) for j, a in enumerate(AXES)},
-                **{f"base_{a}": float(base[k, j]) for j, a in enumerate(AXES)},
-                **{f"work_{a}": float(work[k, j]) for j, a in enumerate(AXES)},
-                **{f"comp_{a}": float(comp[k, j]) for j, a in enumerate(AXES)},
-                **{f"dev_{a}": float(dev[k, j]) for j, a in enumerate(AXES)},
+                **{
+                    f"{kind}_{a}": float(v[k, j])
+                    for kind, v in values.items()
+                    for j, a in enumerate(AXES)
+                },
                 "ok": bool(point_ok[k]),
             }
             for k, p in enumerate(points)
@@ -298,4 +361,26 @@ def ingest_product(
             IdempotencyRecord(key=idempotency_key, request_hash=digest, product_id=product.id)
         )
     session.flush()
-    return IngestAnswer(product_answer(session, product, station), replayed=False)
+    answer = {
+        "product_id": product.id,
+        "station": station.name,
+        "serial": serial,
+        "cycle": cycle,
+        "measured_at": moment.isoformat(),
+        "ok": product.ok,
+        "calibration_ids": product.calibration_ids,
+        "offset_set_id": offset_set_id,
+        "T_work_base": product.T_work_base,
+        "points": [
+            {
+                "point": p.name,
+                "ok": bool(point_ok[k]),
+                "work_mm": work[k].tolist(),
+                "compensated_mm": comp[k].tolist(),
+                "deviation_mm": dev[k].tolist(),
+                "tolerance_mm": tol[k].tolist(),
+            }
+            for k, p in enumerate(points)
+        ],
+    }
+    return IngestAnswer(answer, replayed=False)

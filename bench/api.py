@@ -1,0 +1,417 @@
+"""The store and REST API under load, on SQLite and PostgreSQL, beside bare baselines.
+
+1. Ingest latency: one client posts 58-point products of the paper's cell one after
+   another to a real server (uvicorn, one process); p50/p99 of the round trip.
+2. Sustained rate: 8 concurrent clients; products per second. Baseline in the same run:
+   the same rows (one product and its 58 points per transaction) inserted straight
+   through the driver (sqlite3 / psycopg) by 8 threads.
+3. Dashboards over one year of one cell: 100,000 products x 58 points (5.8 M point rows,
+   one product in twenty with CMM results), each query timed (median of 3).
+
+PostgreSQL runs when ``DATABASE_URL`` names a server or ``CI=true`` (127.0.0.1:5432/test);
+each run uses its own schema, dropped at the end. Targets (issue 6): ingest p99 < 25 ms
+on SQLite; API rate >= half the baseline's; each dashboard query < 300 ms.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
+
+import httpx
+import numpy as np
+from sqlalchemy import create_engine, text
+
+from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
+from backend.services import calibrations, dashboards
+from backend.services.keys import create_key
+from backend.services.stations import (
+    get_sensor,
+    import_station,
+    points_of,
+    sensors_of,
+    spec_from_config,
+)
+from backend.station.config import load_station
+from db.migrate import upgrade
+from db.session import make_engine, make_sessionmaker, transaction
+
+CLIENTS = 8
+LATENCY_POSTS = 300
+RATE_SECONDS = 10.0
+YEAR_PRODUCTS = 100_000
+CMM_EVERY = 20
+
+
+def _postgres_server() -> str | None:
+    url = os.environ.get("DATABASE_URL", "")
+    if url.startswith("postgresql"):
+        return url.replace("postgresql://", "postgresql+psycopg://", 1)
+    if os.environ.get("CI") == "true":
+        return "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+    return None
+
+
+@contextmanager
+def _database(kind: str) -> Iterator[str]:
+    if kind == "sqlite":
+        with tempfile.TemporaryDirectory(prefix="hvi-bench-") as folder:
+            yield f"sqlite:///{Path(folder) / 'hvi.db'}"
+        return
+    server = _postgres_server()
+    assert server is not None
+    schema = f"bench_{uuid.uuid4().hex[:10]}"
+    admin = create_engine(server)
+    with admin.begin() as connection:
+        connection.execute(text(f'CREATE SCHEMA "{schema}"'))
+    try:
+        sep = "&" if "?" in server else "?"
+        yield f"{server}{sep}options={quote(f'-csearch_path={schema}')}"
+    finally:
+        with admin.begin() as connection:
+            connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+        admin.dispose()
+
+
+def _cell_readings() -> tuple[Any, list[dict[str, Any]], dict[str, Any]]:
+    """The paper cell, one product's readings at nominal, and each sensor's pose."""
+    config = load_station()
+    T_base_work = transform_from_xyzabc(config.panel.design_T_base_work_xyzabc)
+    poses = {s.name: s.design_pose() for s in config.sensors}
+    flexible = config.flexible_sensor.name
+    out = []
+    for point in config.points:
+        p_base = transform_points(T_base_work, np.asarray(point.nominal_work_mm))
+        if point.sensor == flexible:
+            assert point.taught_pose_xyzabc is not None
+            T_base_flange = transform_from_xyzabc(point.taught_pose_xyzabc)
+            p = transform_points(invert(T_base_flange @ poses[flexible]), p_base)
+            out.append(
+                {
+                    "point": point.name,
+                    "p_sensor_mm": [float(v) for v in p],
+                    "T_base_flange": as_nested_list(T_base_flange),
+                }
+            )
+        else:
+            p = transform_points(invert(poses[point.sensor]), p_base)
+            out.append({"point": point.name, "p_sensor_mm": [float(v) for v in p]})
+    return config, out, poses
+
+
+def _seed(url: str) -> tuple[str, str]:
+    """Migrate, import the paper cell, activate design-pose calibrations; a PLC key."""
+    upgrade(url)
+    config, _, poses = _cell_readings()
+    engine = make_engine(url)
+    with transaction(make_sessionmaker(engine)) as session:
+        station = import_station(session, spec_from_config(config))
+        for sensor in sensors_of(session, station.id):
+            made = calibrations.record_calibration(
+                session,
+                get_sensor(session, station.id, sensor.name),
+                poses[sensor.name].tolist(),
+                inputs={},
+                result={},
+                residuals=[],
+                residual_rms=None,
+                warnings=[],
+                who="bench",
+            )
+            calibrations.activate(session, made.id, "bench", "design pose")
+        key = create_key(session, "plc")[1]
+    engine.dispose()
+    return key, config.name
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def _server(url: str) -> Iterator[str]:
+    port = _free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "backend.api.main:create_app", "--factory",
+         "--port", str(port), "--log-level", "warning"],
+        env={**os.environ, "DATABASE_URL": url},
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                if httpx.get(f"{base}/api/v1/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError("server did not start")
+            time.sleep(0.1)
+        yield base
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
+def _ingest(url: str) -> dict[str, float]:
+    key, station = _seed(url)
+    _, readings, _ = _cell_readings()
+    counter = iter(range(10**9))
+    lock = threading.Lock()
+
+    def post(client: httpx.Client, base: str) -> float:
+        with lock:
+            n = next(counter)
+        start = time.perf_counter()
+        response = client.post(
+            f"{base}/api/v1/products/B{n:07d}/measurements",
+            json={"station": station, "cycle": 1, "readings": readings},
+            headers={"X-API-Key": key, "Idempotency-Key": f"B{n:07d}"},
+        )
+        elapsed = time.perf_counter() - start
+        if response.status_code != 201:
+            raise RuntimeError(f"ingest failed: {response.status_code} {response.text[:200]}")
+        return elapsed
+
+    with _server(url) as base:
+        with httpx.Client(timeout=30) as client:
+            for _ in range(20):  # warm up
+                post(client, base)
+            latencies = sorted(post(client, base) for _ in range(LATENCY_POSTS))
+        done = [0] * CLIENTS
+        stop = time.perf_counter() + RATE_SECONDS
+
+        def worker(k: int) -> None:
+            with httpx.Client(timeout=30) as client:
+                while time.perf_counter() < stop:
+                    post(client, base)
+                    done[k] += 1
+
+        threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
+        start = time.perf_counter()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        rate = sum(done) / (time.perf_counter() - start)
+    return {
+        "p50_ms": 1000 * latencies[len(latencies) // 2],
+        "p99_ms": 1000 * latencies[int(len(latencies) * 0.99) - 1],
+        "rate": rate,
+    }
+
+
+def _driver_rows(
+    point_ids: list[int], cal_id: int
+) -> tuple[tuple[Any, ...], list[tuple[Any, ...]]]:
+    """A product row and its 58 point rows, the columns the API writes."""
+    now = datetime.now(UTC)
+    product = (now, now, True, "[]", "{}", "{}", "{}", "0" * 64)
+    values = (1.0,) * 15
+    points = [(pid, now, cal_id, *values, True) for pid in point_ids]
+    return product, points
+
+
+PRODUCT_COLUMNS = (
+    "station_id, serial, cycle, measured_at, received_at, ok, \"T_work_base\", rps_residuals, "
+    "calibration_ids, raw, request_hash"
+)
+POINT_COLUMNS = (
+    "product_id, point_id, measured_at, calibration_id, raw_x, raw_y, raw_z, base_x, base_y, "
+    "base_z, work_x, work_y, work_z, comp_x, comp_y, comp_z, dev_x, dev_y, dev_z, ok"
+)
+
+
+def _baseline(url: str, kind: str) -> float:
+    """Products per second inserted straight through the driver by 8 threads."""
+    engine = make_engine(url)
+    with engine.connect() as connection:
+        station_id = connection.execute(text("SELECT id FROM stations")).scalar_one()
+        point_ids = [r[0] for r in connection.execute(text("SELECT id FROM feature_points"))]
+        cal_id = connection.execute(text("SELECT min(id) FROM calibrations")).scalar_one()
+    engine.dispose()
+    counter = iter(range(10**9))
+    lock = threading.Lock()
+    done = [0] * CLIENTS
+    stop = time.perf_counter() + RATE_SECONDS
+    ph = "?" if kind == "sqlite" else "%s"
+
+    def connect() -> Any:
+        if kind == "sqlite":
+            import sqlite3
+
+            c = sqlite3.connect(url.removeprefix("sqlite:///"), timeout=30)
+            c.execute("PRAGMA journal_mode=WAL")
+            c.execute("PRAGMA synchronous=NORMAL")
+            return c
+        import psycopg
+
+        plain = url.replace("postgresql+psycopg://", "postgresql://", 1)
+        return psycopg.connect(plain)
+
+    def worker(k: int) -> None:
+        connection = connect()
+        product, points = _driver_rows(point_ids, cal_id)
+        while time.perf_counter() < stop:
+            with lock:
+                n = next(counter)
+            cursor = connection.cursor()
+            cursor.execute(
+                f"INSERT INTO products ({PRODUCT_COLUMNS}) VALUES ({', '.join([ph] * 11)})"
+                + (" RETURNING id" if kind != "sqlite" else ""),
+                (station_id, f"D{n:07d}", 1, *product),
+            )
+            product_id = cursor.lastrowid if kind == "sqlite" else cursor.fetchone()[0]
+            cursor.executemany(
+                f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
+                [(product_id, *row) for row in points],
+            )
+            connection.commit()
+            done[k] += 1
+        connection.close()
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
+    start = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return sum(done) / (time.perf_counter() - start)
+
+
+def _fill_year(url: str, kind: str) -> tuple[str, str]:
+    """100,000 products x 58 points over a year, 1 in 20 with CMM results."""
+    _, station = _seed(url)
+    engine = make_engine(url)
+    with make_sessionmaker(engine)() as session:
+        st_id = session.execute(text("SELECT id FROM stations")).scalar_one()
+        points = points_of(session, st_id)
+        cal_id = session.execute(text("SELECT min(id) FROM calibrations")).scalar_one()
+    engine.dispose()
+    rng = np.random.default_rng(0)
+    nominal = np.array([[p.nominal_x, p.nominal_y, p.nominal_z] for p in points])
+    start = datetime(2026, 1, 1, tzinfo=UTC)
+    step = timedelta(days=365) / YEAR_PRODUCTS
+    ph = "?" if kind == "sqlite" else "%s"
+    if kind == "sqlite":
+        import sqlite3
+
+        connection: Any = sqlite3.connect(url.removeprefix("sqlite:///"))
+        stamp: Callable[[datetime], Any] = lambda m: m.strftime("%Y-%m-%d %H:%M:%S.%f")  # noqa: E731
+    else:
+        import psycopg
+
+        connection = psycopg.connect(url.replace("postgresql+psycopg://", "postgresql://", 1))
+        stamp = lambda m: m  # noqa: E731
+    cursor = connection.cursor()
+    batch = 2000
+    for first in range(0, YEAR_PRODUCTS, batch):
+        n = min(batch, YEAR_PRODUCTS - first)
+        moments = [start + (first + i) * step for i in range(n)]
+        rows = [
+            (st_id, f"Y{first + i:07d}", 1, stamp(m), stamp(m), True, "[]", "{}", "{}", "{}", "0")
+            for i, m in enumerate(moments)
+        ]
+        cursor.executemany(
+            f"INSERT INTO products ({PRODUCT_COLUMNS}) VALUES ({', '.join([ph] * 11)})", rows
+        )
+        cursor.execute(
+            f"SELECT id FROM products WHERE serial >= {ph} AND serial <= {ph} ORDER BY serial",
+            (f"Y{first:07d}", f"Y{first + n - 1:07d}"),
+        )
+        ids = [r[0] for r in cursor.fetchall()]
+        dev = rng.normal(0.0, 0.2, (n, len(points), 3))
+        comp = nominal + dev
+        point_rows = []
+        cmm_rows = []
+        for i, product_id in enumerate(ids):
+            m = stamp(moments[i])
+            for k, p in enumerate(points):
+                c, d = comp[i, k], dev[i, k]
+                point_rows.append(
+                    (product_id, p.id, m, cal_id, *c, *c, *c, *c, *d, bool(np.all(abs(d) < 1)))
+                )
+                if (first + i) % CMM_EVERY == 0:
+                    cmm_rows.append((product_id, p.id, *(c - 0.1), "bench", stamp(moments[i])))
+        cursor.executemany(
+            f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
+            [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in point_rows],
+        )
+        cursor.executemany(
+            "INSERT INTO cmm_results (product_id, point_id, x, y, z, source, imported_at) "
+            f"VALUES ({', '.join([ph] * 7)})",
+            [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in cmm_rows],
+        )
+        connection.commit()
+    if kind != "sqlite":
+        cursor.execute("ANALYZE")
+    else:
+        cursor.execute("ANALYZE")
+    connection.commit()
+    connection.close()
+    return station, points[10].name
+
+
+def _dashboards(url: str, kind: str) -> dict[str, float]:
+    station, point = _fill_year(url, kind)
+    engine = make_engine(url)
+    factory = make_sessionmaker(engine)
+    year = (datetime(2026, 1, 1, tzinfo=UTC), datetime(2027, 1, 1, tzinfo=UTC))
+    queries: dict[str, Callable[[Any], Any]] = {
+        "points (stats, Cp/Cpk)": lambda s: dashboards.point_statistics(s, station, *year),
+        "correlation (r, Lilliefors, Table 1)": lambda s: dashboards.correlation(s, station, *year),
+        "trend (one point, per day)": lambda s: dashboards.trend(s, station, point, *year, "day"),
+    }
+    out = {}
+    for name, query in queries.items():
+        times = []
+        for _ in range(3):
+            with factory() as session:
+                start = time.perf_counter()
+                query(session)
+                times.append(time.perf_counter() - start)
+        out[name] = 1000 * statistics.median(times)
+    engine.dispose()
+    return out
+
+
+def main() -> None:
+    kinds = ["sqlite"] + (["postgresql"] if _postgres_server() else [])
+    if len(kinds) == 1:
+        print("PostgreSQL skipped: set DATABASE_URL or CI=true to include it")
+    print(f"ingest: 58-point products of the paper cell, {CLIENTS} clients for the rate")
+    print(f"{'store':<11} {'p50 ms':>8} {'p99 ms':>8} {'API /s':>8} {'bare /s':>8} {'ratio':>6}")
+    for kind in kinds:
+        with _database(kind) as url:
+            ingest = _ingest(url)
+            bare = _baseline(url, kind)
+        print(
+            f"{kind:<11} {ingest['p50_ms']:8.1f} {ingest['p99_ms']:8.1f} {ingest['rate']:8.1f} "
+            f"{bare:8.1f} {ingest['rate'] / bare:6.2f}",
+            flush=True,
+        )
+    print(f"\ndashboards over {YEAR_PRODUCTS:,} products x 58 points (median of 3, ms)")
+    for kind in kinds:
+        with _database(kind) as url:
+            for name, ms in _dashboards(url, kind).items():
+                print(f"{kind:<11} {name:<40} {ms:9.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
