@@ -145,7 +145,6 @@ class HoleDetection:
 class _Blob:
     """A candidate hole measured to sub-pixel precision."""
 
-    raw_centre: FloatArray  # ellipse centre in the raw image, px
     centre: FloatArray  # ellipse centre in undistorted pixels
     ellipse: Ellipse  # in undistorted pixels
     radius: float  # mean radius, undistorted px
@@ -310,7 +309,8 @@ def _edge_points(
     slope = np.max(np.diff(profile, axis=1), axis=1) / step
     with np.errstate(divide="ignore", invalid="ignore"):
         width = np.where(ok & (slope > 0), contrast / slope, np.nan)
-    edge_width = float(np.nanmedian(width)) if np.any(np.isfinite(width)) else np.inf
+    finite = np.isfinite(width)
+    edge_width = float(np.median(width[finite])) if finite.any() else np.inf
     # A Gaussian edge of sigma s is sqrt(2 pi) s wide; remove the pre-smoothing's share.
     edge_width = float(np.sqrt(max(edge_width**2 - 2.0 * np.pi * _PRESMOOTH_PX**2, 0.0)))
     return points[ok], edge_width
@@ -337,18 +337,22 @@ def _distort(K: FloatArray, dist: FloatArray, uv_ideal: FloatArray) -> FloatArra
     return np.column_stack([xd, yd]) @ K[:2, :2].T + K[:2, 2]
 
 
-def _fit_robust(points: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Direct fit, drop points beyond 4 robust sigmas, refit; returns conic and kept points."""
+def _fit_robust(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Direct fit, drop points beyond 4 robust sigmas, refit.
+
+    Returns the conic, the points kept and their distances (px) from it.
+    """
     C = fit_ellipse_direct(points)
+    d = sampson_distance(C, points)
     for _ in range(2):
-        d = np.abs(sampson_distance(C, points))
-        sigma = 1.4826 * float(np.median(d))
-        keep = d <= max(4.0 * sigma, 0.05)
+        sigma = 1.4826 * float(np.median(np.abs(d)))
+        keep = np.abs(d) <= max(4.0 * sigma, 0.05)
         if keep.all() or keep.sum() < 8:
             break
         points = points[keep]
         C = fit_ellipse_direct(points)
-    return C, points
+        d = sampson_distance(C, points)
+    return C, points, d
 
 
 def _measure_blob(
@@ -377,29 +381,24 @@ def _measure_blob(
         angle_deg=float(angle),
     )
     try:
-        centre = seed.centre_px
-        ellipse_raw = seed
-        # A coarse pass centres the rays; the fine pass measures.
-        for rays_per_px in (0.5, 1.5):
-            points, width = _edge_points(
-                grey_f, centre - corner, ellipse_raw, options.min_contrast, rays_per_px
-            )
-            points = points + corner
-            if len(points) < 12:
-                return None
-            C_raw, points = _fit_robust(points)
-            ellipse_raw = ellipse_from_conic(C_raw)
-            centre = ellipse_raw.centre_px
-        ideal = _undistort(K, dist, points)
-        C, ideal = _fit_robust(ideal)
+        # A coarse pass centres the rays on the hole; the fine pass measures.
+        points, _ = _edge_points(grey_f, seed.centre_px - corner, seed, options.min_contrast, 0.5)
+        if len(points) < 12:
+            return None
+        coarse = ellipse_from_conic(fit_ellipse_direct(points + corner))
+        points, width = _edge_points(
+            grey_f, coarse.centre_px - corner, coarse, options.min_contrast, 1.5
+        )
+        if len(points) < 12:
+            return None
+        C, ideal, residual = _fit_robust(_undistort(K, dist, points + corner))
         ellipse = ellipse_from_conic(C)
     except InputError:
         return None
     if not np.all(np.isfinite(ellipse.semi_axes_px)):
         return None
-    rms = float(np.sqrt(np.mean(sampson_distance(C, ideal) ** 2)))
+    rms = float(np.sqrt(np.mean(residual**2)))
     return _Blob(
-        raw_centre=ellipse_raw.centre_px,
         centre=ellipse.centre_px,
         ellipse=ellipse,
         radius=ellipse.mean_radius_px,

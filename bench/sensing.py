@@ -1,0 +1,147 @@
+"""Sensing: hole centres from images and sphere centres from stripes, against exact truth.
+
+1. Hole centres: 1600 x 1200 renders of a 9 x 7 hole target (one larger hole) at varied
+   tilts, with blur, vignetting, noise and lens distortion (``backend.sim.render``, exact
+   truth). Ours (``hole_centres_from_image``) beside OpenCV's ``cv2.findCirclesGrid`` on
+   the same images in the same run: centre error median and p95 against the truth, time
+   per image (median of 3 runs per image).
+2. Sphere centres: stripes of about 300 points with 0.01 mm noise and 1 % reflections on
+   a 12.7 mm sphere; centre error median, p95 and max, time per stripe.
+
+Targets (issue 4): hole median error <= half of findCirclesGrid's and p95 < 0.05 px, one
+image < 100 ms; sphere centre error < 0.02 mm in < 2 ms.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from backend.engine.frames import rot_x, rot_y, rot_z, transform_from_rt
+from backend.engine.holes import hole_centres_from_image
+from backend.engine.sphere_fit import sphere_centre_from_profile
+from backend.sim.render import laser_stripe_on_sphere, render_target_image, true_hole_centres_px
+
+COLS, ROWS = 9, 7
+PITCH, HOLE, MARKER = 12.0, 5.0, 7.5
+K = np.array([[3000.0, 0.0, 799.5], [0.0, 3000.0, 599.5], [0.0, 0.0, 1.0]])
+SIZE = (1600, 1200)
+DIST = np.array([-0.12, 0.08, 0.0005, -0.0005, 0.0])
+
+
+def _target() -> tuple[np.ndarray, np.ndarray]:
+    holes = np.array(
+        [[c * PITCH, r * PITCH, HOLE] for r in range(ROWS) for c in range(COLS)], dtype=float
+    )
+    holes[0, 2] = MARKER
+    w, h = (COLS - 1) * PITCH, (ROWS - 1) * PITCH
+    outline = np.array([[-10.0, -10.0], [w + 10, -10.0], [w + 10, h + 10], [-10.0, h + 10]])
+    return holes, outline
+
+
+def _poses(n: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(11)
+    middle = np.array([(COLS - 1) * PITCH / 2, (ROWS - 1) * PITCH / 2, 0.0])
+    out = []
+    for _ in range(n):
+        R = rot_x(180.0 + rng.uniform(-35, 35)) @ rot_y(rng.uniform(-35, 35))
+        R = R @ rot_z(rng.uniform(-180, 180))
+        shift = np.array([rng.uniform(-15, 15), rng.uniform(-10, 10), rng.uniform(380, 460)])
+        out.append(transform_from_rt(R, -R @ middle + shift))
+    return out
+
+
+def _timed(fn, repeats: int = 3):
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - start)
+    return result, min(times)
+
+
+def bench_holes(n_images: int = 8) -> None:
+    holes, outline = _target()
+    ours_err, cv_err, ours_t, cv_t = [], [], [], []
+    failures = 0
+    for k, T in enumerate(_poses(n_images)):
+        image = render_target_image(
+            K, DIST, T, holes, SIZE, outline, k, blur_px=1.0, noise_sigma=2.0, vignetting=0.3
+        )
+        truth = true_hole_centres_px(K, DIST, T, holes)
+        det, t = _timed(lambda image=image: hole_centres_from_image(image, K, DIST, holes))
+        ours_err.append(np.linalg.norm(det.centres_px - truth, axis=1))
+        ours_t.append(t)
+        (found, centres), t = _timed(
+            lambda image=image: cv2.findCirclesGrid(
+                image, (COLS, ROWS), flags=cv2.CALIB_CB_SYMMETRIC_GRID
+            )
+        )
+        cv_t.append(t)
+        if not found:
+            failures += 1
+            continue
+        centres = centres.reshape(-1, 2)
+        nearest = np.linalg.norm(truth[:, None] - centres[None], axis=2).argmin(axis=1)
+        cv_err.append(np.linalg.norm(truth - centres[nearest], axis=1))
+    ours = np.concatenate(ours_err)
+    theirs = np.concatenate(cv_err) if cv_err else np.array([np.nan])
+    print(f"hole centres: {n_images} images {SIZE[0]}x{SIZE[1]}, {len(holes)} holes each,")
+    print("  tilts to 35 deg, blur 1 px, noise 2 grey levels, vignetting 30 %, distortion")
+    print(f"  {'method':<24}{'median px':>10}{'p95 px':>10}{'max px':>10}{'ms/image':>10}")
+    for name, e, t in (
+        ("hole_centres_from_image", ours, ours_t),
+        ("cv2.findCirclesGrid", theirs, cv_t),
+    ):
+        print(
+            f"  {name:<24}{np.median(e):>10.4f}{np.percentile(e, 95):>10.4f}"
+            f"{np.max(e):>10.4f}{1e3 * statistics.median(t):>10.1f}"
+        )
+    if failures:
+        print(f"  (cv2.findCirclesGrid found no grid in {failures} of {n_images} images)")
+    ratio = float(np.median(ours) / np.median(theirs))
+    print(f"  ours / OpenCV median error: {ratio:.2f} (target <= 0.5); p95 target < 0.05 px")
+
+
+def bench_spheres(n_stripes: int = 200) -> None:
+    R = 12.7
+    K_laser = np.array([[1200.0, 0.0, 640.0], [0.0, 1200.0, 512.0], [0.0, 0.0, 1.0]])
+    plane = (np.array([0.0, 1.0, 0.0]), 0.0)
+    rng = np.random.default_rng(5)
+    errors, times, counts = [], [], []
+    for k in range(n_stripes):
+        centre = np.array([rng.uniform(-5, 5), rng.uniform(4.0, 8.0), rng.uniform(140, 170)])
+        # 360 rows over 1.2 x the circle's width: about 300 of them on the arc.
+        profile = laser_stripe_on_sphere(
+            centre, R, plane, K_laser, (1280, 1024), 360, 0.01, 0.01, k
+        )
+        counts.append(int(np.sum(np.isfinite(profile[:, 0]))))
+        fit, t = _timed(
+            lambda profile=profile: sphere_centre_from_profile(
+                profile, R, centre_side=np.array([0.0, 1.0, 0.0])
+            )
+        )
+        errors.append(float(np.linalg.norm(fit.centre_mm - centre)))
+        times.append(t)
+    e = np.array(errors)
+    print(
+        f"sphere centres: {n_stripes} stripes of {int(np.median(counts))} points (median), "
+        "noise 0.01 mm, 1 % reflections, R 12.7 mm"
+    )
+    print(
+        f"  error median {np.median(e):.4f} mm, p95 {np.percentile(e, 95):.4f} mm, "
+        f"max {e.max():.4f} mm (target < 0.02); "
+        f"{1e3 * statistics.median(times):.2f} ms/stripe (target < 2)"
+    )
+
+
+def main() -> None:
+    bench_holes()
+    bench_spheres()
+
+
+if __name__ == "__main__":
+    main()
