@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from backend.engine.errors import InputError
 
@@ -162,18 +163,12 @@ def rotation_from_rotvec(rotvec_rad: FloatArray) -> FloatArray:
 
 
 def rotvec_from_rotation(R: FloatArray) -> FloatArray:
-    """Axis-angle vector (radians) of a rotation, angle in [0, pi]."""
-    angle = np.radians(rotation_angle_deg(R))
-    if angle < 1e-12:
-        return np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    if np.pi - angle < 1e-6:
-        # Near 180 deg the antisymmetric part vanishes: take the axis from R + I.
-        B = (R + np.eye(3)) / 2.0
-        axis = B[:, int(np.argmax(np.diag(B)))]
-        axis = axis / np.linalg.norm(axis)
-        return axis * angle
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return w / (2.0 * np.sin(angle)) * angle
+    """Axis-angle vector (radians) of a rotation, angle in [0, pi].
+
+    Through SciPy's quaternion extraction (Shepperd's method), which stays exact near
+    180 deg, where the antisymmetric part of ``R`` vanishes.
+    """
+    return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=float)
 
 
 def skew(v: FloatArray | Sequence[float]) -> FloatArray:

@@ -100,11 +100,6 @@ def test_rotvec_round_trip(seed: int, angle: float) -> None:
     assert np.isclose(rotation_angle_deg(R), angle, atol=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="frames.rotvec_from_rotation loses precision within ~1e-4 rad of 180 deg "
-    "(max matrix error 7e-5 at 179.9999 deg); reported to the lead",
-)
 @pytest.mark.parametrize("angle_deg", [179.99, 179.999, 179.9999])
 def test_rotvec_near_180_degrees(angle_deg: float) -> None:
     rotvec = np.array([0.0, 0.6, 0.8]) * np.radians(angle_deg)
