@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from backend.engine.errors import InputError
+from backend.station.config import StationConfig, load_station
 
 sim_app = typer.Typer(
     name="sim",
@@ -17,17 +18,35 @@ sim_app = typer.Typer(
 )
 
 
+StationOption = Annotated[
+    Path | None, typer.Option(help="Station YAML of the cell (default: the paper's cell).")
+]
+ScaleOption = Annotated[
+    float,
+    typer.Option(min=0.1, max=1.0, help="Camera resolution scale (same field of view): faster."),
+]
+
+
+def _station(path: Path | None, image_scale: float) -> StationConfig:
+    station = load_station(path) if path is not None else load_station()
+    return station if image_scale == 1.0 else station.with_image_scale(image_scale)
+
+
 @sim_app.command("export")
 def export(
     directory: Annotated[Path, typer.Argument(help="Folder to write (created if needed).")],
     seed: Annotated[int, typer.Option(help="Seed of the simulated cell.")] = 0,
     products: Annotated[int, typer.Option(min=1, help="Products to measure and export.")] = 3,
+    station: StationOption = None,
+    image_scale: ScaleOption = 1.0,
 ) -> None:
     """Write a full calibration set (contract JSON, images, profiles) and truth.json."""
     from backend.sim.export import export_calibration_set
 
     try:
-        summary = export_calibration_set(directory, seed, products)
+        summary = export_calibration_set(
+            directory, seed, products, station=_station(station, image_scale)
+        )
     except InputError as exc:
         typer.echo(json.dumps(exc.as_json()), err=True)
         raise typer.Exit(2) from exc
@@ -40,12 +59,14 @@ def study(
     compensate: Annotated[int, typer.Option(min=2, help="Products that fix the offsets.")] = 10,
     evaluate: Annotated[int, typer.Option(min=3, help="Products evaluated afterwards.")] = 30,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
+    station: StationOption = None,
+    image_scale: ScaleOption = 1.0,
 ) -> None:
     """Calibrate the simulated cell, compensate, and print the accuracy before and after."""
     from backend.sim.study import format_report, run_study
 
     try:
-        report = run_study(seed, compensate, evaluate)
+        report = run_study(seed, compensate, evaluate, station=_station(station, image_scale))
     except InputError as exc:
         typer.echo(json.dumps(exc.as_json()), err=True)
         raise typer.Exit(2) from exc
