@@ -29,6 +29,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
 
+#: Brackets the field path in the message of a cross-section check (see ``_consistent``).
+FIELD_MARK = "\u241f"
+
 #: The default station: the paper's rear-underbody cell (section 4.1).
 PAPER_CELL_PATH = Path(__file__).resolve().parent / "cells" / "paper_cell.yaml"
 
@@ -240,31 +243,43 @@ class StationConfig(_Model):
 
     @model_validator(mode="after")
     def _consistent(self) -> StationConfig:
+        problem = self.cross_check()
+        if problem is not None:
+            field, message = problem
+            raise ValueError(f"{FIELD_MARK}{field}{FIELD_MARK}{message}")
+        return self
+
+    def cross_check(self) -> tuple[str, str] | None:
+        """The first inconsistency between sections as ``(field, message)``, or ``None``."""
         names = [s.name for s in self.sensors]
-        if len(set(names)) != len(names):
-            raise ValueError("sensor names must be unique")
-        if sum(s.kind == "flexible" for s in self.sensors) != 1:
-            raise ValueError("a station has exactly one flexible sensor")
+        for i, name in enumerate(names):
+            if names.index(name) != i:
+                return f"sensors[{i}].name", f"sensor name {name!r} is used twice"
+        flexible_sensors = [i for i, s in enumerate(self.sensors) if s.kind == "flexible"]
+        if len(flexible_sensors) != 1:
+            return (
+                "sensors",
+                f"a station has exactly one flexible sensor, found {len(flexible_sensors)}",
+            )
         point_names = [p.name for p in self.points]
-        if len(set(point_names)) != len(point_names):
-            raise ValueError("point names must be unique")
         kinds = {s.name: s.kind for s in self.sensors}
-        for point in self.points:
+        for i, point in enumerate(self.points):
+            where = f"points[{i}]"
+            if point_names.index(point.name) != i:
+                return f"{where}.name", f"point name {point.name!r} is used twice"
             if point.sensor not in kinds:
-                raise ValueError(f"point {point.name}: unknown sensor {point.sensor!r}")
+                return f"{where}.sensor", f"unknown sensor {point.sensor!r}"
             flexible = kinds[point.sensor] == "flexible"
             if flexible and point.taught_pose_xyzabc is None:
-                raise ValueError(f"point {point.name}: a flexible point needs taught_pose_xyzabc")
+                return f"{where}.taught_pose_xyzabc", "a flexible point needs taught_pose_xyzabc"
             if not flexible and point.taught_pose_xyzabc is not None:
-                raise ValueError(f"point {point.name}: a stationary point has no taught pose")
+                return f"{where}.taught_pose_xyzabc", "a stationary point has no taught pose"
             if point.rps is not None and flexible:
-                raise ValueError(
-                    f"point {point.name}: RPS points are measured by stationary sensors"
-                )
+                return f"{where}.rps", "RPS points are measured by stationary sensors"
         roles = sorted(p.rps for p in self.points if p.rps is not None)
         if roles != ["A", "B", "C"]:
-            raise ValueError(f"exactly one point each must have rps A, B and C, found {roles}")
-        return self
+            return "points", f"exactly one point each must have rps A, B and C, found {roles}"
+        return None
 
     @property
     def flexible_sensor(self) -> SensorConfig:
@@ -335,7 +350,10 @@ def station_from_dict(data: object) -> StationConfig:
         return StationConfig.model_validate(data)
     except ValidationError as exc:
         first = exc.errors()[0]
-        raise InputError(first["msg"], _field_path(tuple(first["loc"]))) from exc
+        message, field = str(first["msg"]), _field_path(tuple(first["loc"]))
+        if FIELD_MARK in message:
+            _, field, message = message.split(FIELD_MARK, 2)
+        raise InputError(message, field) from exc
 
 
 def load_station(path: Path | str = PAPER_CELL_PATH) -> StationConfig:
