@@ -9,6 +9,7 @@ from backend.api.errors import BodyGuard, install_error_handlers
 from backend.api.routes import (
     calibration_sessions,
     calibrations,
+    cell,
     cmm,
     dashboard_page,
     dashboard_views,
@@ -56,6 +57,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(exports.router)
     api.include_router(offsets.router)
     api.include_router(solve.router)
+    api.include_router(cell.router)
     app.include_router(api)
     app.include_router(dashboard_page.router)
     return app

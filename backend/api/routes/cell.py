@@ -1,0 +1,165 @@
+"""The cell: its state for the 3D view, robot moves, captures and plans (``/cell``).
+
+The technician's wizard drives the robot and the sensors only through these routes
+(:mod:`backend.services.cell`). Moving, capturing, planning and switching between the
+simulated cell and a replayed recording (offline mode) admit technicians and admins; the
+state may be read by any key, and without one, so a screen without a key still shows
+the cell (read-only). Nothing here writes calibrations: those go through
+``/calibration-sessions``.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Request, Security
+from fastapi.concurrency import run_in_threadpool
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import BaseModel, Field
+
+from backend.api.deps import READERS, SessionDep, TechnicianCaller, caller
+from backend.api.schemas.common import Message, Name, Pose, Strict
+from backend.engine.frames import as_nested_list, parse_pose
+from backend.services.cell import MAX_EXTRA_SCANS, CellService
+
+router = APIRouter(prefix="/cell", tags=["cell"])
+ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": Message}, 422: {"model": Message}}
+
+_cell_lock = threading.Lock()
+_optional_key = APIKeyHeader(name="X-API-Key", auto_error=False, scheme_name="ApiKey")
+_optional_bearer = HTTPBearer(auto_error=False, scheme_name="Bearer")
+_any_key = caller(*READERS, "plc")
+
+
+def cell_of(request: Request) -> CellService:
+    """The app's cell (``app.state.cell``), the simulated paper cell unless set before."""
+    state = request.app.state
+    with _cell_lock:
+        if getattr(state, "cell", None) is None:
+            state.cell = CellService.simulated()
+    cell: CellService = state.cell
+    return cell
+
+
+def _optional_reader(
+    request: Request,
+    api_key: Annotated[str | None, Security(_optional_key)],
+    bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_optional_bearer)],
+) -> None:
+    """No key is fine; a key given must be a valid one (401 otherwise)."""
+    if api_key or bearer is not None:
+        _any_key(request, api_key, bearer)
+
+
+class Connected(BaseModel):
+    station: str
+    mode: str
+    imported: bool
+
+
+class MoveRequest(Strict):
+    T_base_flange: Pose
+
+
+class Moved(BaseModel):
+    T_base_flange: list[list[float]]
+    joints_deg: list[float]
+    moves: int
+
+
+class CaptureRequest(Strict):
+    sensor: Name
+    sphere: Name | None = None
+
+
+class SimulatedRequest(Strict):
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+
+
+class Mode(BaseModel):
+    station: str
+    mode: str
+    steps: int | None = None
+
+
+@router.get("/state", responses=ERRORS)
+def state(request: Request, _key: Annotated[None, Security(_optional_reader)]) -> dict[str, Any]:
+    """The cell as the 3D view draws it: robot joints, link frames and reported flange
+    pose, sensors (design poses, cameras, laser planes), spheres, target, panel, points."""
+    return cell_of(request).state()
+
+
+@router.post("/connect", response_model=Connected, responses=ERRORS)
+def connect(request: Request, session: SessionDep, _caller: TechnicianCaller) -> Connected:
+    """The wizard's start: the cell's station is imported into the store if missing."""
+    cell = cell_of(request)
+    imported = cell.ensure_station(session)
+    session.commit()
+    return Connected(station=cell.station.name, mode=cell.mode, imported=imported)
+
+
+@router.post("/move", response_model=Moved, responses=ERRORS)
+def move(request: Request, body: MoveRequest, _caller: TechnicianCaller) -> Moved:
+    """Move the robot's flange to ``T_base_flange``; answers the pose the controller
+    reports (422 naming ``T_base_flange`` when the pose is out of reach)."""
+    cell = cell_of(request)
+    reported = cell.move(parse_pose(body.model_dump()["T_base_flange"], "T_base_flange"))
+    answer = cell.state()["robot"]
+    return Moved(
+        T_base_flange=as_nested_list(reported), joints_deg=answer["joints_deg"], moves=cell.moves
+    )
+
+
+@router.post("/capture/profile", responses=ERRORS)
+def capture_profile(
+    request: Request, body: CaptureRequest, _caller: TechnicianCaller
+) -> dict[str, Any]:
+    """A laser stripe from ``sensor`` where the robot is, with its sphere fit (circle,
+    centre in the sensor frame, RMS) and whether the scan should be retaken."""
+    return cell_of(request).capture_profile(body.sensor, body.sphere)
+
+
+@router.post("/capture/image", responses=ERRORS)
+def capture_image(
+    request: Request, body: CaptureRequest, _caller: TechnicianCaller
+) -> dict[str, Any]:
+    """An image from ``sensor``'s camera (PNG, base64) with the target's holes found in it
+    and the reprojection error of the face's pose."""
+    return cell_of(request).capture_image(body.sensor)
+
+
+@router.get("/scan-plan", responses=ERRORS)
+def scan_plan(
+    request: Request,
+    _caller: TechnicianCaller,
+    sphere: Annotated[str | None, Query(max_length=100)] = None,
+    extra: Annotated[int, Query(ge=0, le=MAX_EXTRA_SCANS)] = 0,
+) -> dict[str, Any]:
+    """The sphere scans to take: the taught 4 translation and 6 pose-changing scans, and
+    ``extra`` more (shifted repeats of them)."""
+    return cell_of(request).scan_plan(sphere, extra)
+
+
+@router.get("/target-plan", responses=ERRORS)
+def target_plan(request: Request, _caller: TechnicianCaller) -> dict[str, Any]:
+    """Per stationary sensor, the flange pose that holds the target in its view."""
+    return cell_of(request).target_plan()
+
+
+@router.post("/offline", response_model=Mode, responses={**ERRORS, 413: {"model": Message}})
+async def offline(request: Request, _caller: TechnicianCaller) -> Mode:
+    """Replay a recording made on a real cell (the body: a zip of the recorded folder,
+    ``Content-Type: application/zip``, layout in ``backend/station/file_driver.py``)
+    instead of the simulated cell."""
+    cell = cell_of(request)
+    steps = await run_in_threadpool(cell.use_recording, await request.body())
+    return Mode(station=cell.station.name, mode=cell.mode, steps=steps)
+
+
+@router.post("/simulated", response_model=Mode, responses=ERRORS)
+def simulated(request: Request, body: SimulatedRequest, _caller: TechnicianCaller) -> Mode:
+    """Go back to the simulated cell (drawn from ``seed``)."""
+    cell = cell_of(request)
+    cell.use_simulated(body.seed)
+    return Mode(station=cell.station.name, mode=cell.mode)

@@ -1,0 +1,430 @@
+"""The cell behind the station: its driver, what it shows, and what a technician asks of it.
+
+The station holds one :class:`~backend.station.driver.StationDriver`: the simulated cell
+by default, or a :class:`~backend.station.file_driver.FileDriver` replaying a recording
+made on a real cell (offline mode, uploaded as a zip of the recording's folder). The
+technician's wizard reaches the robot and the sensors only through this service (over
+``/api/v1/cell``):
+
+- :meth:`CellService.state`: the cell as the 3D view draws it — joint angles and the
+  reported ``T_base_flange``, each link's frame (nominal forward kinematics of the joints
+  the nominal inverse kinematics gives for the reported pose, so the view is the same on
+  any driver), the sensors' design poses, the spheres, the target on its rod, the panel
+  and its feature points;
+- :meth:`CellService.move`, :meth:`CellService.capture_profile` (with the sphere fit of
+  the stripe, section 3.1: the circle in the laser plane and the centre it gives) and
+  :meth:`CellService.capture_image` (with the target's holes found and the face's
+  reprojection error, section 3.2);
+- :meth:`CellService.scan_plan` (the sphere's taught scans: the paper's 4 translation-only
+  and 6 pose-changing scans, plus shifted repeats when more are asked for) and
+  :meth:`CellService.target_plan` (one taught target-holding pose per stationary sensor).
+
+Nothing here writes to the store except :meth:`CellService.ensure_station`, which imports
+the cell's station through :mod:`backend.services.stations` when the store lacks it.
+Units: mm, degrees where a name says ``deg``; frames ``T_a_b`` (``p_a = T_a_b @ p_b``).
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import io
+import tempfile
+import threading
+import zipfile
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+import cv2
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.engine.errors import InputError
+from backend.engine.frames import (
+    FloatArray,
+    as_nested_list,
+    rotation_from_rotvec,
+    transform_from_rt,
+    transform_from_xyzabc,
+    xyzabc_from_transform,
+)
+from backend.engine.holes import hole_centres_from_image
+from backend.engine.sphere_fit import sphere_centre_from_profile
+from backend.engine.stationary import target_pose_from_image_points
+from backend.services import stations
+from backend.sim.cell import SimParams
+from backend.sim.robot import KinematicModel
+from backend.station.config import StationConfig, load_station
+from backend.station.driver import StationDriver
+from backend.station.file_driver import FileDriver
+from backend.station.sim_driver import SimDriver
+from db.models import Station
+
+#: Shifts (base frame, mm) of the extra scans beyond the taught ones, in order of use.
+EXTRA_SCAN_SHIFTS_MM = (
+    (4.0, 0.0, 0.0),
+    (0.0, 4.0, 0.0),
+    (0.0, 0.0, 4.0),
+    (-4.0, 0.0, 0.0),
+    (0.0, -4.0, 0.0),
+    (0.0, 0.0, -4.0),
+)
+MAX_EXTRA_SCANS = 40
+#: A stripe fit worse than this (RMS of the points about the circle, mm) is flagged bad.
+BAD_FIT_RMS_MM = 0.05
+#: A stripe with fewer points on the circle than this is flagged bad.
+MIN_STRIPE_POINTS = 30
+#: Largest uploaded recording, bytes, once unpacked.
+MAX_RECORDING_BYTES = 512 * 1024 * 1024
+
+
+def _vector(values: Any) -> list[float]:
+    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
+
+
+def profile_json(profile: FloatArray) -> list[list[float] | None]:
+    """An ``(N, 3)`` profile with NaN rows as the contract's list with ``null`` points."""
+    return [
+        [float(v) for v in row] if np.all(np.isfinite(row)) else None
+        for row in np.asarray(profile, dtype=float)
+    ]
+
+
+def _extract_recording(data: bytes, directory: Path) -> Path:
+    """Unpack a zipped recording into ``directory``; the folder holding ``steps/``."""
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except zipfile.BadZipFile as exc:
+        raise InputError("the recording must be a zip of a recorded folder", "body") from exc
+    with archive:
+        if sum(info.file_size for info in archive.infolist()) > MAX_RECORDING_BYTES:
+            raise InputError("the recording unpacks to more than 512 MB", "body")
+        for info in archive.infolist():
+            name = PurePosixPath(info.filename)
+            if name.is_absolute() or ".." in name.parts:
+                raise InputError(f"unsafe path in the recording: {info.filename}", "body")
+        archive.extractall(directory)
+    candidates = sorted(p.parent for p in directory.rglob("steps") if p.is_dir())
+    if not candidates:
+        raise InputError("the recording has no steps/ folder", "body")
+    return candidates[0]
+
+
+class CellService:
+    """The station's cell: one driver, used by one request at a time.
+
+    Parameters
+    ----------
+    driver : StationDriver
+    mode : str
+        ``"simulated"`` or ``"offline"`` (a replayed recording), as the wizard shows it.
+    """
+
+    def __init__(self, driver: StationDriver, mode: str = "simulated") -> None:
+        self._lock = threading.RLock()
+        self._recording_dir: tempfile.TemporaryDirectory[str] | None = None
+        self._set_driver(driver, mode)
+
+    @classmethod
+    def simulated(
+        cls, seed: int = 0, station: StationConfig | None = None, params: SimParams | None = None
+    ) -> CellService:
+        """The default: the simulated paper cell drawn from ``seed``."""
+        return cls(SimDriver(station or load_station(), seed, params), "simulated")
+
+    def _set_driver(self, driver: StationDriver, mode: str) -> None:
+        self.driver = driver
+        self.mode = mode
+        self.moves = 0
+        self._nominal = KinematicModel.from_config(driver.station.robot)
+        self._joints = np.asarray(driver.station.robot.home_deg, dtype=float)
+        self._T_base_flange: FloatArray | None = None
+        if mode == "simulated":
+            self._T_base_flange = driver.read_flange_pose()
+
+    @property
+    def station(self) -> StationConfig:
+        return self.driver.station
+
+    # --- modes -----------------------------------------------------------------------
+    def use_simulated(
+        self, seed: int = 0, station: StationConfig | None = None, params: SimParams | None = None
+    ) -> None:
+        """Switch to a simulated cell (the station's configuration unless ``station``)."""
+        with self._lock:
+            self._set_driver(SimDriver(station or self.station, seed, params), "simulated")
+            self._drop_recording()
+
+    def use_recording(self, data: bytes) -> int:
+        """Switch to replaying a zipped recording (offline mode); the number of its steps.
+
+        The recording's own ``station.yaml`` is used if it has one, else the current
+        station's configuration.
+        """
+        folder = tempfile.TemporaryDirectory(prefix="hvi-recording-")
+        try:
+            root = _extract_recording(data, Path(folder.name))
+            station = None if (root / "station.yaml").exists() else self.station
+            driver = FileDriver(root, station)
+        except BaseException:
+            folder.cleanup()
+            raise
+        with self._lock:
+            self._set_driver(driver, "offline")
+            self._drop_recording()
+            self._recording_dir = folder
+        return len(driver.steps)
+
+    def _drop_recording(self) -> None:
+        if self._recording_dir is not None:
+            self._recording_dir.cleanup()
+            self._recording_dir = None
+
+    # --- the store -------------------------------------------------------------------
+    def ensure_station(self, session: Session) -> bool:
+        """Import the cell's station into the store if it is not there; whether it was."""
+        name = self.station.name
+        if session.scalar(select(Station.id).where(Station.name == name)) is not None:
+            return False
+        stations.import_station(session, stations.spec_from_config(self.station))
+        return True
+
+    # --- the robot -------------------------------------------------------------------
+    def _follow(self, T_base_flange: FloatArray) -> None:
+        """Track the reported pose and joints the nominal model puts there (for the view)."""
+        self._T_base_flange = T_base_flange
+        # A recorded pose the nominal model cannot reach keeps the last joints drawn.
+        with contextlib.suppress(InputError):
+            self._joints = self._nominal.inverse(T_base_flange, self._joints)
+
+    def move(self, T_base_flange: FloatArray) -> FloatArray:
+        """Move the flange to ``T_base_flange`` (4, 4); the pose the controller reports."""
+        with self._lock:
+            self.driver.move_to_pose(T_base_flange)
+            reported = self.driver.read_flange_pose()
+            self.moves += 1
+            self._follow(reported)
+            return reported
+
+    def link_frames(self) -> list[FloatArray]:
+        """``T_base_joint`` of each joint's origin (6) then ``T_base_flange``, nominal model."""
+        q = np.radians(self._joints + self._nominal.zero_offsets_deg)
+        T = np.eye(4)
+        frames = []
+        for i in range(6):
+            T = T @ self._nominal.T_parent_joint[i]
+            frames.append(T.copy())
+            T = T @ transform_from_rt(
+                rotation_from_rotvec(self._nominal.axes[i] * q[i]), np.zeros(3)
+            )
+        frames.append(T @ self._nominal.T_link6_flange)
+        return frames
+
+    # --- captures --------------------------------------------------------------------
+    def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:
+        """A stripe from ``sensor`` where the robot is, with its sphere fit.
+
+        The fit (:func:`backend.engine.sphere_fit.sphere_centre_from_profile`) gives the
+        circle of the laser plane on the sphere and the centre it implies (sensor frame);
+        ``bad`` says the scan should be retaken (no fit, few points or a poor fit).
+        """
+        with self._lock:
+            config = self.station.sensor(sensor)
+            radius = self._sphere(sphere).radius_mm
+            profile = self.driver.capture_profile(sensor)
+            T_base_flange = self.driver.read_flange_pose()
+        answer: dict[str, Any] = {
+            "sensor": sensor,
+            "T_base_flange": as_nested_list(T_base_flange),
+            "profile_mm": profile_json(profile),
+            "n_points": int(np.sum(np.all(np.isfinite(profile), axis=1))),
+            "fit": None,
+            "problem": None,
+            "bad": True,
+        }
+        try:
+            fit = sphere_centre_from_profile(
+                profile, radius, laser_plane=config.laser_plane.as_tuple()
+            )
+        except InputError as exc:
+            answer["problem"] = exc.message
+            return answer
+        answer["fit"] = {
+            "centre_mm": _vector(fit.centre_mm),
+            "circle_centre_mm": _vector(fit.circle_centre_mm),
+            "circle_radius_mm": float(fit.circle_radius_mm),
+            "plane_normal": _vector(fit.plane_normal),
+            "fit_rms_mm": float(fit.fit_rms_mm),
+            "n_points_used": int(fit.n_points_used),
+        }
+        if fit.n_points_used < MIN_STRIPE_POINTS:
+            answer["problem"] = f"only {fit.n_points_used} points on the circle"
+        elif fit.fit_rms_mm > BAD_FIT_RMS_MM:
+            answer["problem"] = f"the stripe fits its circle to {fit.fit_rms_mm:.3f} mm RMS"
+        answer["bad"] = answer["problem"] is not None
+        return answer
+
+    def capture_image(self, sensor: str) -> dict[str, Any]:
+        """An image from ``sensor``'s camera with the target's holes found in it.
+
+        The flexible sensor sees the target's front face, a stationary one its back face;
+        the holes' centres (raw image, px) and the reprojection RMS of the face's pose
+        from them are answered, or ``problem`` when they cannot be found.
+        """
+        with self._lock:
+            config = self.station.sensor(sensor)
+            image = self.driver.capture_image(sensor)
+            T_base_flange = self.driver.read_flange_pose()
+        target = self.station.target
+        holes = np.asarray(
+            target.holes_front_mm if config.kind == "flexible" else target.holes_back_mm
+        )
+        ok, png = cv2.imencode(".png", image)
+        assert ok  # an 8-bit grey array always encodes
+        answer: dict[str, Any] = {
+            "sensor": sensor,
+            "face": "front" if config.kind == "flexible" else "back",
+            "T_base_flange": as_nested_list(T_base_flange),
+            "width": int(image.shape[1]),
+            "height": int(image.shape[0]),
+            "image_base64": base64.b64encode(png.tobytes()).decode("ascii"),
+            "hole_centres_px": None,
+            "reprojection_rms_px": None,
+            "problem": None,
+        }
+        try:
+            found = hole_centres_from_image(image, config.K_array(), config.dist_array(), holes)
+            _, rms = target_pose_from_image_points(
+                holes, found.centres_px, config.K_array(), config.dist_array()
+            )
+        except InputError as exc:
+            answer["problem"] = exc.message
+            return answer
+        answer["hole_centres_px"] = [_vector(c) for c in found.centres_px]
+        answer["reprojection_rms_px"] = float(rms)
+        return answer
+
+    # --- plans -----------------------------------------------------------------------
+    def _sphere(self, name: str | None) -> Any:
+        spheres = self.station.spheres
+        if name is None:
+            return spheres[0]
+        for sphere in spheres:
+            if sphere.name == name:
+                return sphere
+        raise InputError(f"no sphere {name!r} in station {self.station.name!r}", "sphere")
+
+    def scan_plan(self, sphere: str | None = None, extra: int = 0) -> dict[str, Any]:
+        """The sphere scans to take: the taught ones, then ``extra`` shifted repeats.
+
+        The taught scans are the paper's (4 translation-only, 6 pose-changing). An extra
+        scan repeats taught scan ``k mod n`` shifted by a few mm in the base frame: the
+        orientation, hence the kind of motion, stays that of the scan it repeats.
+        """
+        if not 0 <= extra <= MAX_EXTRA_SCANS:
+            raise InputError(f"extra scans must be 0 to {MAX_EXTRA_SCANS}", "extra")
+        config = self._sphere(sphere)
+        if not config.scan_poses:
+            raise InputError(f"sphere {config.name} has no taught scan poses", "sphere")
+        scans = []
+        for pose in config.scan_poses:
+            scans.append((pose.motion, transform_from_xyzabc(pose.pose_xyzabc)))
+        taught = len(scans)
+        for k in range(extra):
+            motion, T = scans[k % taught]
+            shifted = T.copy()
+            shift = EXTRA_SCAN_SHIFTS_MM[(k // taught) % len(EXTRA_SCAN_SHIFTS_MM)]
+            shifted[:3, 3] += np.asarray(shift) * (1 + k // (taught * len(EXTRA_SCAN_SHIFTS_MM)))
+            scans.append((motion, shifted))
+        return {
+            "sphere": config.name,
+            "radius_mm": float(config.radius_mm),
+            "sensor": self.station.flexible_sensor.name,
+            "scans": [
+                {
+                    "motion": motion,
+                    "T_base_flange": as_nested_list(T),
+                    "xyzabc": _vector(xyzabc_from_transform(T)),
+                    "taught": i < taught,
+                }
+                for i, (motion, T) in enumerate(scans)
+            ],
+        }
+
+    def target_plan(self) -> dict[str, Any]:
+        """Per stationary sensor, the taught flange pose holding the target in its view."""
+        return {
+            "flexible": self.station.flexible_sensor.name,
+            "sensors": [
+                {"sensor": s.name, "T_base_flange": as_nested_list(s.calibration_pose())}
+                for s in self.station.stationary_sensors
+                if s.calibration_pose_xyzabc is not None
+            ],
+        }
+
+    # --- the view --------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """Everything the 3D view draws, JSON-safe (see the module docstring)."""
+        with self._lock:
+            station = self.station
+            T_flange = self._T_base_flange
+            links = self.link_frames()
+            joints = self._joints.copy()
+            mode, moves = self.mode, self.moves
+        target = station.target
+        T_base_work = transform_from_xyzabc(station.panel.design_T_base_work_xyzabc)
+        return {
+            "station": station.name,
+            "mode": mode,
+            "moves": moves,
+            "robot": {
+                "model": station.robot.model,
+                "joint_names": [j.name for j in station.robot.joints],
+                "joints_deg": _vector(joints),
+                "T_base_flange": None if T_flange is None else as_nested_list(T_flange),
+                "T_base_links": [as_nested_list(T) for T in links],
+            },
+            "sensors": [
+                {
+                    "name": s.name,
+                    "kind": s.kind,
+                    "K": [list(row) for row in s.K],
+                    "image_size_wh": list(s.image_size_wh),
+                    "laser_plane": {
+                        "normal": list(s.laser_plane.normal),
+                        "d_mm": s.laser_plane.d_mm,
+                    },
+                    "standoff_mm": s.standoff_mm,
+                    "design_pose": as_nested_list(s.design_pose()),
+                }
+                for s in station.sensors
+            ],
+            "spheres": [
+                {"name": s.name, "radius_mm": s.radius_mm, "centre_base_mm": list(s.centre_base_mm)}
+                for s in station.spheres
+            ],
+            "target": {
+                "holes_front_mm": [list(h) for h in target.holes_front_mm],
+                "plate_outline_mm": [list(p) for p in target.plate_outline_mm],
+                "thickness_mm": target.thickness_mm,
+                "T_flex_front": as_nested_list(
+                    transform_from_xyzabc(target.design_T_flex_front_xyzabc)
+                ),
+            },
+            "panel": {
+                "name": station.panel.name,
+                "size_mm": list(station.panel.size_mm),
+                "T_base_work": as_nested_list(T_base_work),
+                "points": [
+                    {
+                        "name": p.name,
+                        "sensor": p.sensor,
+                        "kind": p.kind,
+                        "rps": p.rps,
+                        "nominal_work_mm": list(p.nominal_work_mm),
+                    }
+                    for p in station.points
+                ],
+            },
+        }

@@ -1,0 +1,242 @@
+"""``/api/v1/cell``: the cell's state, moves, captures and plans, on the simulated cell and
+on a replayed recording of it, with every role and the bad inputs named by their field."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.engine.frames import as_nested_list, invert, transform_points
+from backend.services.cell import CellService
+from backend.sim.cell import SimParams
+from backend.station.captures import capture_sphere_scans
+from backend.station.config import load_station
+from backend.station.file_driver import FileRecorder
+from backend.station.sim_driver import SimDriver
+from tests.api.conftest import auth
+
+#: A quarter of the cameras' resolution: the same optics, fast renders.
+STATION = load_station().with_image_scale(0.25)
+PARAMS = SimParams(image_supersample=2)
+
+
+@pytest.fixture
+def cell(client: TestClient) -> CellService:
+    service = CellService.simulated(seed=3, station=STATION, params=PARAMS)
+    app = client.app
+    app.state.cell = service  # type: ignore[attr-defined]
+    return service
+
+
+def _sim(cell: CellService) -> SimDriver:
+    assert isinstance(cell.driver, SimDriver)
+    return cell.driver
+
+
+def test_state_is_readable_without_a_key_but_not_with_a_wrong_one(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    state = client.get("/api/v1/cell/state")
+    assert state.status_code == 200
+    body = state.json()
+    assert body["station"] == "paper_cell" and body["mode"] == "simulated"
+    assert [s["name"] for s in body["sensors"]][:2] == ["flex", "S01"]
+    assert len(body["sensors"]) == 11 and len(body["panel"]["points"]) == 58
+    links = np.asarray(body["robot"]["T_base_links"])
+    assert links.shape == (7, 4, 4)
+    # The flange drawn at the end of the chain is the pose the controller reports.
+    assert np.allclose(links[-1], body["robot"]["T_base_flange"], atol=1e-6)
+    assert np.allclose(body["robot"]["joints_deg"], STATION.robot.home_deg)
+    for role in ("quality", "plc", "technician"):
+        assert client.get("/api/v1/cell/state", headers=auth(keys[role])).status_code == 200
+    assert client.get("/api/v1/cell/state", headers=auth("nonsense")).status_code == 401
+
+
+def test_writes_need_a_technician(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    pose = {"T_base_flange": {"xyzabc": list(STATION.spheres[0].scan_poses[0].pose_xyzabc)}}
+    assert client.post("/api/v1/cell/move", json=pose).status_code == 401
+    for role in ("quality", "plc"):
+        answer = client.post("/api/v1/cell/move", json=pose, headers=auth(keys[role]))
+        assert answer.status_code == 403
+    for path in ("/api/v1/cell/scan-plan", "/api/v1/cell/target-plan"):
+        assert client.get(path, headers=auth(keys["quality"])).status_code == 403
+    answer = client.post("/api/v1/cell/capture/profile", json={"sensor": "flex"})
+    assert answer.status_code == 401
+    assert cell.moves == 0
+
+
+def test_move_reports_the_commanded_pose_and_refuses_bad_ones(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    plan = client.get("/api/v1/cell/scan-plan", headers=tech).json()
+    T = np.asarray(plan["scans"][4]["T_base_flange"])
+    moved = client.post("/api/v1/cell/move", json={"T_base_flange": T.tolist()}, headers=tech)
+    assert moved.status_code == 200, moved.text
+    # The controller reports the nominal model's pose of the joints it chose: the command.
+    assert np.allclose(moved.json()["T_base_flange"], T, atol=1e-6)
+    assert moved.json()["moves"] == 1
+    state = client.get("/api/v1/cell/state").json()
+    assert np.allclose(state["robot"]["T_base_links"][-1], T, atol=1e-6)
+
+    far = {"T_base_flange": {"xyzabc": [5000.0, 0.0, 0.0, 0.0, 0.0, 0.0]}}
+    answer = client.post("/api/v1/cell/move", json=far, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "T_base_flange"
+    skew = T.copy()
+    skew[0, 0] = 2.0
+    answer = client.post("/api/v1/cell/move", json={"T_base_flange": skew.tolist()}, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "T_base_flange"
+    nan = '{"T_base_flange": {"xyzabc": [NaN, 0, 0, 0, 0, 0]}}'
+    answer = client.post(
+        "/api/v1/cell/move",
+        content=nan,
+        headers={**tech, "Content-Type": "application/json"},
+    )
+    assert answer.status_code == 422
+    assert cell.moves == 1
+
+
+def test_scan_plan_is_the_papers_ten_and_more_on_request(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    plan = client.get("/api/v1/cell/scan-plan", headers=tech).json()
+    motions = [s["motion"] for s in plan["scans"]]
+    assert motions == ["translation"] * 4 + ["rotation"] * 6
+    assert plan["sphere"] == "sphere1" and plan["radius_mm"] == 25.0 and plan["sensor"] == "flex"
+    more = client.get("/api/v1/cell/scan-plan?extra=12", headers=tech).json()["scans"]
+    assert len(more) == 22 and [s["motion"] for s in more[10:]] == motions + motions[:2]
+    first, repeat = np.asarray(more[0]["T_base_flange"]), np.asarray(more[10]["T_base_flange"])
+    # A repeat keeps the orientation (its kind of motion) and shifts the position.
+    assert np.allclose(first[:3, :3], repeat[:3, :3])
+    assert np.linalg.norm(first[:3, 3] - repeat[:3, 3]) == pytest.approx(4.0)
+    assert not more[10]["taught"] and more[9]["taught"]
+    answer = client.get("/api/v1/cell/scan-plan?extra=41", headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "extra"
+    answer = client.get("/api/v1/cell/scan-plan?sphere=nope", headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "sphere"
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()
+    assert [s["sensor"] for s in target["sensors"]] == [f"S{i:02d}" for i in range(1, 11)]
+
+
+def test_profile_capture_fits_the_true_sphere(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    plan = client.get("/api/v1/cell/scan-plan", headers=tech).json()
+    client.post(
+        "/api/v1/cell/move",
+        json={"T_base_flange": plan["scans"][0]["T_base_flange"]},
+        headers=tech,
+    )
+    answer = client.post("/api/v1/cell/capture/profile", json={"sensor": "flex"}, headers=tech)
+    assert answer.status_code == 200, answer.text
+    body = answer.json()
+    sim = _sim(cell).cell
+    T_base_sensor = sim.robot.true_flange_pose() @ sim.truth.T_flange_flex
+    truth = transform_points(invert(T_base_sensor), sim.truth.sphere_centres_base_mm["sphere1"])
+    assert body["bad"] is False and body["problem"] is None
+    assert np.linalg.norm(np.asarray(body["fit"]["centre_mm"]) - truth) < 0.05
+    assert body["fit"]["fit_rms_mm"] < 0.03
+    assert len(body["profile_mm"]) == PARAMS.profile_points
+    assert body["n_points"] == sum(p is not None for p in body["profile_mm"])
+
+    # Looking at the target's pose instead: no sphere in view, the scan is flagged bad.
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    body = client.post("/api/v1/cell/capture/profile", json={"sensor": "flex"}, headers=tech).json()
+    assert body["bad"] is True and body["fit"] is None and body["problem"]
+    answer = client.post("/api/v1/cell/capture/profile", json={"sensor": "S99"}, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "sensor"
+    answer = client.post(
+        "/api/v1/cell/capture/profile", json={"sensor": "flex", "sphere": "x"}, headers=tech
+    )
+    assert answer.status_code == 422 and answer.json()["field"] == "sphere"
+
+
+def test_image_capture_finds_the_holes_of_each_face(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    for sensor, face in (("flex", "front"), ("S01", "back")):
+        body = client.post(
+            "/api/v1/cell/capture/image", json={"sensor": sensor}, headers=tech
+        ).json()
+        assert body["face"] == face and body["problem"] is None
+        config = STATION.sensor(sensor)
+        assert (body["width"], body["height"]) == config.image_size_wh
+        assert len(body["hole_centres_px"]) == STATION.target.rows * STATION.target.cols
+        assert body["reprojection_rms_px"] < 0.3
+        assert body["image_base64"]
+
+
+def test_connect_imports_the_station_once(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    assert client.post("/api/v1/cell/connect", headers=auth(keys["quality"])).status_code == 403
+    first = client.post("/api/v1/cell/connect", headers=tech)
+    assert first.status_code == 200 and first.json() == {
+        "station": "paper_cell",
+        "mode": "simulated",
+        "imported": True,
+    }
+    assert client.post("/api/v1/cell/connect", headers=tech).json()["imported"] is False
+    stored = client.get("/api/v1/stations/paper_cell", headers=tech).json()
+    assert len(stored["sensors"]) == 11
+
+
+def _zip(folder: Path) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for path in sorted(folder.rglob("*")):
+            archive.write(path, Path("usb") / path.relative_to(folder))
+    return buffer.getvalue()
+
+
+def test_offline_mode_replays_a_recording(
+    client: TestClient, cell: CellService, keys: dict[str, str], tmp_path: Path
+) -> None:
+    tech = auth(keys["technician"])
+    recorder = FileRecorder(SimDriver(STATION, seed=3, params=PARAMS), tmp_path)
+    recorded = capture_sphere_scans(recorder)
+    zipped = {**tech, "Content-Type": "application/zip"}
+    answer = client.post("/api/v1/cell/offline", content=_zip(tmp_path), headers=zipped)
+    assert answer.status_code == 200, answer.text
+    assert answer.json() == {"station": "paper_cell", "mode": "offline", "steps": 10}
+    assert client.get("/api/v1/cell/state").json()["mode"] == "offline"
+    plan = client.get("/api/v1/cell/scan-plan", headers=tech).json()["scans"]
+    for scan, original in zip(plan, recorded, strict=True):
+        moved = client.post(
+            "/api/v1/cell/move", json={"T_base_flange": scan["T_base_flange"]}, headers=tech
+        )
+        assert moved.status_code == 200, moved.text
+        body = client.post(
+            "/api/v1/cell/capture/profile", json={"sensor": "flex"}, headers=tech
+        ).json()
+        replayed = np.array([np.nan * np.ones(3) if p is None else p for p in body["profile_mm"]])
+        assert np.allclose(replayed, original.profile_mm, atol=1e-6, equal_nan=True)
+    pose = {"T_base_flange": as_nested_list(np.eye(4))}
+    answer = client.post("/api/v1/cell/move", json=pose, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "T_base_flange"
+    answer = client.post("/api/v1/cell/offline", content=b"not a zip", headers=zipped)
+    assert answer.status_code == 422 and answer.json()["field"] == "body"
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("../steps/001/pose.txt", "0 0 0 0 0 0")
+    answer = client.post("/api/v1/cell/offline", content=buffer.getvalue(), headers=zipped)
+    assert answer.status_code == 422 and "unsafe" in answer.json()["error"]
+    assert client.get("/api/v1/cell/state").json()["mode"] == "offline"
+    back = client.post("/api/v1/cell/simulated", json={"seed": 1}, headers=tech)
+    assert back.status_code == 200 and back.json()["mode"] == "simulated"
+    answer = client.post("/api/v1/cell/simulated", json={"seed": -1}, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "seed"
