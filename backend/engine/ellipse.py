@@ -158,6 +158,137 @@ def eccentricity_px(H: FloatArray, centre_xy: FloatArray, radius: float) -> Floa
     radius : float
         Circle radius, mm.
     """
-    ellipse_centre = conic_centre(circle_image_conic(H, centre_xy, radius))
-    q = H @ np.array([centre_xy[0], centre_xy[1], 1.0])
-    return np.asarray(ellipse_centre - q[:2] / q[2], dtype=float)
+    return eccentricities_px(H, np.asarray(centre_xy, float)[None], np.array([radius]))[0]
+
+
+def eccentricities_px(H: FloatArray, centres_xy: FloatArray, radii: FloatArray) -> FloatArray:
+    """:func:`eccentricity_px` of many circles, ``(M, 2)`` pixels, from centres ``(M, 2)``
+    and radii ``(M,)`` (mm)."""
+    x, y = centres_xy[:, 0], centres_xy[:, 1]
+    Q = np.zeros((len(x), 3, 3))
+    Q[:, 0, 0] = Q[:, 1, 1] = 1.0
+    Q[:, 0, 2] = Q[:, 2, 0] = -x
+    Q[:, 1, 2] = Q[:, 2, 1] = -y
+    Q[:, 2, 2] = x * x + y * y - radii**2
+    Hinv = np.linalg.inv(H)
+    image_conics = Hinv.T[None] @ Q @ Hinv[None]
+    ellipse_centres, _ = conic_centres(image_conics)
+    q = np.column_stack([centres_xy, np.ones(len(x))]) @ H.T
+    return np.asarray(ellipse_centres - q[:, :2] / q[:, 2:3], dtype=float)
+
+
+def fit_ellipses_direct(
+    points: FloatArray, starts: NDArray[np.int64]
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """:func:`fit_ellipse_direct` on many point sets at once.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+        The sets one after another, pixels.
+    starts : ndarray of int, shape (B,)
+        Index in ``points`` where each set begins (increasing; a set runs to the next
+        start); each set needs at least 5 points.
+
+    Returns
+    -------
+    C : ndarray, shape (B, 3, 3)
+        Conics, unit Frobenius norm (identity where the fit failed).
+    ok : ndarray of bool, shape (B,)
+        Whether the set lies on an ellipse.
+    """
+    B = len(starts)
+    counts = np.diff(np.append(starts, len(points)))
+    group = np.repeat(np.arange(B), counts)
+    mean = (
+        np.column_stack([np.bincount(group, points[:, 0], B), np.bincount(group, points[:, 1], B)])
+        / np.maximum(counts, 1)[:, None]
+    )
+    centred = points - mean[group]
+    scale = np.sqrt(np.bincount(group, (centred**2).sum(axis=1), B) / np.maximum(counts, 1))
+    ok = (counts >= 5) & (scale > 0)
+    scale = np.where(ok, scale, 1.0)
+    x = centred[:, 0] / scale[group]
+    y = centred[:, 1] / scale[group]
+    D = np.column_stack([x * x, x * y, y * y, x, y, np.ones_like(x)])
+    if len(points) == 0:
+        return np.broadcast_to(np.eye(3), (B, 3, 3)).copy(), np.zeros(B, dtype=bool)
+    # Empty sets (marked failed above) would index past the end.
+    S = np.add.reduceat(D[:, :, None] * D[:, None, :], np.minimum(starts, len(points) - 1), axis=0)
+    S1, S2, S3 = S[:, :3, :3], S[:, :3, 3:], S[:, 3:, 3:]
+    # Degenerate sets get an identity S3 so that the batch solves; they are marked failed.
+    bad = np.abs(np.linalg.det(S3)) < 1e-12 * np.maximum(np.abs(S3).max(axis=(1, 2)) ** 3, 1e-300)
+    ok &= ~bad
+    S3 = np.where(bad[:, None, None], np.eye(3), S3)
+    T = -np.linalg.solve(S3, np.transpose(S2, (0, 2, 1)))
+    M = S1 + S2 @ T
+    M = np.stack([M[:, 2] / 2.0, -M[:, 1], M[:, 0] / 2.0], axis=1)
+    _, vectors = np.linalg.eig(M)
+    vectors = np.real(vectors)
+    condition = 4.0 * vectors[:, 0] * vectors[:, 2] - vectors[:, 1] ** 2
+    ok &= np.any(condition > 0, axis=1)
+    a1 = np.take_along_axis(vectors, np.argmax(condition, axis=1)[:, None, None], axis=2)[..., 0]
+    a2 = (T @ a1[:, :, None])[..., 0]
+    A, Bq, Cq = a1[:, 0], a1[:, 1], a1[:, 2]
+    Dq, Eq, Fq = a2[:, 0], a2[:, 1], a2[:, 2]
+    Cn = np.stack(
+        [
+            np.stack([A, Bq / 2, Dq / 2], axis=1),
+            np.stack([Bq / 2, Cq, Eq / 2], axis=1),
+            np.stack([Dq / 2, Eq / 2, Fq], axis=1),
+        ],
+        axis=1,
+    )
+    N = np.zeros((B, 3, 3))
+    N[:, 0, 0] = N[:, 1, 1] = 1.0 / scale
+    N[:, 0, 2] = -mean[:, 0] / scale
+    N[:, 1, 2] = -mean[:, 1] / scale
+    N[:, 2, 2] = 1.0
+    C = np.transpose(N, (0, 2, 1)) @ Cn @ N
+    C = C / np.linalg.norm(C, axis=(1, 2))[:, None, None]
+    C[~ok] = np.eye(3)
+    return C, ok
+
+
+def conic_centres(C: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Centres ``(B, 2)`` of conics ``(B, 3, 3)`` and whether each is a real ellipse."""
+    M = C[:, :2, :2]
+    det = np.linalg.det(M)
+    ok = det > 0
+    M = np.where(ok[:, None, None], M, np.eye(2))
+    centre = np.linalg.solve(M, -C[:, :2, 2:3])[..., 0]
+    k = np.einsum("bi,bi->b", centre, C[:, :2, 2]) + C[:, 2, 2]
+    trace = M[:, 0, 0] + M[:, 1, 1]
+    ok &= k * trace < 0
+    return np.asarray(centre, dtype=np.float64), np.asarray(ok, dtype=bool)
+
+
+def sampson_distances(C: FloatArray, points: FloatArray, group: NDArray[np.int64]) -> FloatArray:
+    """:func:`sampson_distance` of each point ``(N, 2)`` from its own conic ``C[group]``."""
+    p = np.column_stack([points, np.ones(len(points))])
+    Cp = np.einsum("nij,nj->ni", C[group], p)
+    value = np.einsum("ni,ni->n", p, Cp)
+    gradient = 2.0 * Cp[:, :2]
+    return value / np.maximum(np.linalg.norm(gradient, axis=1), 1e-300)
+
+
+def ellipses_from_conics(C: FloatArray) -> tuple[list[Ellipse], NDArray[np.bool_]]:
+    """:func:`ellipse_from_conic` on conics ``(B, 3, 3)``; failed ones are marked."""
+    centre, ok = conic_centres(C)
+    k = np.einsum("bi,bi->b", centre, C[:, :2, 2]) + C[:, 2, 2]
+    values, vectors = np.linalg.eigh(C[:, :2, :2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        axes = np.sqrt(-k[:, None] / values)
+    ok &= np.all(np.isfinite(axes), axis=1)
+    out = []
+    for b in range(len(C)):
+        if not ok[b]:
+            out.append(Ellipse(centre_px=centre[b], semi_axes_px=np.ones(2), angle_deg=0.0))
+            continue
+        major = int(np.argmax(axes[b]))
+        angle = float(np.degrees(np.arctan2(vectors[b, 1, major], vectors[b, 0, major])))
+        angle = angle + 180.0 if angle <= -90.0 else angle - 180.0 if angle > 90.0 else angle
+        out.append(
+            Ellipse(centre_px=centre[b], semi_axes_px=axes[b, [major, 1 - major]], angle_deg=angle)
+        )
+    return out, ok

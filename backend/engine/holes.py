@@ -45,15 +45,14 @@ from typing import Any
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import map_coordinates
 from scipy.spatial import cKDTree
 
 from backend.engine.ellipse import (
     Ellipse,
-    eccentricity_px,
-    ellipse_from_conic,
-    fit_ellipse_direct,
-    sampson_distance,
+    eccentricities_px,
+    ellipses_from_conics,
+    fit_ellipses_direct,
+    sampson_distances,
 )
 from backend.engine.errors import InputError
 
@@ -65,6 +64,10 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-1
 #: become smooth, and a symmetric kernel moves no edge. Measured on the simulator's and
 #: the real photographs' holes, 1 px is best for both.
 _PRESMOOTH_PX = 1.0
+#: Rays per pixel of circumference and samples per ray of the measuring pass; more change
+#: the centres by < 0.001 px on the simulator's holes.
+_RAYS_PER_PX = 1.0
+_SAMPLES = 33
 
 
 @dataclass(frozen=True)
@@ -221,8 +224,9 @@ def _bright_mask(grey: NDArray[np.uint8], min_contrast: float) -> NDArray[np.uin
     return (grey > full[:h, :w]).astype(np.uint8)
 
 
-def _candidate_contours(grey: NDArray[np.uint8], options: HoleOptions) -> list[FloatArray]:
-    """Inner contours of the bright mask that look like filled ellipses, pixels ``(n, 2)``."""
+def _candidates(grey: NDArray[np.uint8], options: HoleOptions) -> list[Ellipse]:
+    """Inner contours of the bright mask that look like filled ellipses, as seed ellipses
+    (pixels) for the sub-pixel measurement."""
     # A bright frame around the mask encloses a hole that the image border cuts, so it is
     # found too; its edge is then measured on the rays that stay inside the image.
     mask = cv2.copyMakeBorder(
@@ -231,7 +235,7 @@ def _candidate_contours(grey: NDArray[np.uint8], options: HoleOptions) -> list[F
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     if hierarchy is None:
         return []
-    out: list[FloatArray] = []
+    out: list[Ellipse] = []
     max_area = 0.25 * grey.size
     for contour, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True):
         if parent < 0 or len(contour) < 6:
@@ -242,48 +246,88 @@ def _candidate_contours(grey: NDArray[np.uint8], options: HoleOptions) -> list[F
         hull_area = cv2.contourArea(cv2.convexHull(contour))
         if hull_area <= 0 or area / hull_area < 0.85:
             continue
-        (_, _), (major, minor), _ = cv2.fitEllipse(contour)
+        (cx, cy), (major, minor), angle = cv2.fitEllipse(contour)
         ellipse_area = np.pi * major * minor / 4.0
         # Inner contours run along the bright pixels around the hole: compare generously.
         if ellipse_area <= 0 or not 0.6 <= area / ellipse_area <= 1.25:
             continue
-        out.append(contour.reshape(-1, 2).astype(float) - 1.0)
+        # The contour traces the bright pixels just outside the hole: half a pixel too
+        # big; and the mask has a one-pixel frame.
+        out.append(
+            Ellipse(
+                centre_px=np.array([cx - 1.0, cy - 1.0]),
+                semi_axes_px=np.array([max(major / 2 - 0.5, 1.0), max(minor / 2 - 0.5, 1.0)]),
+                angle_deg=float(angle),
+            )
+        )
     return out
 
 
 # ----------------------------------------------------------------------- sub-pixel edges
 
 
+def _bilinear(image: NDArray[np.float32], u: FloatArray, v: FloatArray) -> FloatArray:
+    """Bilinear interpolation of ``image`` at ``(u, v)`` (any shape), clamped to the image."""
+    h, w = image.shape
+    u = np.clip(u, 0.0, w - 1.0)
+    v = np.clip(v, 0.0, h - 1.0)
+    x0 = np.minimum(u.astype(np.int64), w - 2)
+    y0 = np.minimum(v.astype(np.int64), h - 2)
+    fx, fy = u - x0, v - y0
+    flat = image.ravel()
+    i = y0 * w + x0
+    top = flat[i] * (1.0 - fx) + flat[i + 1] * fx
+    bottom = flat[i + w] * (1.0 - fx) + flat[i + w + 1] * fx
+    return np.asarray(top * (1.0 - fy) + bottom * fy, dtype=np.float64)
+
+
 def _edge_points(
-    grey_f: FloatArray,
-    centre: FloatArray,
-    ellipse: Ellipse,
+    grey_f: NDArray[np.float32],
+    seeds: list[Ellipse],
     min_contrast: float,
     rays_per_px: float,
-) -> tuple[FloatArray, float]:
-    """Sub-pixel crossings of the mid-level along rays from ``centre``.
+    n_samples: int,
+) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
+    """Sub-pixel crossings of the mid-level along rays from each seed ellipse's centre.
 
-    Returns the edge points ``(n, 2)`` (raw pixels) and the median edge width (px).
+    All holes are measured in one batch: ``rays_per_px`` rays per pixel of circumference
+    (at least 32), each sampled by bilinear interpolation over +-``half`` px about the
+    seed's edge, ``half`` = a quarter of the radius within [3.5, 8] px (at most 3/4 of
+    the semi-minor axis). A ray's edge is its crossing, nearest the seed edge, of the
+    mid-level between its own two ends.
+
+    Returns
+    -------
+    points : ndarray, shape (N, 2)
+        Edge points, raw pixels, grouped by hole in seed order.
+    group : ndarray of int, shape (N,)
+        Seed index of each point.
+    width : ndarray, shape (B,)
+        Median edge width per seed (contrast over steepest slope, net of the
+        pre-smoothing), px; inf where too few rays saw an edge.
     """
-    a, b = ellipse.semi_axes_px
-    theta = np.radians(ellipse.angle_deg)
-    mean_r = float(np.sqrt(a * b))
-    n_rays = int(np.clip(round(2.0 * np.pi * mean_r * rays_per_px), 32, 720))
-    phi = np.linspace(0.0, 2.0 * np.pi, n_rays, endpoint=False)
+    B = len(seeds)
+    centre = np.array([e.centre_px for e in seeds])
+    a = np.array([e.semi_axes_px[0] for e in seeds])
+    b = np.array([e.semi_axes_px[1] for e in seeds])
+    theta = np.radians([e.angle_deg for e in seeds])
+    mean_r = np.sqrt(a * b)
+    n_rays = np.clip(np.round(2.0 * np.pi * mean_r * rays_per_px), 32, 720).astype(np.int64)
+    ray_starts = np.concatenate([[0], np.cumsum(n_rays)[:-1]])
+    g = np.repeat(np.arange(B), n_rays)
+    phi = 2.0 * np.pi * (np.arange(len(g)) - ray_starts[g]) / n_rays[g]
     direction = np.column_stack([np.cos(phi), np.sin(phi)])
-    along_major = direction @ np.array([np.cos(theta), np.sin(theta)])
-    along_minor = direction @ np.array([-np.sin(theta), np.cos(theta)])
-    rho = 1.0 / np.sqrt((along_major / a) ** 2 + (along_minor / b) ** 2)
-    half = float(min(np.clip(0.25 * mean_r, 3.5, 8.0), 0.75 * rho.min()))
-    step = 0.25
-    if half < 1.0:
-        return np.empty((0, 2)), np.inf
-    offsets = np.arange(-half, half + step / 2, step)
-    t = rho[:, None] + offsets[None, :]
-    u = centre[0] + direction[:, :1] * t
-    v = centre[1] + direction[:, 1:] * t
-    profile = map_coordinates(grey_f, [v.ravel(), u.ravel()], order=1, mode="nearest")
-    profile = profile.reshape(t.shape)
+    along_major = direction[:, 0] * np.cos(theta[g]) + direction[:, 1] * np.sin(theta[g])
+    along_minor = -direction[:, 0] * np.sin(theta[g]) + direction[:, 1] * np.cos(theta[g])
+    rho = 1.0 / np.sqrt((along_major / a[g]) ** 2 + (along_minor / b[g]) ** 2)
+    half = np.minimum(np.clip(0.25 * mean_r, 3.5, 8.0), 0.75 * np.minimum(a, b))
+    unit = np.linspace(-1.0, 1.0, n_samples)
+    offsets = half[g][:, None] * unit[None, :]
+    step = 2.0 * half[g] / (n_samples - 1)
+    t = rho[:, None] + offsets
+    u = centre[g, 0][:, None] + direction[:, :1] * t
+    v = centre[g, 1][:, None] + direction[:, 1:] * t
+    profile = _bilinear(grey_f, u, v)
     inner = profile[:, :3].mean(axis=1)
     outer = profile[:, -3:].mean(axis=1)
     contrast = outer - inner
@@ -293,27 +337,30 @@ def _edge_points(
     p0, p1 = profile[:, :-1], profile[:, 1:]
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = (mid[:, None] - p0) / (p1 - p0)
-    crossing = offsets[:-1][None, :] + frac * step
+    crossing = offsets[:, :-1] + frac * step[:, None]
     # Of several crossings (noise), the one nearest the expected edge.
     score = np.where(rises, np.abs(crossing), np.inf)
     best = np.argmin(score, axis=1)
-    rows = np.arange(n_rays)
+    rows = np.arange(len(g))
     h, w = grey_f.shape
     inside = (u.min(axis=1) >= 0) & (u.max(axis=1) <= w - 1)
     inside &= (v.min(axis=1) >= 0) & (v.max(axis=1) <= h - 1)
-    if np.mean(inside) < 0.5:
-        return np.empty((0, 2)), np.inf
-    ok = inside & np.isfinite(score[rows, best]) & (contrast > min_contrast)
+    # A hole that the image border cuts keeps the rays inside, if they are the majority.
+    usable = (np.bincount(g, inside, B) >= 0.5 * n_rays) & (half >= 1.0)
+    ok = inside & usable[g] & np.isfinite(score[rows, best]) & (contrast > min_contrast)
     t_edge = rho + np.where(ok, crossing[rows, best], 0.0)
-    points = centre + direction * t_edge[:, None]
+    points = centre[g] + direction * t_edge[:, None]
     slope = np.max(np.diff(profile, axis=1), axis=1) / step
     with np.errstate(divide="ignore", invalid="ignore"):
-        width = np.where(ok & (slope > 0), contrast / slope, np.nan)
-    finite = np.isfinite(width)
-    edge_width = float(np.median(width[finite])) if finite.any() else np.inf
-    # A Gaussian edge of sigma s is sqrt(2 pi) s wide; remove the pre-smoothing's share.
-    edge_width = float(np.sqrt(max(edge_width**2 - 2.0 * np.pi * _PRESMOOTH_PX**2, 0.0)))
-    return points[ok], edge_width
+        ray_width = np.where(ok & (slope > 0), contrast / slope, np.nan)
+    width = np.full(B, np.inf)
+    for k in np.flatnonzero(usable):
+        w_k = ray_width[ray_starts[k] : ray_starts[k] + n_rays[k]]
+        w_k = w_k[np.isfinite(w_k)]
+        if w_k.size:
+            # A Gaussian edge of sigma s is sqrt(2 pi) s wide; remove the smoothing's share.
+            width[k] = np.sqrt(max(float(np.median(w_k)) ** 2 - 2.0 * np.pi * _PRESMOOTH_PX**2, 0))
+    return points[ok], g[ok], width
 
 
 def _undistort(K: FloatArray, dist: FloatArray, uv: FloatArray) -> FloatArray:
@@ -337,75 +384,91 @@ def _distort(K: FloatArray, dist: FloatArray, uv_ideal: FloatArray) -> FloatArra
     return np.column_stack([xd, yd]) @ K[:2, :2].T + K[:2, 2]
 
 
-def _fit_robust(points: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Direct fit, drop points beyond 4 robust sigmas, refit.
+def _starts(group: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    counts = np.bincount(group, minlength=n)
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64), counts
 
-    Returns the conic, the points kept and their distances (px) from it.
+
+def _fit_robust(
+    points: FloatArray, group: NDArray[np.int64], n: int
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray, NDArray[np.int64]]:
+    """Direct fits of ``n`` point sets; per set, points beyond 4 robust sigmas are dropped
+    and the set refitted (twice at most).
+
+    Returns conics ``(n, 3, 3)``, success per set, and the distances (px) and groups of
+    the points kept.
     """
-    C = fit_ellipse_direct(points)
-    d = sampson_distance(C, points)
+    # The points come grouped, set after set: a set is a slice.
+    starts, counts = _starts(group, n)
+    C, ok = fit_ellipses_direct(points, starts)
+    d = sampson_distances(C, points, group)
     for _ in range(2):
-        sigma = 1.4826 * float(np.median(np.abs(d)))
-        keep = np.abs(d) <= max(4.0 * sigma, 0.05)
-        if keep.all() or keep.sum() < 8:
+        keep = np.ones(len(points), dtype=bool)
+        for k in np.flatnonzero(counts):
+            dk = np.abs(d[starts[k] : starts[k] + counts[k]])
+            bad = dk > max(4.0 * 1.4826 * float(np.median(dk)), 0.05)
+            if bad.any() and dk.size - bad.sum() >= 8:
+                keep[starts[k] : starts[k] + counts[k]] = ~bad
+        if keep.all():
             break
-        points = points[keep]
-        C = fit_ellipse_direct(points)
-        d = sampson_distance(C, points)
-    return C, points, d
+        points, group = points[keep], group[keep]
+        starts, counts = _starts(group, n)
+        C, ok = fit_ellipses_direct(points, starts)
+        d = sampson_distances(C, points, group)
+    return C, ok, d, group
 
 
-def _measure_blob(
+def _measure_blobs(
     grey: NDArray[np.uint8],
-    contour: FloatArray,
+    seeds: list[Ellipse],
     K: FloatArray,
     dist: FloatArray,
     options: HoleOptions,
-) -> _Blob | None:
-    """Sub-pixel ellipse of one candidate, or None when it is not measurable."""
-    # Work in a window around the candidate that holds every ray (<= 8 px past the edge).
-    h, w = grey.shape
-    margin = 14
-    x0 = max(int(contour[:, 0].min()) - margin, 0)
-    y0 = max(int(contour[:, 1].min()) - margin, 0)
-    x1 = min(int(contour[:, 0].max()) + margin + 1, w)
-    y1 = min(int(contour[:, 1].max()) + margin + 1, h)
-    window = grey[y0:y1, x0:x1].astype(np.float64)
-    grey_f = np.asarray(cv2.GaussianBlur(window, (0, 0), _PRESMOOTH_PX), dtype=np.float64)
-    corner = np.array([x0, y0], dtype=float)
-    (cx, cy), (major, minor), angle = cv2.fitEllipse(contour.astype(np.float32))
-    # Inner contours trace the bright pixels just outside the hole: half a pixel too big.
-    seed = Ellipse(
-        centre_px=np.array([cx, cy]),
-        semi_axes_px=np.array([max(major / 2 - 0.5, 1.0), max(minor / 2 - 0.5, 1.0)]),
-        angle_deg=float(angle),
+) -> list[_Blob]:
+    """Sub-pixel ellipses of the candidates that can be measured, all in one batch."""
+    if not seeds:
+        return []
+    grey_f = np.asarray(
+        cv2.GaussianBlur(grey.astype(np.float32), (0, 0), _PRESMOOTH_PX), dtype=np.float32
     )
-    try:
-        # A coarse pass centres the rays on the hole; the fine pass measures.
-        points, _ = _edge_points(grey_f, seed.centre_px - corner, seed, options.min_contrast, 0.5)
-        if len(points) < 12:
-            return None
-        coarse = ellipse_from_conic(fit_ellipse_direct(points + corner))
-        points, width = _edge_points(
-            grey_f, coarse.centre_px - corner, coarse, options.min_contrast, 1.5
+    # A coarse pass centres the rays on each hole; the fine pass measures.
+    points, group, _ = _edge_points(grey_f, seeds, options.min_contrast, 0.5, 25)
+    enough = np.bincount(group, minlength=len(seeds)) >= 12
+    live = np.flatnonzero(enough)
+    if live.size == 0:
+        return []
+    relabel = np.cumsum(enough) - 1
+    mask = enough[group]
+    starts, _ = _starts(relabel[group[mask]], live.size)
+    C, ok = fit_ellipses_direct(points[mask], starts)
+    coarse, ok2 = ellipses_from_conics(C)
+    live, coarse = live[ok & ok2], [e for e, good in zip(coarse, ok & ok2, strict=True) if good]
+    if live.size == 0:
+        return []
+
+    points, group, width = _edge_points(
+        grey_f, coarse, options.min_contrast, _RAYS_PER_PX, _SAMPLES
+    )
+    ideal = _undistort(K, dist, points)
+    C, ok, d, group = _fit_robust(ideal, group, len(coarse))
+    counts = np.bincount(group, minlength=len(coarse))
+    ellipses, ok2 = ellipses_from_conics(C)
+    blobs = []
+    for k, ellipse in enumerate(ellipses):
+        if not (ok[k] and ok2[k]) or counts[k] < 12 or not np.isfinite(width[k]):
+            continue
+        dk = d[group == k]
+        blobs.append(
+            _Blob(
+                centre=ellipse.centre_px,
+                ellipse=ellipse,
+                radius=ellipse.mean_radius_px,
+                edge_rms=float(np.sqrt(np.mean(dk**2))),
+                edge_width=float(width[k]),
+                n_points=int(counts[k]),
+            )
         )
-        if len(points) < 12:
-            return None
-        C, ideal, residual = _fit_robust(_undistort(K, dist, points + corner))
-        ellipse = ellipse_from_conic(C)
-    except InputError:
-        return None
-    if not np.all(np.isfinite(ellipse.semi_axes_px)):
-        return None
-    rms = float(np.sqrt(np.mean(residual**2)))
-    return _Blob(
-        centre=ellipse.centre_px,
-        ellipse=ellipse,
-        radius=ellipse.mean_radius_px,
-        edge_rms=rms,
-        edge_width=width,
-        n_points=len(ideal),
-    )
+    return blobs
 
 
 # --------------------------------------------------------------------------- matching
@@ -485,7 +548,10 @@ def _grow(
         H = _fit_model(xy[found], centres[assignment[found]])
         if radius > reach.max():
             break
-        radius += pitch
+        if found.size < 0.7 * np.sum(reach <= radius):
+            break  # a wrong hypothesis: it runs off the pattern; no need to grow it further
+        # The projective model, refitted each ring, predicts well further out.
+        radius += max(pitch, 0.5 * radius)
     found = np.flatnonzero(assignment >= 0)
     residual = _apply(H, xy[found]) - centres[assignment[found]]
     rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))) if found.size else np.inf
@@ -622,12 +688,7 @@ def _match(
 def _detect_blobs(
     grey: NDArray[np.uint8], K: FloatArray, dist: FloatArray, options: HoleOptions
 ) -> list[_Blob]:
-    blobs = []
-    for contour in _candidate_contours(grey, options):
-        blob = _measure_blob(grey, contour, K, dist, options)
-        if blob is not None:
-            blobs.append(blob)
-    return blobs
+    return _measure_blobs(grey, _candidates(grey, options), K, dist, options)
 
 
 def hole_centres_from_image(
@@ -697,7 +758,7 @@ def hole_centres_from_image(
     H = match.H
     for _ in range(3):
         H = _fit_model(holes[:, :2], corrected)
-        offsets = np.array([eccentricity_px(H, h[:2], h[2] / 2.0) for h in holes])
+        offsets = eccentricities_px(H, holes[:, :2], holes[:, 2] / 2.0)
         corrected = ellipse_centres - offsets
     H = _fit_model(holes[:, :2], corrected)
     return HoleDetection(
