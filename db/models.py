@@ -46,6 +46,7 @@ __all__ = [
     "IdempotencyRecord",
     "OffsetSet",
     "OffsetValue",
+    "PointDaily",
     "PointMeasurement",
     "Product",
     "SessionInput",
@@ -292,10 +293,18 @@ class PointMeasurement(Base):
 
 
 class CmmResult(Base):
-    """A CMM measurement of one point of one product, work frame, mm."""
+    """A CMM measurement of one point of one product, work frame, mm.
+
+    ``measured_at`` and ``hybrid_*`` copy the product's time and compensated values of the
+    point (they never change: products are write-once), so the correlation dashboard reads
+    this one table by its (point, time) index.
+    """
 
     __tablename__ = "cmm_results"
-    __table_args__ = (UniqueConstraint("product_id", "point_id"),)
+    __table_args__ = (
+        UniqueConstraint("product_id", "point_id"),
+        Index("ix_cmm_results_point_measured", "point_id", "measured_at"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     product_id: Mapped[int] = mapped_column(ForeignKey("products.id", ondelete="CASCADE"))
@@ -303,8 +312,42 @@ class CmmResult(Base):
     x: Mapped[float] = mapped_column(Float)
     y: Mapped[float] = mapped_column(Float)
     z: Mapped[float] = mapped_column(Float)
+    measured_at: Mapped[datetime] = mapped_column(Stamp)
+    hybrid_x: Mapped[float] = mapped_column(Float)
+    hybrid_y: Mapped[float] = mapped_column(Float)
+    hybrid_z: Mapped[float] = mapped_column(Float)
     source: Mapped[str] = mapped_column(String(200))
     imported_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class PointDaily(Base):
+    """Per point and UTC day, sums of the deviations (``dev_*``) of its products.
+
+    Added to by every ingest in the same transaction, so the dashboards over a year read
+    58 x 365 rows instead of millions. ``s_*`` sum, ``ss_*`` sum of squares, mm and mm^2.
+    """
+
+    __tablename__ = "point_daily"
+
+    point_id: Mapped[int] = mapped_column(
+        ForeignKey("feature_points.id", ondelete="CASCADE"), primary_key=True
+    )
+    #: ``YYYY-MM-DD``, UTC.
+    day: Mapped[str] = mapped_column(String(10), primary_key=True)
+    n: Mapped[int] = mapped_column(Integer)
+    nok: Mapped[int] = mapped_column(Integer)
+    s_x: Mapped[float] = mapped_column(Float)
+    s_y: Mapped[float] = mapped_column(Float)
+    s_z: Mapped[float] = mapped_column(Float)
+    ss_x: Mapped[float] = mapped_column(Float)
+    ss_y: Mapped[float] = mapped_column(Float)
+    ss_z: Mapped[float] = mapped_column(Float)
+    min_x: Mapped[float] = mapped_column(Float)
+    min_y: Mapped[float] = mapped_column(Float)
+    min_z: Mapped[float] = mapped_column(Float)
+    max_x: Mapped[float] = mapped_column(Float)
+    max_y: Mapped[float] = mapped_column(Float)
+    max_z: Mapped[float] = mapped_column(Float)
 
 
 class IdempotencyRecord(Base):

@@ -28,7 +28,7 @@ from sqlalchemy.orm import Session
 
 from backend.services.errors import ConflictError, InvalidError
 from backend.services.stations import get_station, points_of
-from db.models import CmmResult, Product, Station
+from db.models import CmmResult, PointMeasurement, Product, Station
 
 AXES = ("x", "y", "z")
 _K_LINE = re.compile(r"^K(\d{4})(?:/(\d+))?\s?(.*)$")
@@ -210,9 +210,29 @@ def import_rows(
             raise ConflictError(
                 f"{row.serial!r} {row.point!r} has another CMM result already", row.where
             )
+        hybrid = session.execute(
+            select(PointMeasurement.comp_x, PointMeasurement.comp_y, PointMeasurement.comp_z).where(
+                PointMeasurement.product_id == product.id, PointMeasurement.point_id == pair[1]
+            )
+        ).one_or_none()
+        if hybrid is None:
+            raise InvalidError(
+                f"product {row.serial!r} has no measurement of point {row.point!r}", row.where
+            )
         x, y, z = row.xyz_mm
         session.add(
-            CmmResult(product_id=product.id, point_id=pair[1], x=x, y=y, z=z, source=source[:200])
+            CmmResult(
+                product_id=product.id,
+                point_id=pair[1],
+                x=x,
+                y=y,
+                z=z,
+                measured_at=product.measured_at,
+                hybrid_x=hybrid[0],
+                hybrid_y=hybrid[1],
+                hybrid_z=hybrid[2],
+                source=source[:200],
+            )
         )
         stored += 1
     session.flush()

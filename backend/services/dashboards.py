@@ -19,7 +19,7 @@ CDF ``F`` is Abramowitz & Stegun 26.2.17 (error < 7.5e-8). Only the p-value of e
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from sqlalchemy import Float, and_, case, cast, func, literal, select, union_all
@@ -29,7 +29,7 @@ from statsmodels.stats._lilliefors import get_lilliefors_table
 
 from backend.services.errors import InvalidError
 from backend.services.stations import get_station
-from db.models import CmmResult, FeaturePoint, PointMeasurement, Product
+from db.models import CmmResult, FeaturePoint, PointDaily, PointMeasurement
 
 AXES = ("x", "y", "z")
 #: Table 1's deviation bins on |mean deviation| (mm), as the contract reports them.
@@ -57,11 +57,16 @@ def _utc(moment: datetime | None) -> datetime | None:
     return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
 
 
-def time_range(column: Any, start: datetime | None, end: datetime | None) -> list[Any]:
-    """Conditions ``start <= column < end`` (UTC; either may be ``None``)."""
+def _range_check(start: datetime | None, end: datetime | None) -> None:
     start, end = _utc(start), _utc(end)
     if start is not None and end is not None and end <= start:
         raise InvalidError("end must be after start", "end")
+
+
+def time_range(column: Any, start: datetime | None, end: datetime | None) -> list[Any]:
+    """Conditions ``start <= column < end`` (UTC; either may be ``None``)."""
+    _range_check(start, end)
+    start, end = _utc(start), _utc(end)
     conditions = []
     if start is not None:
         conditions.append(column >= start)
@@ -86,28 +91,116 @@ def _capability(tol: float, mean: float | None, std: float | None) -> tuple[Any,
     return 2 * tol / (6 * std), (tol - abs(mean)) / (3 * std)
 
 
+def _day_start(moment: datetime) -> datetime:
+    return moment.replace(hour=0, minute=0, second=0, microsecond=0)
+
+
+def _segments(
+    start: datetime | None, end: datetime | None
+) -> tuple[tuple[str | None, str | None] | None, list[tuple[datetime | None, datetime | None]]]:
+    """Split ``[start, end)`` into whole UTC days (read from the rollups) and the partial
+    days at either end (read from the point rows): ``((first day, day after), raw ranges)``.
+    """
+    start, end = _utc(start), _utc(end)
+    first = None if start is None else _day_start(start)
+    if first is not None and start is not None and first < start:
+        first += timedelta(days=1)
+    last = None if end is None else _day_start(end)
+    if first is not None and last is not None and first >= last:
+        return None, [(start, end)]
+    raw: list[tuple[datetime | None, datetime | None]] = []
+    if start is not None and first is not None and start < first:
+        raw.append((start, first))
+    if end is not None and last is not None and last < end:
+        raw.append((last, end))
+    days = (
+        None if first is None else first.strftime("%Y-%m-%d"),
+        None if last is None else last.strftime("%Y-%m-%d"),
+    )
+    return days, raw
+
+
+def _aggregates(
+    session: Session,
+    station_id: int,
+    start: datetime | None,
+    end: datetime | None,
+    point_id: int | None = None,
+    by_day: bool = False,
+) -> Any:
+    """Per point (and day): n, nok and per axis sum, sum of squares, min, max of ``dev``.
+
+    Whole days come from ``point_daily``, partial days from ``point_measurements``.
+    """
+    pd, pm, fp = PointDaily, PointMeasurement, FeaturePoint
+    days, raw = _segments(start, end)
+    parts = []
+    if days is not None:
+        conditions = [fp.station_id == station_id]
+        if days[0] is not None:
+            conditions.append(pd.day >= days[0])
+        if days[1] is not None:
+            conditions.append(pd.day < days[1])
+        if point_id is not None:
+            conditions.append(pd.point_id == point_id)
+        parts.append(
+            select(
+                pd.point_id, pd.day.label("day"), pd.n, pd.nok,
+                *(getattr(pd, f"{k}_{a}") for k in ("s", "ss", "min", "max") for a in AXES),
+            )
+            .join(fp, fp.id == pd.point_id)
+            .where(*conditions)
+        )  # fmt: skip
+    for lo, hi in raw:
+        conditions = [fp.station_id == station_id, *time_range(pm.measured_at, lo, hi)]
+        if point_id is not None:
+            conditions.append(pm.point_id == point_id)
+        day = _bucket(session, pm.measured_at, "day") if by_day else literal("")
+        parts.append(
+            select(
+                pm.point_id, day.label("day"), func.count(pm.id).label("n"),
+                func.sum(case((pm.ok.is_(False), 1), else_=0)).label("nok"),
+                *(func.sum(getattr(pm, f"dev_{a}")).label(f"s_{a}") for a in AXES),
+                *(func.sum(getattr(pm, f"dev_{a}") * getattr(pm, f"dev_{a}")).label(f"ss_{a}")
+                  for a in AXES),
+                *(func.min(getattr(pm, f"dev_{a}")).label(f"min_{a}") for a in AXES),
+                *(func.max(getattr(pm, f"dev_{a}")).label(f"max_{a}") for a in AXES),
+            )
+            .join(fp, fp.id == pm.point_id)
+            .where(*conditions)
+            .group_by(pm.point_id, *([day] if by_day else []))
+        )  # fmt: skip
+    if not parts:
+        return None
+    return (union_all(*parts) if len(parts) > 1 else parts[0]).subquery("parts")
+
+
+def _sums(parts: Any) -> list[Any]:
+    n = func.sum(parts.c.n)
+    columns: list[Any] = [n.label("n"), func.sum(parts.c.nok).label("nok")]
+    for a in AXES:
+        s, ss = func.sum(parts.c[f"s_{a}"]), func.sum(parts.c[f"ss_{a}"])
+        columns += [
+            (s / n).label(f"mean_{a}"),
+            _std(s, ss, n).label(f"std_{a}"),
+            func.min(parts.c[f"min_{a}"]).label(f"min_{a}"),
+            func.max(parts.c[f"max_{a}"]).label(f"max_{a}"),
+        ]
+    return columns
+
+
 def point_statistics(
     session: Session, station_name: str, start: datetime | None, end: datetime | None
 ) -> list[dict[str, Any]]:
     """Per point and axis: deviation statistics, NOK count and Cp/Cpk (compensated values)."""
     station = get_station(session, station_name)
-    pm, fp = PointMeasurement, FeaturePoint
-    n = func.count(pm.id)
-    columns: list[Any] = [fp.name, fp.tol_x, fp.tol_y, fp.tol_z, n.label("n")]
-    columns.append(func.sum(case((pm.ok.is_(False), 1), else_=0)).label("nok"))
-    for a in AXES:
-        dev = cast(getattr(pm, f"dev_{a}"), Float)
-        columns += [
-            func.avg(dev).label(f"mean_{a}"),
-            _std(func.sum(dev), func.sum(dev * dev), n).label(f"std_{a}"),
-            func.min(dev).label(f"min_{a}"),
-            func.max(dev).label(f"max_{a}"),
-        ]
+    _range_check(start, end)
+    parts = _aggregates(session, station.id, start, end)
+    fp = FeaturePoint
     query = (
-        select(*columns)
-        .select_from(pm)
-        .join(fp, fp.id == pm.point_id)
-        .where(fp.station_id == station.id, *time_range(pm.measured_at, start, end))
+        select(fp.name, fp.tol_x, fp.tol_y, fp.tol_z, *_sums(parts))
+        .select_from(parts)
+        .join(fp, fp.id == parts.c.point_id)
         .group_by(fp.id, fp.name, fp.ordinal, fp.tol_x, fp.tol_y, fp.tol_z)
         .order_by(fp.ordinal)
     )
@@ -129,7 +222,7 @@ def point_statistics(
                     "cpk": cpk,
                 }
             )
-        out.append({"point": row["name"], "n": row["n"], "nok": row["nok"], "axes": axes})
+        out.append({"point": row["name"], "n": int(row["n"]), "nok": int(row["nok"]), "axes": axes})
     return out
 
 
@@ -145,24 +238,22 @@ def _normal_cdf(z: Any) -> ColumnElement[Any]:
 
 def _pairs(station_id: int, start: datetime | None, end: datetime | None) -> Any:
     """(point, axis, hybrid - nominal, CMM - nominal, hybrid - CMM) for every CMM'd point."""
-    pm, fp, cmm = PointMeasurement, FeaturePoint, CmmResult
+    fp, cmm = FeaturePoint, CmmResult
     selects = []
     for i, a in enumerate(AXES):
         nominal = getattr(fp, f"nominal_{a}")
-        hybrid = getattr(pm, f"comp_{a}")
+        hybrid = getattr(cmm, f"hybrid_{a}")
         measured = getattr(cmm, a)
         selects.append(
             select(
-                pm.point_id.label("point_id"),
+                cmm.point_id.label("point_id"),
                 literal(i).label("axis"),
                 (hybrid - nominal).label("h"),
                 (measured - nominal).label("c"),
                 (hybrid - measured).label("d"),
             )
-            .select_from(pm)
-            .join(cmm, and_(cmm.product_id == pm.product_id, cmm.point_id == pm.point_id))
-            .join(fp, fp.id == pm.point_id)
-            .where(fp.station_id == station_id, *time_range(pm.measured_at, start, end))
+            .join(fp, fp.id == cmm.point_id)
+            .where(fp.station_id == station_id, *time_range(cmm.measured_at, start, end))
         )
     return union_all(*selects).subquery("pairs")
 
@@ -285,8 +376,10 @@ def correlation(
         )
     products = session.scalar(
         select(func.count(func.distinct(CmmResult.product_id)))
-        .join(Product, Product.id == CmmResult.product_id)
-        .where(Product.station_id == station.id, *time_range(Product.measured_at, start, end))
+        .join(FeaturePoint, FeaturePoint.id == CmmResult.point_id)
+        .where(
+            FeaturePoint.station_id == station.id, *time_range(CmmResult.measured_at, start, end)
+        )
     )
     deviations = [abs(v["mean_deviation_mm"]) for v in per_vector]
     correlations = [v["correlation"] for v in per_vector if v["correlation"] is not None]
@@ -302,11 +395,12 @@ BUCKETS = ("hour", "day")
 
 
 def _bucket(session: Session, column: Any, bucket: str) -> ColumnElement[Any]:
+    """The bucket of ``column`` as text: ``YYYY-MM-DD`` (day) or ``YYYY-MM-DDTHH:00:00``."""
     if session.get_bind().dialect.name == "sqlite":
-        fmt = "%Y-%m-%dT%H:00:00" if bucket == "hour" else "%Y-%m-%dT00:00:00"
-        return func.strftime(fmt, column)
+        return func.strftime("%Y-%m-%dT%H:00:00" if bucket == "hour" else "%Y-%m-%d", column)
     return func.to_char(
-        func.date_trunc(bucket, func.timezone("UTC", column)), 'YYYY-MM-DD"T"HH24:MI:SS'
+        func.date_trunc(bucket, func.timezone("UTC", column)),
+        'YYYY-MM-DD"T"HH24:MI:SS' if bucket == "hour" else "YYYY-MM-DD",
     )
 
 
@@ -322,6 +416,7 @@ def trend(
     if bucket not in BUCKETS:
         raise InvalidError(f"bucket is one of {BUCKETS}", "bucket")
     station = get_station(session, station_name)
+    _range_check(start, end)
     point_id = session.scalar(
         select(FeaturePoint.id).where(
             FeaturePoint.station_id == station.id, FeaturePoint.name == point
@@ -329,6 +424,26 @@ def trend(
     )
     if point_id is None:
         raise InvalidError(f"unknown point {point!r}", "point")
+    if bucket == "day":
+        parts = _aggregates(session, station.id, start, end, point_id, by_day=True)
+        n = func.sum(parts.c.n)
+        query = (
+            select(
+                parts.c.day, n, func.sum(parts.c.nok),
+                *(func.sum(parts.c[f"s_{a}"]) / n for a in AXES),
+            )
+            .group_by(parts.c.day)
+            .order_by(parts.c.day)
+        )  # fmt: skip
+        return [
+            {
+                "start": f"{day}T00:00:00Z",
+                "n": int(count),
+                "nok": int(nok),
+                "mean_deviation_mm": [float(x), float(y), float(z)],
+            }
+            for day, count, nok, x, y, z in session.execute(query)
+        ]
     pm = PointMeasurement
     when = _bucket(session, pm.measured_at, bucket).label("bucket")
     query = (
