@@ -66,7 +66,7 @@ DUPLICATE_MM = 1e-6
 DUPLICATE_DEG = 1e-6
 
 #: Correlation lengths of the robot pose error model (flange position, orientation).
-ERROR_LENGTH_MM = 400.0
+ERROR_LENGTH_MM = 200.0
 ERROR_LENGTH_DEG = 30.0
 #: Outlier threshold, in robust standard deviations of the conditional residuals; beyond
 #: it a scan's weight falls as 1/u^2 (redescending, so one bad scan cannot pull the fit).

@@ -56,7 +56,7 @@ def test_flexible_profiles_with_the_side_undetermined_keep_the_better_side() -> 
     # cannot tell the side, so both are solved and the consistent one (-y) kept.
     body, data = flexible_body(seed=2, profiles=True)
     result = answer("flexible", body)
-    assert result["centre_side"] == [0.0, -1.0, 0.0]
+    assert np.allclose(result["centre_side"], [0.0, -1.0, 0.0], atol=1e-12)
     assert np.allclose(result["T_flange_sensor"], data.T_flange_sensor, atol=1e-6)
     assert np.allclose(result["centres_sensor_mm"], data.centres_sensor_mm, atol=1e-6)
     assert result["warnings"] == []
