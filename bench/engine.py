@@ -100,10 +100,11 @@ def handeye_rows(name: str, **options: Any) -> list[Row]:
         e = errors[label]
         ms = median_ms(partial(solver, data[0]))
         ratio = e[:, 0] / paper
+        change = 100 * (np.median(e[:, 0]) / np.median(paper) - 1)
         note = (
             ""
             if label.startswith("paper")
-            else f"vs paper: median {100 * (1 - np.median(e[:, 0]) / np.median(paper)):+.0f}%,"
+            else f"median {abs(change):.0f}% {'below' if change < 0 else 'above'} the paper's,"
             f" worse on {int(np.sum(ratio > 1))}/{SEEDS} seeds (worst x{ratio.max():.2f})"
         )
         rows.append(
