@@ -184,10 +184,24 @@ class _Scene:
         )
         return face, hits
 
-    def labels(self, face_xy: FloatArray, hits: NDArray[np.bool_]) -> NDArray[np.int8]:
-        """0 background, 1 plate, 2 hole, for face points ``(N, 2)``."""
+    def labels(
+        self,
+        face_xy: FloatArray,
+        hits: NDArray[np.bool_],
+        on_plate: NDArray[np.bool_] | None = None,
+    ) -> NDArray[np.int8]:
+        """0 background, 1 plate, 2 hole, for face points ``(N, 2)``.
+
+        ``on_plate`` may say where the points are known to lie on the plate (away from
+        its outline), which spares the polygon test there.
+        """
         labels = np.zeros(len(face_xy), dtype=np.int8)
-        on_plate = hits & _points_in_polygon(face_xy, self.outline)
+        if on_plate is None:
+            on_plate = hits & _points_in_polygon(face_xy, self.outline)
+        else:
+            test = ~on_plate
+            on_plate = on_plate.copy()
+            on_plate[test] = hits[test] & _points_in_polygon(face_xy[test], self.outline)
         labels[on_plate] = 1
         idx = np.flatnonzero(on_plate)
         labels[idx[self._in_hole(face_xy[idx])]] = 2
@@ -267,6 +281,10 @@ def render_target_image(
     image = levels[c00].astype(float)
 
     rows, cols = np.nonzero(edge)
+    # Pixels clear of the plate's outline (all corners and neighbours on the plate) need
+    # only the hole test.
+    plate_only = (np.minimum(np.minimum(c00, c01), np.minimum(c10, c11)) > 0).astype(np.uint8)
+    plate_only = cv2.erode(plate_only, np.ones((3, 3), np.uint8)).astype(bool)
     s = int(supersample)
     # Sample positions as fractions of the pixel from its top-left corner.
     fractions = (np.arange(s) + 0.5) / s
@@ -282,7 +300,9 @@ def render_target_image(
         bottom = f10 + (f11 - f10) * fu
         samples_xy = (top + (bottom - top) * fv).reshape(-1, 2)
         hit = hits[r, c] & hits[r, c + 1] & hits[r + 1, c] & hits[r + 1, c + 1]
-        samples = scene.labels(samples_xy, np.repeat(hit, s * s))
+        samples = scene.labels(
+            samples_xy, np.repeat(hit, s * s), np.repeat(plate_only[r, c] & hit, s * s)
+        )
         image[r, c] = levels[samples].reshape(len(r), s * s).mean(axis=1)
 
     if blur_px > 0:
