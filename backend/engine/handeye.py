@@ -325,15 +325,18 @@ def _default(R, t, x, translation: list[int]):
         start = linear_fixed_point(R, t, x)
     R_F, T_F, C = start
     corr = pose_correlation(R, t)
-    ratio = 0.0
+    ratio, robust = 0.0, np.ones(n)
     W = np.eye(3 * n)
     for _ in range(3):
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
-        robust = _outlier_weights(R, t, x, R_F, T_F, C, np.eye(n) + ratio * corr)
-        ratio = _variance_ratio(R, t, x, R_F, corr, robust)
+        new_robust = _outlier_weights(R, t, x, R_F, T_F, C, np.eye(n) + ratio * corr)
+        new_ratio = _variance_ratio(R, t, x, R_F, corr, new_robust)
+        if new_ratio == ratio and np.allclose(new_robust, robust, rtol=1e-3):
+            break  # the weights are settled: W, and so the solution, would not change
+        ratio, robust = new_ratio, new_robust
         # A down-weighted scan carries extra noise of its own, on top of the robot's.
         W = np.linalg.inv(np.kron(np.diag(1.0 / robust) + ratio * corr, np.eye(3)))
-    R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
+        R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
     return R_F, T_F, C, W, warnings
