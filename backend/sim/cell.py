@@ -88,7 +88,7 @@ class SimParams:
         Mounting errors and part variation stay: they are truths to be recovered.
         """
         return cls(
-            robot=RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0),
+            robot=RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0, (0.0,) * 6),
             panel=replace(PanelVariation(), clamp_deformation_sigma_mm=0.0),
             feature_noise_mm=0.0,
             sensor_thermal_drift_mm_per_k=0.0,
@@ -215,7 +215,7 @@ class SimulatedCell:
         nominal = KinematicModel.from_config(station.robot)
         true_robot = nominal.with_errors(
             rng, p.robot.link_sigma_mm, p.robot.origin_angle_sigma_deg, p.robot.zero_sigma_deg
-        )
+        ).with_compliance(np.asarray(p.robot.compliance_rad_per_nm), np.asarray(p.robot.masses_kg))
         self.sensors: dict[str, SimSensor] = {}
         T_base_sensor: dict[str, FloatArray] = {}
         for s in station.sensors:

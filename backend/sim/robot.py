@@ -21,7 +21,7 @@ compensation removes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -69,6 +69,12 @@ class KinematicModel:
         Last link to the flange.
     limits_deg : ndarray, shape (6, 2)
         Lower and upper joint limits of the *commanded* angles.
+    compliance_rad_per_nm : ndarray, shape (6,)
+        Joint compliance: each joint gives way by this much per N m of gravity torque
+        (zero in a controller's rigid model).
+    masses_kg : ndarray, shape (3,)
+        Point masses loading the joints: at A3 (upper arm and A3 motor), at the wrist
+        centre (forearm, wrist motors) and at the flange (sensor, rod, target).
     """
 
     T_parent_joint: FloatArray
@@ -76,6 +82,8 @@ class KinematicModel:
     zero_offsets_deg: FloatArray
     T_link6_flange: FloatArray
     limits_deg: FloatArray
+    compliance_rad_per_nm: FloatArray = field(default_factory=lambda: np.zeros(6))
+    masses_kg: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     @classmethod
     def from_config(cls, robot: RobotConfig) -> KinematicModel:
@@ -97,14 +105,38 @@ class KinematicModel:
             limits_deg=np.array([j.limits_deg for j in robot.joints], dtype=float),
         )
 
-    def flange_pose(self, q_deg: FloatArray) -> FloatArray:
-        """Forward kinematics ``T_base_flange`` (4, 4) of joint angles ``q_deg`` (6,)."""
-        q = np.radians(np.asarray(q_deg, dtype=float) + self.zero_offsets_deg)
+    def _chain(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Joint origins (6, 3) and axes (6, 3) in base, and the flange pose (4, 4)."""
+        origins, axes = np.zeros((6, 3)), np.zeros((6, 3))
         T = np.eye(4)
         for i in range(6):
             T = T @ self.T_parent_joint[i]
-            T = T @ transform_from_rt(rotation_from_rotvec(self.axes[i] * q[i]), np.zeros(3))
-        return T @ self.T_link6_flange
+            origins[i], axes[i] = T[:3, 3], T[:3, :3] @ self.axes[i]
+            T = T @ transform_from_rt(rotation_from_rotvec(self.axes[i] * q_rad[i]), np.zeros(3))
+        return origins, axes, T @ self.T_link6_flange
+
+    def gravity_torques_nm(self, q_rad: FloatArray) -> FloatArray:
+        """Gravity torque (6,) about each joint axis from :attr:`masses_kg`, N m."""
+        origins, axes, T = self._chain(q_rad)
+        # Mass points and the first joint not carrying each (A3 origin, wrist centre, flange).
+        points = ((origins[2], 2), (origins[3], 3), (T[:3, 3], 6))
+        weight = np.array([0.0, 0.0, -9.81])
+        torques = np.zeros(6)
+        for (p, carried_by), m in zip(points, self.masses_kg, strict=True):
+            for j in range(carried_by):
+                torques[j] += axes[j] @ np.cross((p - origins[j]) / 1000.0, m * weight)
+        return torques
+
+    def flange_pose(self, q_deg: FloatArray) -> FloatArray:
+        """Forward kinematics ``T_base_flange`` (4, 4) of joint angles ``q_deg`` (6,).
+
+        With joint compliance, each joint first gives way under the gravity torque of the
+        arm's pose (one fixed-point step: the deflection is tiny next to the angles).
+        """
+        q = np.radians(np.asarray(q_deg, dtype=float) + self.zero_offsets_deg)
+        if np.any(self.compliance_rad_per_nm):
+            q = q + self.compliance_rad_per_nm * self.gravity_torques_nm(q)
+        return self._chain(q)[2]
 
     def within_limits(self, q_deg: FloatArray, margin_deg: float = 0.0) -> bool:
         """Whether every joint is inside its limits by at least ``margin_deg``."""
@@ -204,7 +236,7 @@ class KinematicModel:
 
         Each joint origin (and the flange) moves by ``N(0, link_sigma_mm)`` per axis and
         tilts by ``N(0, origin_angle_sigma_deg)`` per axis; each joint zero shifts by
-        ``N(0, zero_sigma_deg)``.
+        ``N(0, zero_sigma_deg)``. Compliance and masses are kept (:meth:`with_compliance`).
         """
 
         def perturb(T: FloatArray) -> FloatArray:
@@ -215,6 +247,16 @@ class KinematicModel:
         flange = perturb(self.T_link6_flange)
         zeros = self.zero_offsets_deg + rng.normal(0.0, zero_sigma_deg, 6)
         return replace(self, T_parent_joint=origins, T_link6_flange=flange, zero_offsets_deg=zeros)
+
+    def with_compliance(
+        self, compliance_rad_per_nm: FloatArray, masses_kg: FloatArray
+    ) -> KinematicModel:
+        """This model with joints that give way under gravity (a non-geometric error)."""
+        return replace(
+            self,
+            compliance_rad_per_nm=np.asarray(compliance_rad_per_nm, dtype=float),
+            masses_kg=np.asarray(masses_kg, dtype=float),
+        )
 
     def warmed(self, growth: float, zero_drift_deg: FloatArray) -> KinematicModel:
         """This model warmed up: links longer by the relative ``growth`` (1e-5 = 10 um/m)
@@ -239,6 +281,10 @@ class RobotErrors:
     joint_noise_deg: float = 0.0006
     #: Spread over joints and robots of each joint zero's thermal drift, deg per kelvin.
     thermal_zero_drift_deg_per_k: float = 0.0015
+    #: Joint compliance (rad per N m) of A1..A6: the gears of A2, A3 and A5 give way most.
+    compliance_rad_per_nm: tuple[float, ...] = (0.25e-6, 0.75e-6, 1.0e-6, 0.5e-6, 2.0e-6, 0.5e-6)
+    #: Masses at A3, at the wrist centre and at the flange (sensor on its rod, target), kg.
+    masses_kg: tuple[float, float, float] = (25.0, 30.0, 12.0)
 
 
 class SimRobot:

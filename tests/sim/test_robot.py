@@ -21,7 +21,9 @@ TAUGHT = [
 def robot(seed: int, errors: RobotErrors | None = None) -> SimRobot:
     e = errors or RobotErrors()
     rng = np.random.default_rng(seed)
-    true = NOMINAL.with_errors(rng, e.link_sigma_mm, e.origin_angle_sigma_deg, e.zero_sigma_deg)
+    true = NOMINAL.with_errors(
+        rng, e.link_sigma_mm, e.origin_angle_sigma_deg, e.zero_sigma_deg
+    ).with_compliance(np.asarray(e.compliance_rad_per_nm), np.asarray(e.masses_kg))
     return SimRobot(NOMINAL, true, e.joint_noise_deg, np.random.default_rng([seed, 1]), HOME)
 
 
@@ -88,7 +90,7 @@ def test_repeatability_is_a_few_hundredths() -> None:
 
 
 def test_perfect_robot_and_determinism() -> None:
-    perfect = robot(5, RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0))
+    perfect = robot(5, RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0, (0.0,) * 6))
     perfect.move_flange(TAUGHT[0])
     np.testing.assert_allclose(perfect.true_flange_pose(), TAUGHT[0], atol=1e-8)
     a, b = robot(6), robot(6)
@@ -102,9 +104,23 @@ def test_perfect_robot_and_determinism() -> None:
 
 
 def test_thermal_growth_lengthens_the_arm() -> None:
-    arm = robot(8, RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0))
+    arm = robot(8, RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0, (0.0,) * 6))
     arm.move_joints(HOME)
     cold = arm.true_flange_pose()[:3, 3]
     arm.set_thermal_state(1e-4, np.zeros(6))
     warm = arm.true_flange_pose()[:3, 3]
     np.testing.assert_allclose(warm - [0, 0, 0], cold * (1 + 1e-4), atol=1e-9)
+
+
+def test_gravity_bends_the_arm_down() -> None:
+    q = np.array([0.0, -45.0, 45.0, 0.0, 45.0, 0.0])
+    torques = NOMINAL.with_compliance(np.zeros(6), np.array([25.0, 30.0, 12.0])).gravity_torques_nm(
+        np.radians(q)
+    )
+    # Upper arm leaning forward: A2 and A3 carry the arm's weight; A1 (vertical axis) none.
+    assert torques[0] == pytest.approx(0.0, abs=1e-9)
+    assert torques[1] > 300.0 and torques[2] > 100.0
+    stiff = NOMINAL.flange_pose(q)
+    compliant = NOMINAL.with_compliance(np.full(6, 1e-6), np.array([25.0, 30.0, 12.0]))
+    sag = compliant.flange_pose(q)[:3, 3] - stiff[:3, 3]
+    assert sag[2] < -0.2 and np.linalg.norm(sag) < 3.0
