@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import cv2
@@ -106,10 +107,17 @@ CASES = {
 }
 
 
+@functools.cache
+def _case(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The image of a case (rendered once) and its true centres; do not modify."""
+    T, dist, options, *_ = CASES[name]
+    return _scene(T, dist, **options)
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_centres_within_bounds(name: str) -> None:
-    T, dist, options, median_bound, max_bound = CASES[name]
-    image, truth = _scene(T, dist, **options)
+    _, dist, _, median_bound, max_bound = CASES[name]
+    image, truth = _case(name)
     det = hole_centres_from_image(image, K, dist, HOLES)
     errors = _errors(det, truth)
     assert np.median(errors) < median_bound
@@ -121,8 +129,8 @@ def test_centres_within_bounds(name: str) -> None:
 def test_closer_to_the_truth_than_opencv_find_circles_grid() -> None:
     ours, theirs = [], []
     for name in ("distortion", "tilt_45_deg"):
-        T, dist, options, *_ = CASES[name]
-        image, truth = _scene(T, dist, **options)
+        dist = CASES[name][1]
+        image, truth = _case(name)
         ours.append(_errors(hole_centres_from_image(image, K, dist, HOLES), truth))
         found, centres = cv2.findCirclesGrid(image, (7, 5), flags=cv2.CALIB_CB_SYMMETRIC_GRID)
         assert found
@@ -133,9 +141,8 @@ def test_closer_to_the_truth_than_opencv_find_circles_grid() -> None:
 
 
 def test_eccentricity_correction_is_applied() -> None:
-    T, dist, options, *_ = CASES["tilt_45_deg"]
-    image, truth = _scene(T, dist, **options)
-    det = hole_centres_from_image(image, K, dist, HOLES)
+    image, truth = _case("tilt_45_deg")
+    det = hole_centres_from_image(image, K, None, HOLES)
     uncorrected = np.array([e.centre_px for e in det.ellipses])
     assert np.median(np.linalg.norm(uncorrected - truth, axis=1)) > 0.02
     assert np.median(_errors(det, truth)) < 0.015
@@ -167,9 +174,8 @@ def test_mirrored_back_face_matches_in_its_own_list_order() -> None:
 
 
 def test_colour_image_is_accepted() -> None:
-    T, dist, options, *_ = CASES["clean"]
-    image, truth = _scene(T, dist, **options)
-    det = hole_centres_from_image(np.dstack([image] * 3), K, dist, HOLES)
+    image, truth = _case("clean")
+    det = hole_centres_from_image(np.dstack([image] * 3), K, None, HOLES)
     assert _errors(det, truth).max() < 0.025
 
 
@@ -191,14 +197,16 @@ def test_dot_grid_finder_orders_a_square_grid_by_its_big_dot() -> None:
 
 
 def test_missing_hole_is_named() -> None:
-    image, _ = _scene(_pose(4, 3), rendered=np.delete(HOLES, 12, axis=0), noise_sigma=1.0)
+    image, _ = _scene(
+        _pose(4, 3), rendered=np.delete(HOLES, 12, axis=0), noise_sigma=1.0, supersample=6
+    )
     with pytest.raises(InputError, match=r"hole 12 \(x=50, y=10 mm\) not found") as err:
         hole_centres_from_image(image, K, None, HOLES, field="flex.image")
     assert err.value.field == "flex.image"
 
 
 def test_blurred_hole_is_named() -> None:
-    image, truth = _scene(_pose(4, 3), noise_sigma=1.0)
+    image, truth = _scene(_pose(4, 3), noise_sigma=1.0, supersample=6)
     u, v = np.round(truth[17]).astype(int)
     patch = image[v - 14 : v + 15, u - 14 : u + 15]
     image[v - 14 : v + 15, u - 14 : u + 15] = cv2.GaussianBlur(patch, (0, 0), 4.0)
@@ -209,7 +217,7 @@ def test_blurred_hole_is_named() -> None:
 def test_second_marker_sized_hole_is_ambiguous() -> None:
     rendered = HOLES.copy()
     rendered[34, 2] = 6.0  # the opposite corner looks like the marker too
-    image, _ = _scene(_pose(4, 3), rendered=rendered, noise_sigma=1.0)
+    image, _ = _scene(_pose(4, 3), rendered=rendered, noise_sigma=1.0, supersample=6)
     with pytest.raises(InputError, match="marker is ambiguous"):
         hole_centres_from_image(image, K, None, HOLES)
 
@@ -217,7 +225,7 @@ def test_second_marker_sized_hole_is_ambiguous() -> None:
 def test_missing_marker_is_named() -> None:
     rendered = HOLES.copy()
     rendered[0, 2] = 4.0
-    image, _ = _scene(_pose(4, 3), rendered=rendered, noise_sigma=1.0)
+    image, _ = _scene(_pose(4, 3), rendered=rendered, noise_sigma=1.0, supersample=6)
     with pytest.raises(InputError, match=r"hole 0 \(x=0, y=0 mm\), the larger marker hole"):
         hole_centres_from_image(image, K, None, HOLES)
 
@@ -226,13 +234,13 @@ def test_pattern_symmetric_about_its_marker_is_ambiguous() -> None:
     holes = np.array([[x * 10.0, y * 10.0, 4.0] for y in range(5) for x in range(5)])
     holes[12, 2] = 6.0  # the marker in the middle fixes nothing
     T = _pose(5, 5, shift=(-10.0, 0.0))
-    image = render_target_image(K, None, T, holes, SIZE, OUTLINE, 1, noise_sigma=1.0)
+    image = render_target_image(K, None, T, holes, SIZE, OUTLINE, 1, noise_sigma=1, supersample=6)
     with pytest.raises(InputError, match="ambiguous"):
         hole_centres_from_image(image, K, None, holes)
 
 
 def test_bad_inputs_name_their_field() -> None:
-    image, _ = _scene(_pose(0, 0))
+    image, _ = _case("clean")
     with pytest.raises(InputError, match="no single larger hole") as err:
         hole_centres_from_image(image, K, None, HOLES[1:], field="target.holes_front_mm")
     assert err.value.field == "target.holes_front_mm"

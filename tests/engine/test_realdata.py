@@ -58,37 +58,35 @@ def _opencv(grey: np.ndarray) -> np.ndarray | None:
 
 
 @pytest.fixture(scope="module")
-def detections() -> dict[int, tuple[np.ndarray, HoleDetection]]:
+def detections() -> dict[int, tuple[HoleDetection, np.ndarray | None]]:
+    """Per image: our detection and OpenCV's findCirclesGrid centres on the same pixels."""
     out = {}
     for i in range(15):
         image = np.asarray(
             cv2.imread(str(DATA / "images" / f"{i}.png"), cv2.IMREAD_COLOR), np.uint8
         )
         assert image.ndim == 3, f"cannot read image {i}"
-        out[i] = (image, find_dot_grid(image, ROWS, COLS, PITCH, DOT, BIG, K))
+        det = find_dot_grid(image, ROWS, COLS, PITCH, DOT, BIG, K)
+        out[i] = (det, _opencv(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)))
     return out
 
 
 def test_grid_found_in_every_image_and_ordered_by_its_big_dot(detections) -> None:
-    for i, (image, det) in detections.items():
-        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    for i, (det, theirs) in detections.items():
         radii = np.array([e.mean_radius_px for e in det.ellipses])
         assert det.centres_px.shape == (100, 2)
         # Index 0 is the big dot: twice the neighbours' diameter.
         assert radii[0] / np.median(radii[1:]) == pytest.approx(2.0, rel=0.3), i
         assert np.all(radii[1:] / np.median(radii[1:]) < 1.4), i
-        ours = det.centres_px
-        theirs = _opencv(grey)
         assert theirs is not None, i
-        nearest = np.linalg.norm(ours[:, None] - theirs[None], axis=2)
+        nearest = np.linalg.norm(det.centres_px[:, None] - theirs[None], axis=2)
         # Every dot found is one of OpenCV's dots (no clutter blob), each used once.
         assert nearest.min(axis=1).max() < 0.5, i
         assert len(set(nearest.argmin(axis=1).tolist())) == 100, i
 
 
 def test_homography_residual_no_worse_than_opencv(detections) -> None:
-    for i, (image, det) in detections.items():
-        theirs = _opencv(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+    for i, (det, theirs) in detections.items():
         assert theirs is not None
         matched = theirs[np.linalg.norm(det.centres_px[:, None] - theirs[None], axis=2).argmin(1)]
         ours_rms, ours_max = _homography_rms(det.centres_px)
@@ -101,7 +99,7 @@ def test_pose_has_the_print_facing_the_camera(detections) -> None:
     # With the grid ordered as printed (x along the big dot's row, y up the page), the
     # sheet's +z axis, out of the print, must point back at the camera.
     obj = np.column_stack([HOLES[:, :2], np.zeros(len(HOLES))])
-    for i, (_, det) in detections.items():
+    for i, (det, _) in detections.items():
         ok, rvec, tvec = cv2.solvePnP(obj, det.centres_px, K, None)
         assert ok, i
         R, _ = cv2.Rodrigues(rvec)
