@@ -4,7 +4,7 @@
    tilts, with blur, vignetting, noise and lens distortion (``backend.sim.render``, exact
    truth). Ours (``hole_centres_from_image``) beside OpenCV's ``cv2.findCirclesGrid`` on
    the same images in the same run: centre error median and p95 against the truth, time
-   per image (median of 3 runs per image).
+   per image (the best of 3 runs of each image, wall and CPU; median over the images).
 2. Sphere centres: stripes of about 300 points with 0.01 mm noise and 1 % reflections on
    a 12.7 mm sphere; centre error median, p95 and max, time per stripe.
 
@@ -55,12 +55,15 @@ def _poses(n: int) -> list[np.ndarray]:
 
 
 def _timed(fn, repeats: int = 3):
-    times, result = [], None
+    """Result and the best (wall, CPU) seconds of ``repeats`` runs: the machines are
+    shared, so the least disturbed run is the fairest."""
+    wall, cpu, result = [], [], None
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result = fn()
-        times.append(time.perf_counter() - start)
-    return result, min(times)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return result, (min(wall), min(cpu))
 
 
 def bench_holes(n_images: int = 8) -> None:
@@ -91,14 +94,18 @@ def bench_holes(n_images: int = 8) -> None:
     theirs = np.concatenate(cv_err) if cv_err else np.array([np.nan])
     print(f"hole centres: {n_images} images {SIZE[0]}x{SIZE[1]}, {len(holes)} holes each,")
     print("  tilts to 35 deg, blur 1 px, noise 2 grey levels, vignetting 30 %, distortion")
-    print(f"  {'method':<24}{'median px':>10}{'p95 px':>10}{'max px':>10}{'ms/image':>10}")
+    print(
+        f"  {'method':<24}{'median px':>10}{'p95 px':>10}{'max px':>10}"
+        f"{'ms/image':>10}{'CPU ms':>8}"
+    )
     for name, e, t in (
         ("hole_centres_from_image", ours, ours_t),
         ("cv2.findCirclesGrid", theirs, cv_t),
     ):
         print(
             f"  {name:<24}{np.median(e):>10.4f}{np.percentile(e, 95):>10.4f}"
-            f"{np.max(e):>10.4f}{1e3 * statistics.median(t):>10.1f}"
+            f"{np.max(e):>10.4f}{1e3 * statistics.median(w for w, _ in t):>10.1f}"
+            f"{1e3 * statistics.median(c for _, c in t):>8.1f}"
         )
     if failures:
         print(f"  (cv2.findCirclesGrid found no grid in {failures} of {n_images} images)")
@@ -133,8 +140,11 @@ def bench_spheres(n_stripes: int = 200) -> None:
     )
     print(
         f"  error median {np.median(e):.4f} mm, p95 {np.percentile(e, 95):.4f} mm, "
-        f"max {e.max():.4f} mm (target < 0.02); "
-        f"{1e3 * statistics.median(times):.2f} ms/stripe (target < 2)"
+        f"max {e.max():.4f} mm (target < 0.02)"
+    )
+    print(
+        f"  {1e3 * statistics.median(w for w, _ in times):.2f} ms/stripe wall, "
+        f"{1e3 * statistics.median(c for _, c in times):.2f} ms CPU (target < 2)"
     )
 
 
