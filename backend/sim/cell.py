@@ -50,8 +50,8 @@ from backend.station.config import StationConfig
 #: How far from its stand-off (mm) a feature may be and still be in a sensor's view.
 DEPTH_OF_FIELD_MM = 60.0
 
-# Independent random streams of one cell seed (numpy SeedSequence spawn keys).
-_STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE = range(5)
+# Independent random streams of one cell seed (the second word of each generator's seed).
+_STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE, _STREAM_CMM = range(6)
 
 
 @dataclass(frozen=True)
@@ -450,6 +450,6 @@ class SimulatedCell:
 
     def cmm_measure(self, serial: str, seed: int) -> dict[str, FloatArray]:
         """The CMM's reading of part ``(serial, seed)``: point name to work-frame mm (3,)."""
-        rng = np.random.default_rng([self.seed, _STREAM_PART + 100, *_product_key(serial, seed)])
+        rng = np.random.default_rng([self.seed, _STREAM_CMM, *_product_key(serial, seed)])
         values = cmm_read(self.part(serial, seed), rng, self.params.cmm_sigma_mm)
         return dict(zip(self.panels.names, values, strict=True))

@@ -49,6 +49,8 @@ SPHERE_PLANE_OFFSET_MM = 8.0
 TARGET_ROWS, TARGET_COLS, TARGET_PITCH_MM = 5, 7, 15.0
 HOLE_DIAMETER_MM, LARGE_HOLE_DIAMETER_MM = 6.0, 9.0
 TARGET_THICKNESS_MM = 8.0
+#: Stationary sensors look up at their feature, tilted by this much.
+STATIONARY_TILT_DEG = 10.0
 #: Keep taught joints this far inside the limits.
 JOINT_MARGIN_DEG = 10.0
 
@@ -89,6 +91,7 @@ def laser_plane() -> dict[str, Any]:
 
 
 def camera(fx: float, dist: list[float]) -> dict[str, Any]:
+    """A sensor's camera and laser entries: focal length ``fx`` (px), centred principal point."""
     w, h = IMAGE_SIZE_WH
     return {
         "K": [[fx, 0.0, (w - 1) / 2.0], [0.0, fx, (h - 1) / 2.0], [0.0, 0.0, 1.0]],
@@ -138,6 +141,7 @@ class Planner:
         self.home = np.asarray(config.home_deg, dtype=float)
 
     def reachable(self, T_base_flange: FloatArray, min_flange_z: float) -> bool:
+        """Whether the flange pose is reachable with margin, the flange above ``min_flange_z``."""
         if T_base_flange[2, 3] < min_flange_z:
             return False
         try:
@@ -154,6 +158,7 @@ class Planner:
         standoff: float,
         min_flange_z: float,
     ) -> FloatArray:
+        """The first reachable flange pose that puts ``target_base`` at the sensor's stand-off."""
         for view, roll in view_directions(down):
             T_base_sensor = look_at(target_base - standoff * view, view, roll)
             T_base_flange = T_base_sensor @ invert(T_flange_sensor)
@@ -258,7 +263,7 @@ def paper_cell_document() -> dict[str, Any]:
             continue
         p_base = T_base_work[:3, :3] @ point["nominal_work_mm"] + T_base_work[:3, 3]
         tilt_axis = rot_z(float(rng.uniform(0, 360))) @ np.array([1.0, 0.0, 0.0])
-        view = rot_z(0.0) @ up + np.tan(np.radians(10.0)) * tilt_axis
+        view = up + np.tan(np.radians(STATIONARY_TILT_DEG)) * tilt_axis
         view /= np.linalg.norm(view)
         T_base_stat = look_at(p_base - STANDOFF_MM * view, view, float(rng.uniform(0, 360)))
         calibration = None

@@ -191,14 +191,16 @@ def hybrid_work_points(
     return np.array([in_frame(T_work_base, by_name[p.name]) for p in station.points])
 
 
-def calibration_errors(calibration: CellCalibration, truth: CellTruth) -> dict[str, Any]:
+def calibration_errors(
+    station: StationConfig, calibration: CellCalibration, truth: CellTruth
+) -> dict[str, Any]:
     """How far a calibration is from the simulator's truth (mm, deg)."""
     he = calibration.T_flange_flex
     stationary = {}
     for name, T_true in truth.T_base_sensor.items():
         T = calibration.T_base_sensor(name)
         # The error that matters: where the sensor puts a point at its stand-off.
-        standoff = np.array([0.0, 0.0, 250.0, 1.0])
+        standoff = np.array([0.0, 0.0, station.sensor(name).standoff_mm, 1.0])
         stationary[name] = float(np.linalg.norm((T @ standoff - T_true @ standoff)[:3]))
     values = np.array(list(stationary.values()))
     return {
@@ -276,7 +278,7 @@ def run_study(
         before = evaluate_accuracy(names, hybrid[evaluation], cmm_mm[evaluation], None)
         after = evaluate_accuracy(names, hybrid[evaluation], cmm_mm[evaluation], offsets)
         report["methods"][method] = {
-            "calibration": calibration_errors(calibration, driver.cell.truth),
+            "calibration": calibration_errors(station, calibration, driver.cell.truth),
             "offsets_mm": [[float(v) for v in row] for row in offsets],
             "before": before.as_contract(),
             "after": after.as_contract(),

@@ -56,12 +56,10 @@ class PointCapture:
 def capture_sphere_scans(driver: StationDriver, sphere: str | None = None) -> list[SphereScan]:
     """Scan a sphere (default: the station's first) from its taught scan poses."""
     station = driver.station
-    config = station.spheres[0] if sphere is None else None
-    for s in station.spheres:
-        if s.name == sphere:
-            config = s
-    if config is None:
+    names = [s.name for s in station.spheres]
+    if sphere is not None and sphere not in names:
         raise InputError(f"no sphere {sphere!r} in station {station.name!r}", "sphere")
+    config = station.spheres[0 if sphere is None else names.index(sphere)]
     if not config.scan_poses:
         raise InputError(f"sphere {config.name} has no taught scan poses", "sphere")
     flex = station.flexible_sensor.name
