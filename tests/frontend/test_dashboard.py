@@ -145,6 +145,22 @@ def seeded(live_server: LiveServer) -> Seeded:
     return Seeded(live_server, keys, deviation, "\n".join(lines) + "\n", s3_old, s3_new)
 
 
+def _dfq(deviation: dict[int, dict[str, np.ndarray]]) -> str:
+    """A Q-DAS DFQ file of CMM results for products 40 and 44 (K-field form)."""
+    names = [(name, axis) for name in NOMINAL for axis in "xyz"]
+    lines = [f"K0100 {len(names)}", f"K1001 {STATION}"]
+    for n, (name, axis) in enumerate(names, start=1):
+        lines += [f"K2001/{n} {n}", f"K2002/{n} {name}.{axis}"]
+    for i in (N_FIRST, N_FIRST + 4):
+        for n, (name, axis) in enumerate(names, start=1):
+            k = "xyz".index(axis)
+            hybrid = deviation[i].get(name, np.zeros(3))[k]
+            bias = HYBRID_BIAS.get(name, (0.0, 0.0, 0.0))[k]
+            lines.append(f"K0001/{n} {float(NOMINAL[name][k] + hybrid - bias)!r}")
+        lines.append(f"K0014 {serial(i)}")
+    return "\n".join(lines) + "\n"
+
+
 def shoot(page: Page, name: str) -> None:
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / f"{name}.png"), full_page=True)
@@ -275,8 +291,21 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     )
     truth = station_truth()
     rng = np.random.default_rng(9)
-    for i in range(N_FIRST, N_FIRST + N_AFTER):
-        _post(seeded.server, seeded.keys["plc"], truth, i, _deviations(rng, i))
+    after = {i: _deviations(rng, i) for i in range(N_FIRST, N_FIRST + N_AFTER)}
+    for i, dev in after.items():
+        _post(seeded.server, seeded.keys["plc"], truth, i, dev)
+    # Their CMM results come as a Q-DAS DFQ file.
+    page.set_input_files(
+        "#cmm-file",
+        files=[FilePayload(name="after.dfq", mimeType="text/plain", buffer=_dfq(after).encode())],
+    )
+    page.click("#cmm-import-button")
+    expect(page.locator("#cmm-result")).to_have_text(
+        f"Imported {2 * len(NOMINAL)} point results of 2 products (0 already stored)."
+    )
+    with seeded.server.client(seeded.keys["quality"]) as quality:
+        stored = quality.get(f"/api/v1/dashboards/{STATION}/products", params={"cmm_only": True})
+    assert [p["serial"] for p in stored.json()["data"][:2]] == [serial(44), serial(40)]
 
     # --- Filters: a product range, then an offset set, then a calibration.
     open_view(page, "overview")
