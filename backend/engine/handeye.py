@@ -61,6 +61,9 @@ SMALL_ROTATION_DEG = 10.0
 #: Rotation axes whose second singular value (of angle-weighted axes) is below this
 #: fraction of the first are "all about one axis": T_F along it is unobservable.
 ONE_AXIS_RATIO = 0.05
+#: Standard deviations (norms) above which the answer warns that the hand-eye is weak.
+POOR_STD_MM = 1.0
+POOR_STD_DEG = 0.5
 #: Two scans closer than this in pose (mm, deg) and centre (mm) are duplicates.
 DUPLICATE_MM = 1e-6
 DUPLICATE_DEG = 1e-6
@@ -164,6 +167,11 @@ def solve_flexible(
     mapped = _mapped(R, t, x, R_F, T_F)
     residuals = np.linalg.norm(mapped - C, axis=1)
     std_t, std_r = _standard_deviations(R, t, x, R_F, T_F, C, weights)
+    if np.linalg.norm(std_t) > POOR_STD_MM or np.linalg.norm(std_r) > POOR_STD_DEG:
+        warnings.append(
+            f"the scans determine the hand-eye poorly (std {np.linalg.norm(std_t):.3g} mm, "
+            f"{np.linalg.norm(std_r):.3g} deg): add scans, turn the flange further"
+        )
     return HandEyeResult(
         T_flange_sensor=transform_from_rt(R_F, T_F),
         sphere_centre_base_mm=C,
@@ -203,7 +211,28 @@ def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: Fl
     P0 = R_0.T @ (t_translation[1:] - t_translation[0]).T
     d0 = P0 - P0.mean(axis=1, keepdims=True)
     d1 = P1 - P1.mean(axis=1, keepdims=True)
+    sv = np.linalg.svd(d1, compute_uv=False)
+    if sv[1] <= COLLINEAR_RATIO * sv[0]:
+        raise InputError(
+            "Eq. 11's centred difference vectors are collinear, so R_F is not fixed (the "
+            "centring removes scan 1: three translation scans leave one direction); use "
+            "at least 4 non-collinear translation scans, or the default method",
+            "scans",
+        )
     U, _, Vt = np.linalg.svd(d0 @ d1.T)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def translation_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: FloatArray):
+    """R_F from translation-only scans by orthogonal Procrustes about their mean.
+
+    The least-squares form of Eq. 9, ``R_F (x_i - x_mean) = -R_0^T (t_i - t_mean)`` over
+    all n scans: unlike Eq. 10-11 it keeps scan 1 and works from 3 scans on. It starts the
+    default method.
+    """
+    d1 = x_translation - x_translation.mean(axis=0)
+    d0 = -(t_translation - t_translation.mean(axis=0)) @ R_0
+    U, _, Vt = np.linalg.svd(d0.T @ d1)
     return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
 
 
@@ -309,7 +338,7 @@ def _default(R, t, x, translation: list[int]):
             spread = _translation_spread(t[translation], strict=False)
             warnings += spread
             if not spread:
-                R_F0 = paper_rotation(R[translation[0]], t[translation], x[translation])
+                R_F0 = translation_rotation(R[translation[0]], t[translation], x[translation])
                 T_F0, C0 = translation_and_centre(R, t, x, R_F0, np.eye(3 * n))
                 start = (R_F0, T_F0, C0)
     elif translation:

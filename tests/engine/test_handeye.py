@@ -190,6 +190,23 @@ def test_too_few_translation_scans_for_the_paper() -> None:
     assert result.residual_rms_mm < 1e-6
 
 
+def test_three_translation_scans_are_too_few_for_eq11_as_printed() -> None:
+    # Eq. 11 centres the differences against scan 1: with three scans both columns
+    # become +-(x_3 - x_2) / 2 and R_F about that line is free.
+    poses, x, motions = layout(GOOD_T[:3], GOOD_R)
+    with pytest.raises(InputError, match="three translation scans leave one direction"):
+        solve_flexible(poses, x, motions, "paper")
+    result = solve_flexible(poses, x, motions)
+    assert result.residual_rms_mm < 1e-6 and result.warnings == ()
+
+
+def test_weakly_determined_sets_warn() -> None:
+    # Five general poses for 15 linear unknowns, 0.1 mm centre noise: std of T_F ~3 mm.
+    data = sphere_scans(seed=0, n_translation=0, n_rotation=5, centre_noise_mm=0.1)
+    result = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions)
+    assert any(w.startswith("the scans determine the hand-eye poorly") for w in result.warnings)
+
+
 def test_collinear_translations() -> None:
     poses, x, motions = layout([[0, 0, 0], [20, 0, 0], [40, 0, 0], [60, 0, 0]], GOOD_R)
     with pytest.raises(InputError, match="collinear translations"):
