@@ -131,6 +131,8 @@ class HoleDetection:
         Edge points used per hole.
     n_candidates : int
         Dark enclosed blobs considered (holes plus clutter).
+    warnings : tuple of str
+        What the caller should know (a hole cut by the image border).
     """
 
     centres_px: FloatArray
@@ -154,6 +156,7 @@ class _Blob:
     edge_rms: float
     edge_width: float
     n_points: int
+    cut: bool  # part of its edge lies beyond the image border
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -287,7 +290,7 @@ def _edge_points(
     min_contrast: float,
     rays_per_px: float,
     n_samples: int,
-) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
+) -> tuple[FloatArray, NDArray[np.int64], FloatArray, NDArray[np.bool_]]:
     """Sub-pixel crossings of the mid-level along rays from each seed ellipse's centre.
 
     All holes are measured in one batch: ``rays_per_px`` rays per pixel of circumference
@@ -305,6 +308,8 @@ def _edge_points(
     width : ndarray, shape (B,)
         Median edge width per seed (contrast over steepest slope, net of the
         pre-smoothing), px; inf where too few rays saw an edge.
+    cut : ndarray of bool, shape (B,)
+        Whether some of the seed's rays left the image (a hole the border cuts).
     """
     B = len(seeds)
     centre = np.array([e.centre_px for e in seeds])
@@ -360,7 +365,8 @@ def _edge_points(
         if w_k.size:
             # A Gaussian edge of sigma s is sqrt(2 pi) s wide; remove the smoothing's share.
             width[k] = np.sqrt(max(float(np.median(w_k)) ** 2 - 2.0 * np.pi * _PRESMOOTH_PX**2, 0))
-    return points[ok], g[ok], width
+    cut = np.bincount(g, inside, B) < n_rays
+    return points[ok], g[ok], width, cut
 
 
 def _undistort(K: FloatArray, dist: FloatArray, uv: FloatArray) -> FloatArray:
@@ -432,7 +438,7 @@ def _measure_blobs(
         cv2.GaussianBlur(grey.astype(np.float32), (0, 0), _PRESMOOTH_PX), dtype=np.float32
     )
     # A coarse pass centres the rays on each hole; the fine pass measures.
-    points, group, _ = _edge_points(grey_f, seeds, options.min_contrast, 0.5, 25)
+    points, group, _, _ = _edge_points(grey_f, seeds, options.min_contrast, 0.5, 25)
     enough = np.bincount(group, minlength=len(seeds)) >= 12
     live = np.flatnonzero(enough)
     if live.size == 0:
@@ -446,7 +452,7 @@ def _measure_blobs(
     if live.size == 0:
         return []
 
-    points, group, width = _edge_points(
+    points, group, width, cut = _edge_points(
         grey_f, coarse, options.min_contrast, _RAYS_PER_PX, _SAMPLES
     )
     ideal = _undistort(K, dist, points)
@@ -466,6 +472,7 @@ def _measure_blobs(
                 edge_rms=float(np.sqrt(np.mean(dk**2))),
                 edge_width=float(width[k]),
                 n_points=int(counts[k]),
+                cut=bool(cut[k]),
             )
         )
     return blobs
@@ -770,6 +777,12 @@ def hole_centres_from_image(
         H_px_face=H,
         n_edge_points=np.array([b.n_points for b in chosen], dtype=np.int64),
         n_candidates=len(blobs),
+        warnings=tuple(
+            f"{_hole_name(holes, k)} is cut by the image border: measured on its visible "
+            "arc, less precisely"
+            for k, blob in enumerate(chosen)
+            if blob.cut
+        ),
     )
 
 

@@ -173,6 +173,17 @@ def test_mirrored_back_face_matches_in_its_own_list_order() -> None:
     assert _errors(det, truth).max() < 0.05
 
 
+def test_holes_cut_by_the_image_border_are_measured_and_reported() -> None:
+    # The plate runs off the right border: the x = 60 mm column is cut by ~2 px.
+    image, truth = _scene(_pose(0, 0, shift=(-35.1, 0.0)), noise_sigma=1.0, blur_px=0.7)
+    assert np.all(truth[6::7, 0] + 7.2 > SIZE[0] - 0.5)
+    det = hole_centres_from_image(image, K, None, HOLES)
+    assert len(det.warnings) == 5
+    assert det.warnings[0].startswith("hole 6 (x=60, y=0 mm) is cut by the image border")
+    assert _errors(det, truth)[6::7].max() < 0.08
+    assert np.median(_errors(det, truth)) < 0.02
+
+
 def test_colour_image_is_accepted() -> None:
     image, truth = _case("clean")
     det = hole_centres_from_image(np.dstack([image] * 3), K, None, HOLES)
