@@ -229,7 +229,7 @@ def _driver_rows(
 
 
 PRODUCT_COLUMNS = (
-    "station_id, serial, cycle, measured_at, received_at, ok, \"T_work_base\", rps_residuals, "
+    'station_id, serial, cycle, measured_at, received_at, ok, "T_work_base", rps_residuals, '
     "calibration_ids, raw, request_hash"
 )
 POINT_COLUMNS = (
@@ -348,21 +348,45 @@ def _fill_year(url: str, kind: str) -> tuple[str, str]:
                     (product_id, p.id, m, cal_id, *c, *c, *c, *c, *d, bool(np.all(abs(d) < 1)))
                 )
                 if (first + i) % CMM_EVERY == 0:
-                    cmm_rows.append((product_id, p.id, *(c - 0.1), "bench", stamp(moments[i])))
+                    cmm_rows.append((product_id, p.id, *(c - 0.1), m, *c, "bench", m))
         cursor.executemany(
             f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
             [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in point_rows],
         )
         cursor.executemany(
-            "INSERT INTO cmm_results (product_id, point_id, x, y, z, source, imported_at) "
-            f"VALUES ({', '.join([ph] * 7)})",
+            "INSERT INTO cmm_results (product_id, point_id, x, y, z, measured_at, hybrid_x, "
+            f"hybrid_y, hybrid_z, source, imported_at) VALUES ({', '.join([ph] * 11)})",
             [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in cmm_rows],
         )
         connection.commit()
-    if kind != "sqlite":
-        cursor.execute("ANALYZE")
-    else:
-        cursor.execute("ANALYZE")
+    # The rollups ingest keeps, built here in one statement as migration 0002 does.
+    day = (
+        "strftime('%Y-%m-%d', measured_at)"
+        if kind == "sqlite"
+        else "to_char(timezone('UTC', measured_at), 'YYYY-MM-DD')"
+    )
+    sums = ", ".join(f"sum(dev_{a}), sum(dev_{a} * dev_{a})" for a in "xyz")
+    extremes = ", ".join(f"min(dev_{a}), max(dev_{a})" for a in "xyz")
+    columns = ", ".join(f"s_{a}, ss_{a}" for a in "xyz") + ", "
+    columns += ", ".join(f"min_{a}, max_{a}" for a in "xyz")
+    cursor.execute(
+        f"INSERT INTO point_daily (point_id, day, n, nok, {columns}) "
+        f"SELECT point_id, {day}, count(*), sum(CASE WHEN ok THEN 0 ELSE 1 END), {sums}, "
+        f"{extremes} FROM point_measurements GROUP BY point_id, {day}"
+    )
+    h = {a: f"(c.hybrid_{a} - f.nominal_{a})" for a in "xyz"}
+    m = {a: f"(c.{a} - f.nominal_{a})" for a in "xyz"}
+    terms = [f"sum({h[a]})" for a in "xyz"] + [f"sum({m[a]})" for a in "xyz"]
+    terms += [f"sum({h[a]} * {h[a]})" for a in "xyz"] + [f"sum({m[a]} * {m[a]})" for a in "xyz"]
+    terms += [f"sum({h[a]} * {m[a]})" for a in "xyz"]
+    names = ", ".join(f"{k}_{a}" for k in ("sh", "sc", "shh", "scc", "shc") for a in "xyz")
+    cday = day.replace("measured_at", "c.measured_at")
+    cursor.execute(
+        f"INSERT INTO cmm_daily (point_id, day, n, {names}) SELECT c.point_id, {cday}, "
+        f"count(*), {', '.join(terms)} FROM cmm_results c JOIN feature_points f "
+        f"ON f.id = c.point_id GROUP BY c.point_id, {cday}"
+    )
+    cursor.execute("ANALYZE")
     connection.commit()
     connection.close()
     return station, points[10].name

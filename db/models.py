@@ -41,6 +41,7 @@ __all__ = [
     "Base",
     "Calibration",
     "CalibrationSession",
+    "CmmDaily",
     "CmmResult",
     "FeaturePoint",
     "IdempotencyRecord",
@@ -348,6 +349,38 @@ class PointDaily(Base):
     max_x: Mapped[float] = mapped_column(Float)
     max_y: Mapped[float] = mapped_column(Float)
     max_z: Mapped[float] = mapped_column(Float)
+
+
+class CmmDaily(Base):
+    """Per point and UTC day (of the products' measurement), sums over the CMM'd products.
+
+    With ``h`` = compensated hybrid - nominal and ``c`` = CMM - nominal per axis: ``n``,
+    ``sh``, ``sc``, ``shh``, ``scc``, ``shc`` (mm, mm^2) give the mean deviation
+    ``(sh - sc) / n`` and Pearson's r (Eq. 26, sums form). Added to by every CMM import.
+    """
+
+    __tablename__ = "cmm_daily"
+
+    point_id: Mapped[int] = mapped_column(
+        ForeignKey("feature_points.id", ondelete="CASCADE"), primary_key=True
+    )
+    day: Mapped[str] = mapped_column(String(10), primary_key=True)
+    n: Mapped[int] = mapped_column(Integer)
+    sh_x: Mapped[float] = mapped_column(Float)
+    sh_y: Mapped[float] = mapped_column(Float)
+    sh_z: Mapped[float] = mapped_column(Float)
+    sc_x: Mapped[float] = mapped_column(Float)
+    sc_y: Mapped[float] = mapped_column(Float)
+    sc_z: Mapped[float] = mapped_column(Float)
+    shh_x: Mapped[float] = mapped_column(Float)
+    shh_y: Mapped[float] = mapped_column(Float)
+    shh_z: Mapped[float] = mapped_column(Float)
+    scc_x: Mapped[float] = mapped_column(Float)
+    scc_y: Mapped[float] = mapped_column(Float)
+    scc_z: Mapped[float] = mapped_column(Float)
+    shc_x: Mapped[float] = mapped_column(Float)
+    shc_y: Mapped[float] = mapped_column(Float)
+    shc_z: Mapped[float] = mapped_column(Float)
 
 
 class IdempotencyRecord(Base):

@@ -22,11 +22,15 @@ import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from datetime import datetime
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from backend.engine.frames import FloatArray
 from backend.services.errors import ConflictError, InvalidError
+from backend.services.rollups import add_to_cmm_daily
 from backend.services.stations import get_station, points_of
 from db.models import CmmResult, PointMeasurement, Product, Station
 
@@ -182,7 +186,9 @@ def import_rows(
     if not rows:
         raise InvalidError("the file holds no CMM values", "file")
     station = get_station(session, station_name)
-    point_ids = {p.name: p.id for p in points_of(session, station.id)}
+    points = {p.name: p for p in points_of(session, station.id)}
+    point_ids = {name: p.id for name, p in points.items()}
+    pairs: list[tuple[int, datetime, FloatArray, FloatArray]] = []
     products: dict[tuple[str, int | None], Product] = {}
     stored = 0
     unchanged = 0
@@ -220,6 +226,16 @@ def import_rows(
                 f"product {row.serial!r} has no measurement of point {row.point!r}", row.where
             )
         x, y, z = row.xyz_mm
+        point = points[row.point]
+        nominal = np.array([point.nominal_x, point.nominal_y, point.nominal_z])
+        pairs.append(
+            (
+                point.id,
+                product.measured_at,
+                np.array(hybrid) - nominal,
+                np.array(row.xyz_mm) - nominal,
+            )
+        )
         session.add(
             CmmResult(
                 product_id=product.id,
@@ -235,6 +251,7 @@ def import_rows(
             )
         )
         stored += 1
+    add_to_cmm_daily(session, pairs)
     session.flush()
     return ImportSummary(
         products=len({p.id for p in products.values()}), points=stored, unchanged=unchanged

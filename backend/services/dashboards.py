@@ -22,14 +22,14 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import Float, and_, case, cast, func, literal, select, union_all
+from sqlalchemy import Float, and_, case, cast, func, literal, or_, select, union_all
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 from statsmodels.stats._lilliefors import get_lilliefors_table
 
 from backend.services.errors import InvalidError
 from backend.services.stations import get_station
-from db.models import CmmResult, FeaturePoint, PointDaily, PointMeasurement
+from db.models import CmmDaily, CmmResult, FeaturePoint, PointDaily, PointMeasurement
 
 AXES = ("x", "y", "z")
 #: Table 1's deviation bins on |mean deviation| (mm), as the contract reports them.
@@ -49,6 +49,9 @@ CORRELATION_BINS: tuple[tuple[float | None, float | None], ...] = (
     (None, 0.6),
 )
 LILLIEFORS_MIN_N = 4
+#: The Lilliefors test uses each point's latest CMM'd products in range, as many as the
+#: paper's follow-up study (30): over a year's thousands it would reject any real process.
+LILLIEFORS_N = 30
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -236,26 +239,80 @@ def _normal_cdf(z: Any) -> ColumnElement[Any]:
     return case((z >= 0, upper), else_=1.0 - upper)
 
 
-def _pairs(station_id: int, start: datetime | None, end: datetime | None) -> Any:
-    """(point, axis, hybrid - nominal, CMM - nominal, hybrid - CMM) for every CMM'd point."""
+def _latest_pairs(
+    session: Session, station_id: int, start: datetime | None, end: datetime | None
+) -> Any:
+    """(point, axis, d = hybrid - CMM) of the latest :data:`LILLIEFORS_N` CMM'd products
+    of each point in range: the sample of the Lilliefors test."""
     fp, cmm = FeaturePoint, CmmResult
-    selects = []
-    for i, a in enumerate(AXES):
-        nominal = getattr(fp, f"nominal_{a}")
-        hybrid = getattr(cmm, f"hybrid_{a}")
-        measured = getattr(cmm, a)
-        selects.append(
+    in_range = time_range(cmm.measured_at, start, end)
+    point_ids = session.scalars(select(fp.id).where(fp.station_id == station_id)).all()
+    latest = []
+    for point_id in point_ids:
+        cutoff = session.scalar(
+            select(cmm.measured_at)
+            .where(cmm.point_id == point_id, *in_range)
+            .order_by(cmm.measured_at.desc())
+            .offset(LILLIEFORS_N - 1)
+            .limit(1)
+        )
+        latest.append(
+            and_(cmm.point_id == point_id, cmm.measured_at >= cutoff)
+            if cutoff is not None
+            else cmm.point_id == point_id
+        )
+    selects = [
+        select(
+            cmm.point_id.label("point_id"),
+            literal(i).label("axis"),
+            (getattr(cmm, f"hybrid_{a}") - getattr(cmm, a)).label("d"),
+        ).where(or_(*latest), *in_range)
+        for i, a in enumerate(AXES)
+    ]
+    return union_all(*selects).subquery("pairs")
+
+
+def _cmm_aggregates(
+    session: Session, station_id: int, start: datetime | None, end: datetime | None
+) -> Any:
+    """Per point: n and per axis the sums of h, c, h^2, c^2, h*c (``cmm_daily`` for whole
+    days, ``cmm_results`` for the partial days at either end)."""
+    cd, cmm, fp = CmmDaily, CmmResult, FeaturePoint
+    days, raw = _segments(start, end)
+    sums = ("sh", "sc", "shh", "scc", "shc")
+    parts = []
+    if days is not None:
+        conditions = [fp.station_id == station_id]
+        if days[0] is not None:
+            conditions.append(cd.day >= days[0])
+        if days[1] is not None:
+            conditions.append(cd.day < days[1])
+        parts.append(
+            select(cd.point_id, cd.n, *(getattr(cd, f"{k}_{a}") for k in sums for a in AXES))
+            .join(fp, fp.id == cd.point_id)
+            .where(*conditions)
+        )
+    h = {a: getattr(cmm, f"hybrid_{a}") - getattr(fp, f"nominal_{a}") for a in AXES}
+    c = {a: getattr(cmm, a) - getattr(fp, f"nominal_{a}") for a in AXES}
+    terms = {
+        **{f"sh_{a}": h[a] for a in AXES},
+        **{f"sc_{a}": c[a] for a in AXES},
+        **{f"shh_{a}": h[a] * h[a] for a in AXES},
+        **{f"scc_{a}": c[a] * c[a] for a in AXES},
+        **{f"shc_{a}": h[a] * c[a] for a in AXES},
+    }
+    for lo, hi in raw:
+        parts.append(
             select(
-                cmm.point_id.label("point_id"),
-                literal(i).label("axis"),
-                (hybrid - nominal).label("h"),
-                (measured - nominal).label("c"),
-                (hybrid - measured).label("d"),
+                cmm.point_id,
+                func.count(cmm.id).label("n"),
+                *(func.sum(terms[f"{k}_{a}"]).label(f"{k}_{a}") for k in sums for a in AXES),
             )
             .join(fp, fp.id == cmm.point_id)
-            .where(fp.station_id == station_id, *time_range(cmm.measured_at, start, end))
+            .where(fp.station_id == station_id, *time_range(cmm.measured_at, lo, hi))
+            .group_by(cmm.point_id)
         )
-    return union_all(*selects).subquery("pairs")
+    return (union_all(*parts) if len(parts) > 1 else parts[0]).subquery("cmm_parts")
 
 
 @dataclass(frozen=True)
@@ -305,28 +362,36 @@ def correlation(
 ) -> Correlation:
     """Hybrid against CMM per vector (mean deviation, Pearson r, Lilliefors) and Table 1."""
     station = get_station(session, station_name)
-    pairs = _pairs(station.id, start, end)
-    n = func.count()
-    sh, sc = func.sum(pairs.c.h), func.sum(pairs.c.c)
-    shh, scc, shc = (
-        func.sum(pairs.c.h * pairs.c.h),
-        func.sum(pairs.c.c * pairs.c.c),
-        func.sum(pairs.c.h * pairs.c.c),
-    )
-    denominator = (n * shh - sh * sh) * (n * scc - sc * sc)
-    pearson = case((denominator > 0, (n * shc - sh * sc) / func.sqrt(denominator)), else_=None)
-    sums = (
-        select(
-            pairs.c.point_id,
-            pairs.c.axis,
-            n.label("n"),
-            func.avg(pairs.c.d).label("mean_d"),
-            pearson.label("r"),
+    _range_check(start, end)
+    parts = _cmm_aggregates(session, station.id, start, end)
+    n = func.sum(parts.c.n)
+    columns: list[Any] = [parts.c.point_id, n.label("n")]
+    for a in AXES:
+        sh, sc = func.sum(parts.c[f"sh_{a}"]), func.sum(parts.c[f"sc_{a}"])
+        shh, scc = func.sum(parts.c[f"shh_{a}"]), func.sum(parts.c[f"scc_{a}"])
+        shc = func.sum(parts.c[f"shc_{a}"])
+        denominator = (n * shh - sh * sh) * (n * scc - sc * sc)
+        columns += [
+            ((sh - sc) / n).label(f"mean_d_{a}"),
+            case((denominator > 0, (n * shc - sh * sc) / func.sqrt(denominator)), else_=None).label(
+                f"r_{a}"
+            ),
+        ]
+    per_point = select(*columns).group_by(parts.c.point_id).subquery("per_point")
+    sums = union_all(
+        *(
+            select(
+                per_point.c.point_id,
+                literal(i).label("axis"),
+                per_point.c.n,
+                per_point.c[f"mean_d_{a}"].label("mean_d"),
+                per_point.c[f"r_{a}"].label("r"),
+            )
+            for i, a in enumerate(AXES)
         )
-        .group_by(pairs.c.point_id, pairs.c.axis)
-        .subquery("sums")
-    )
+    ).subquery("sums")
 
+    pairs = _latest_pairs(session, station.id, start, end)
     vector = (pairs.c.point_id, pairs.c.axis)
     w_n = func.count().over(partition_by=vector)
     w_mean = func.avg(pairs.c.d).over(partition_by=vector)
@@ -345,24 +410,34 @@ def correlation(
     below = phi - cast(ranked.c.i - 1, Float) / ranked.c.n
     gap = case((above > below, above), else_=below)
     lillie = (
-        select(ranked.c.point_id, ranked.c.axis, func.max(gap).label("D"))
+        select(
+            ranked.c.point_id,
+            ranked.c.axis,
+            func.max(gap).label("D"),
+            func.max(ranked.c.n).label("m"),
+        )
         .where(ranked.c.sd > 0)
         .group_by(ranked.c.point_id, ranked.c.axis)
         .subquery("lillie")
     )
+    # Two queries: joined in one, SQLite re-runs the window query for every vector.
+    tests = {
+        (point_id, int(axis)): (d_stat, m)
+        for point_id, axis, d_stat, m in session.execute(select(lillie))
+    }
     fp = FeaturePoint
     query = (
-        select(fp.name, sums.c.axis, sums.c.n, sums.c.mean_d, sums.c.r, lillie.c.D)
+        select(fp.id, fp.name, sums.c.axis, sums.c.n, sums.c.mean_d, sums.c.r)
         .select_from(sums)
         .join(fp, fp.id == sums.c.point_id)
-        .outerjoin(lillie, and_(lillie.c.point_id == sums.c.point_id, lillie.c.axis == sums.c.axis))
         .order_by(fp.ordinal, sums.c.axis)
     )
     per_vector = []
-    for name, axis, count, mean_d, r, d_stat in session.execute(query):
+    for point_id, name, axis, count, mean_d, r in session.execute(query):
+        d_stat, m = tests.get((point_id, int(axis)), (None, 0))
         p = None
-        if d_stat is not None and count >= LILLIEFORS_MIN_N:
-            p = float(get_lilliefors_table("norm").prob(float(d_stat), int(count)))
+        if d_stat is not None and m >= LILLIEFORS_MIN_N:
+            p = float(get_lilliefors_table("norm").prob(float(d_stat), int(m)))
         per_vector.append(
             {
                 "point": name,
@@ -370,17 +445,13 @@ def correlation(
                 "n": int(count),
                 "mean_deviation_mm": float(mean_d),
                 "correlation": None if r is None else float(r),
+                "lilliefors_n": int(m),
                 "lilliefors_d": None if d_stat is None else float(d_stat),
                 "lilliefors_p": p,
             }
         )
-    products = session.scalar(
-        select(func.count(func.distinct(CmmResult.product_id)))
-        .join(FeaturePoint, FeaturePoint.id == CmmResult.point_id)
-        .where(
-            FeaturePoint.station_id == station.id, *time_range(CmmResult.measured_at, start, end)
-        )
-    )
+    # Every CMM'd product has all its points measured, so this is the number of products.
+    products = max((v["n"] for v in per_vector), default=0)
     deviations = [abs(v["mean_deviation_mm"]) for v in per_vector]
     correlations = [v["correlation"] for v in per_vector if v["correlation"] is not None]
     return Correlation(

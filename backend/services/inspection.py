@@ -22,9 +22,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import case, insert, select
-from sqlalchemy.dialects.postgresql import insert as postgresql_insert
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
 
 from backend.engine.compensation import compensate
@@ -39,6 +37,7 @@ from backend.engine.frames import (
 from backend.engine.unification import base_from_flexible, base_from_stationary
 from backend.engine.workpiece import solve_321
 from backend.services.errors import ConflictError, InvalidError
+from backend.services.rollups import add_to_daily
 from backend.services.stations import get_station
 from db.models import (
     ActiveCalibration,
@@ -47,7 +46,6 @@ from db.models import (
     FeaturePoint,
     IdempotencyRecord,
     OffsetValue,
-    PointDaily,
     PointMeasurement,
     Product,
     Sensor,
@@ -210,49 +208,6 @@ def _flange_poses(values: Sequence[tuple[int, Any]]) -> list[FloatArray]:
         else parse_pose(values[k][1], f"readings[{values[k][0]}].T_base_flange")
         for k, pose in enumerate(out)
     ]
-
-
-def add_to_daily(
-    session: Session, moment: datetime, deviations: Sequence[tuple[int, FloatArray, bool]]
-) -> None:
-    """Add one product's ``(point id, deviation (3,) mm, ok)`` to the day's rollups.
-
-    An upsert, in point order (so concurrent ingests on PostgreSQL lock rows in the same
-    order and cannot deadlock).
-    """
-    day = _as_utc(moment).strftime("%Y-%m-%d")
-    rows = [
-        {
-            "point_id": point_id,
-            "day": day,
-            "n": 1,
-            "nok": 0 if ok else 1,
-            **{f"s_{a}": float(d[j]) for j, a in enumerate(AXES)},
-            **{f"ss_{a}": float(d[j]) ** 2 for j, a in enumerate(AXES)},
-            **{f"min_{a}": float(d[j]) for j, a in enumerate(AXES)},
-            **{f"max_{a}": float(d[j]) for j, a in enumerate(AXES)},
-        }
-        for point_id, d, ok in sorted(deviations, key=lambda item: item[0])
-    ]
-    upsert = (
-        sqlite_insert(PointDaily)
-        if session.get_bind().dialect.name == "sqlite"
-        else postgresql_insert(PointDaily)
-    )
-    new, old = upsert.excluded, PointDaily.__table__.c
-    changes: dict[str, Any] = {"n": old.n + new.n, "nok": old.nok + new.nok}
-    for a in AXES:
-        changes[f"s_{a}"] = old[f"s_{a}"] + new[f"s_{a}"]
-        changes[f"ss_{a}"] = old[f"ss_{a}"] + new[f"ss_{a}"]
-        changes[f"min_{a}"] = case(
-            (new[f"min_{a}"] < old[f"min_{a}"], new[f"min_{a}"]), else_=old[f"min_{a}"]
-        )
-        changes[f"max_{a}"] = case(
-            (new[f"max_{a}"] > old[f"max_{a}"], new[f"max_{a}"]), else_=old[f"max_{a}"]
-        )
-    session.execute(
-        upsert.on_conflict_do_update(index_elements=["point_id", "day"], set_=changes), rows
-    )
 
 
 def ingest_product(

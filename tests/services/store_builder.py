@@ -12,7 +12,7 @@ from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
 from backend.services import calibrations
-from backend.services.inspection import add_to_daily
+from backend.services.rollups import add_to_daily
 from backend.services.stations import import_station, points_of, sensors_of, spec_from_yaml
 from db.models import FeaturePoint, PointMeasurement, Product, Station
 from tests.services.station_builder import station_yaml

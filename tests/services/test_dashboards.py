@@ -130,3 +130,45 @@ def test_trend_per_day(session: Session, data: dict[str, np.ndarray]) -> None:
         dashboards.trend(session, "test_cell", "nope", None, None, "day")
     with pytest.raises(InvalidError):
         dashboards.trend(session, "test_cell", "P01", None, None, "week")
+
+
+def test_ranges_mixing_whole_and_partial_days(
+    session: Session, data: dict[str, np.ndarray]
+) -> None:
+    """Products 1..8 (6 h apart): day 1 partly, day 2 whole (rollups), day 3 partly."""
+    start, end = START + timedelta(hours=6), START + timedelta(hours=54)
+    stats = dashboards.point_statistics(session, "test_cell", start, end)
+    values = data["dev"][1:9]
+    for k, s in enumerate(stats):
+        assert s["n"] == 8
+        for j, axis in enumerate(s["axes"]):
+            assert axis["mean_deviation_mm"] == pytest.approx(values[:, k, j].mean(), abs=1e-12)
+            assert axis["std_mm"] == pytest.approx(values[:, k, j].std(ddof=1), rel=1e-9)
+            assert axis["max_mm"] == pytest.approx(values[:, k, j].max())
+    days = dashboards.trend(session, "test_cell", "P02", start, end, "day")
+    assert [d["n"] for d in days] == [3, 4, 1]
+    result = dashboards.correlation(session, "test_cell", start, end)
+    assert result.products == 7  # CMM'd products are 0..7
+    hybrid, measured = data["hybrid"][1:8], data["cmm"][1:8]
+    for v in result.per_vector:
+        k = ["A", "B", "C", "P01", "P02", "P03"].index(v["point"])
+        j = "xyz".index(v["axis"])
+        assert v["n"] == 7
+        d = hybrid[:, k, j] - measured[:, k, j]
+        assert v["mean_deviation_mm"] == pytest.approx(d.mean(), abs=1e-12)
+        r = np.corrcoef(hybrid[:, k, j], measured[:, k, j])[0, 1]
+        assert v["correlation"] == pytest.approx(r, abs=1e-9)
+        stat, _ = lilliefors(d, dist="norm", pvalmethod="table")
+        assert v["lilliefors_d"] == pytest.approx(stat, abs=1e-6)
+
+
+def test_lilliefors_uses_the_latest_products(
+    session: Session, data: dict[str, np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(dashboards, "LILLIEFORS_N", 5)
+    result = dashboards.correlation(session, "test_cell", None, None)
+    d = data["hybrid"][3:8, 3, 0] - data["cmm"][3:8, 3, 0]
+    p01x = next(v for v in result.per_vector if (v["point"], v["axis"]) == ("P01", "x"))
+    assert p01x["n"] == 8
+    assert p01x["lilliefors_n"] == 5
+    assert p01x["lilliefors_d"] == pytest.approx(lilliefors(d, pvalmethod="table")[0], abs=1e-6)

@@ -45,6 +45,7 @@ class VectorCorrelation(BaseModel):
     n: int
     mean_deviation_mm: float
     correlation: float | None
+    lilliefors_n: int
     lilliefors_d: float | None
     lilliefors_p: float | None
 

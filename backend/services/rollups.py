@@ -1,0 +1,111 @@
+"""Per point and UTC day sums kept beside the write-once rows, for the dashboards.
+
+``point_daily`` gets each ingested product's deviations (in the ingest's transaction);
+``cmm_daily`` gets each imported CMM result with its product's hybrid value. Both are
+upserts (add to the day's row), issued in point order so that concurrent writers on
+PostgreSQL lock rows in the same order and cannot deadlock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import case
+from sqlalchemy.dialects.postgresql import insert as postgresql_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.orm import Session
+
+from backend.engine.frames import FloatArray
+from db.models import CmmDaily, PointDaily
+
+AXES = ("x", "y", "z")
+
+
+def day_of(moment: datetime) -> str:
+    """``YYYY-MM-DD`` of ``moment`` in UTC (naive times are UTC)."""
+    moment = moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
+    return moment.strftime("%Y-%m-%d")
+
+
+def _upsert(
+    session: Session,
+    model: Any,
+    rows: Sequence[dict[str, Any]],
+    added: Iterable[str],
+    minima: Iterable[str] = (),
+    maxima: Iterable[str] = (),
+) -> None:
+    if not rows:
+        return
+    insert = sqlite_insert if session.get_bind().dialect.name == "sqlite" else postgresql_insert
+    statement = insert(model)
+    new, old = statement.excluded, model.__table__.c
+    changes: dict[str, Any] = {c: old[c] + new[c] for c in added}
+    changes.update({c: case((new[c] < old[c], new[c]), else_=old[c]) for c in minima})
+    changes.update({c: case((new[c] > old[c], new[c]), else_=old[c]) for c in maxima})
+    ordered = sorted(rows, key=lambda row: (row["point_id"], row["day"]))
+    session.execute(
+        statement.on_conflict_do_update(index_elements=["point_id", "day"], set_=changes),
+        ordered,
+    )
+
+
+def add_to_daily(
+    session: Session, moment: datetime, deviations: Sequence[tuple[int, FloatArray, bool]]
+) -> None:
+    """Add one product's ``(point id, deviation (3,) mm, ok)`` to the day's ``point_daily``."""
+    day = day_of(moment)
+    rows = [
+        {
+            "point_id": point_id,
+            "day": day,
+            "n": 1,
+            "nok": 0 if ok else 1,
+            **{f"s_{a}": float(d[j]) for j, a in enumerate(AXES)},
+            **{f"ss_{a}": float(d[j]) ** 2 for j, a in enumerate(AXES)},
+            **{f"min_{a}": float(d[j]) for j, a in enumerate(AXES)},
+            **{f"max_{a}": float(d[j]) for j, a in enumerate(AXES)},
+        }
+        for point_id, d, ok in deviations
+    ]
+    added = ["n", "nok", *(f"{k}_{a}" for k in ("s", "ss") for a in AXES)]
+    _upsert(
+        session,
+        PointDaily,
+        rows,
+        added,
+        [f"min_{a}" for a in AXES],
+        [f"max_{a}" for a in AXES],
+    )
+
+
+def add_to_cmm_daily(
+    session: Session, pairs: Sequence[tuple[int, datetime, FloatArray, FloatArray]]
+) -> None:
+    """Add ``(point id, product time, h (3,), c (3,))`` pairs to ``cmm_daily``.
+
+    ``h`` = compensated hybrid - nominal, ``c`` = CMM - nominal, mm.
+    """
+    sums: dict[tuple[int, str], dict[str, Any]] = {}
+    for point_id, moment, h, c in pairs:
+        key = (point_id, day_of(moment))
+        row = sums.setdefault(
+            key,
+            {
+                "point_id": key[0],
+                "day": key[1],
+                "n": 0,
+                **{f"{k}_{a}": 0.0 for k in ("sh", "sc", "shh", "scc", "shc") for a in AXES},
+            },
+        )
+        row["n"] += 1
+        for j, a in enumerate(AXES):
+            row[f"sh_{a}"] += float(h[j])
+            row[f"sc_{a}"] += float(c[j])
+            row[f"shh_{a}"] += float(h[j]) ** 2
+            row[f"scc_{a}"] += float(c[j]) ** 2
+            row[f"shc_{a}"] += float(h[j]) * float(c[j])
+    added = ["n", *(f"{k}_{a}" for k in ("sh", "sc", "shh", "scc", "shc") for a in AXES)]
+    _upsert(session, CmmDaily, list(sums.values()), added)
