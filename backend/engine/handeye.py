@@ -211,8 +211,7 @@ def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: Fl
     P0 = R_0.T @ (t_translation[1:] - t_translation[0]).T
     d0 = P0 - P0.mean(axis=1, keepdims=True)
     d1 = P1 - P1.mean(axis=1, keepdims=True)
-    sv = np.linalg.svd(d1, compute_uv=False)
-    if sv[1] <= COLLINEAR_RATIO * sv[0]:
+    if eq11_spread(x_translation) < 1e-9:
         raise InputError(
             "Eq. 11's centred difference vectors are collinear, so R_F is not fixed (the "
             "centring removes scan 1: three translation scans leave one direction); use "
@@ -221,6 +220,17 @@ def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: Fl
         )
     U, _, Vt = np.linalg.svd(d0 @ d1.T)
     return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def eq11_spread(x_translation: FloatArray) -> float:
+    """Second over first singular value of Eq. 11's centred ``P1`` (0 = collinear).
+
+    The centring turns the columns into ``mean_{k>1} x_k - x_k``: scan 1 drops out, so
+    three scans always give 0 and four give the spread of the last three.
+    """
+    P1 = (x_translation[0] - x_translation[1:]).T
+    sv = np.linalg.svd(P1 - P1.mean(axis=1, keepdims=True), compute_uv=False)
+    return float(sv[1] / sv[0]) if sv[0] > 0 else 0.0
 
 
 def translation_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: FloatArray):
@@ -268,6 +278,12 @@ def _paper(R, t, x, translation: list[int], rotation: list[int]):
     _check_translation_orientation(R, translation, strict=True)
     more = _translation_spread(t[translation], strict=True)
     warnings += more
+    spread = eq11_spread(x[translation])
+    if 1e-9 <= spread < COLLINEAR_RATIO:
+        warnings.append(
+            f"Eq. 11's centred differences are nearly collinear (spread {spread:.2g}; scan "
+            f"{translation[0]} drops out of them): R_F is weak about their line"
+        )
     R_F = paper_rotation(R_0, t[translation], x[translation])
     T_F = paper_translation(R[rotation], t[rotation], x[rotation], R_F)
     return R_F, T_F, warnings

@@ -200,6 +200,15 @@ def test_three_translation_scans_are_too_few_for_eq11_as_printed() -> None:
     assert result.residual_rms_mm < 1e-6 and result.warnings == ()
 
 
+def test_nearly_collinear_eq11_differences_warn() -> None:
+    # Seed 12: four translations spread well, but the three Eq. 11 keeps nearly on a line.
+    data = sphere_scans(seed=12, centre_noise_mm=0.03)
+    result = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions, "paper")
+    assert any("nearly collinear (spread 0.045" in w for w in result.warnings)
+    default = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions)
+    assert not any("collinear" in w for w in default.warnings)
+
+
 def test_weakly_determined_sets_warn() -> None:
     # Five general poses for 15 linear unknowns, 0.1 mm centre noise: std of T_F ~3 mm.
     data = sphere_scans(seed=0, n_translation=0, n_rotation=5, centre_noise_mm=0.1)
