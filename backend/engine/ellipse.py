@@ -8,7 +8,10 @@
   centre under perspective: :func:`eccentricity_px` is the difference, the eccentricity
   error of the paper's ref. [20] that ``holes.py`` removes from each fitted ellipse centre.
 
-A conic is the symmetric 3x3 matrix ``C`` with ``[u, v, 1] C [u, v, 1]^T = 0``.
+The ``*s`` functions (:func:`fit_ellipses_direct`, :func:`ellipses_from_conics`,
+:func:`sampson_distances`, :func:`eccentricities_px`) do the same for many holes at once;
+the single forms are their one-element cases. A conic is the symmetric 3x3 matrix ``C``
+with ``[u, v, 1] C [u, v, 1]^T = 0``.
 """
 
 from __future__ import annotations
@@ -67,37 +70,13 @@ def fit_ellipse_direct(points: FloatArray, field: str = "points") -> FloatArray:
     InputError
         Fewer than 5 points, or points on no ellipse (collinear).
     """
-    p = np.asarray(points, dtype=float)
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
     if len(p) < 5:
         raise InputError(f"an ellipse needs at least 5 edge points, got {len(p)}", field)
-    mean = p.mean(axis=0)
-    scale = float(np.sqrt(np.mean(np.sum((p - mean) ** 2, axis=1))))
-    if scale <= 0:
-        raise InputError("edge points coincide", field)
-    x = (p[:, 0] - mean[0]) / scale
-    y = (p[:, 1] - mean[1]) / scale
-    D1 = np.column_stack([x * x, x * y, y * y])
-    D2 = np.column_stack([x, y, np.ones_like(x)])
-    S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
-    try:
-        T = -np.linalg.solve(S3, S2.T)
-    except np.linalg.LinAlgError as exc:
-        raise InputError("edge points are degenerate (collinear)", field) from exc
-    M = S1 + S2 @ T
-    # Premultiply by the inverse of the constraint matrix of 4ac - b^2 = 1.
-    M = np.array([M[2] / 2.0, -M[1], M[0] / 2.0])
-    _, vectors = np.linalg.eig(M)
-    vectors = np.real(vectors)
-    condition = 4.0 * vectors[0] * vectors[2] - vectors[1] ** 2
-    if not np.any(condition > 0):
-        raise InputError("edge points do not lie on an ellipse", field)
-    a1 = vectors[:, int(np.argmax(condition))]
-    A, B, Cq = a1
-    Dq, Eq, Fq = T @ a1
-    Cn = np.array([[A, B / 2, Dq / 2], [B / 2, Cq, Eq / 2], [Dq / 2, Eq / 2, Fq]])
-    N = np.array([[1 / scale, 0, -mean[0] / scale], [0, 1 / scale, -mean[1] / scale], [0, 0, 1]])
-    C = N.T @ Cn @ N
-    return C / np.linalg.norm(C)
+    C, ok = fit_ellipses_direct(p, np.zeros(1, dtype=np.int64))
+    if not ok[0]:
+        raise InputError("edge points lie on no ellipse (coincident or collinear)", field)
+    return np.asarray(C[0])
 
 
 def conic_centre(C: FloatArray) -> FloatArray:
@@ -107,31 +86,15 @@ def conic_centre(C: FloatArray) -> FloatArray:
 
 def ellipse_from_conic(C: FloatArray, field: str = "points") -> Ellipse:
     """Centre, semi-axes and angle of the ellipse ``C``; :class:`InputError` if not one."""
-    M = C[:2, :2]
-    if np.linalg.det(M) <= 0:
-        raise InputError("conic is not an ellipse", field)
-    centre = conic_centre(C)
-    k = float(centre @ C[:2, 2] + C[2, 2])
-    values, vectors = np.linalg.eigh(M)
-    if k * values[0] >= 0:
-        raise InputError("conic is an imaginary ellipse", field)
-    axes = np.sqrt(-k / values)
-    major = int(np.argmax(axes))
-    axes = axes[[major, 1 - major]]
-    angle = float(np.degrees(np.arctan2(vectors[1, major], vectors[0, major])))
-    if angle <= -90.0:
-        angle += 180.0
-    elif angle > 90.0:
-        angle -= 180.0
-    return Ellipse(centre_px=centre, semi_axes_px=axes, angle_deg=angle)
+    ellipses, ok = ellipses_from_conics(np.asarray(C, dtype=float)[None])
+    if not ok[0]:
+        raise InputError("conic is not a real ellipse", field)
+    return ellipses[0]
 
 
 def sampson_distance(C: FloatArray, points: FloatArray) -> FloatArray:
     """First-order geometric distance ``(N,)`` of points ``(N, 2)`` from the conic, pixels."""
-    p = np.column_stack([points, np.ones(len(points))])
-    value = np.einsum("ij,jk,ik->i", p, C, p)
-    gradient = 2.0 * p @ C[:, :2]
-    return value / np.maximum(np.linalg.norm(gradient, axis=1), 1e-300)
+    return sampson_distances(C[None], points, np.zeros(len(points), dtype=np.int64))
 
 
 def circle_conic(centre_xy: FloatArray, radius: float) -> FloatArray:
@@ -180,7 +143,10 @@ def eccentricities_px(H: FloatArray, centres_xy: FloatArray, radii: FloatArray) 
 def fit_ellipses_direct(
     points: FloatArray, starts: NDArray[np.int64]
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """:func:`fit_ellipse_direct` on many point sets at once.
+    """Direct least-squares ellipses (ref. [21], Halir-Flusser form) of many point sets.
+
+    Each set is centred and scaled first; the scatter matrices of all sets are summed in
+    one pass and their 3x3 eigenproblems solved as a batch.
 
     Parameters
     ----------

@@ -15,6 +15,7 @@ from backend.engine.ellipse import (
     eccentricity_px,
     ellipse_from_conic,
     fit_ellipse_direct,
+    fit_ellipses_direct,
 )
 from backend.engine.errors import InputError
 from backend.engine.frames import rot_x, rot_y, rot_z, transform_from_rt
@@ -67,6 +68,26 @@ def test_direct_fit_recovers_an_exact_ellipse() -> None:
     assert e.angle_deg == pytest.approx(25.0, abs=1e-7)
     with pytest.raises(InputError, match="at least 5"):
         fit_ellipse_direct(pts[:4])
+    with pytest.raises(InputError, match="no ellipse"):
+        fit_ellipse_direct(np.column_stack([np.arange(10.0), 2.0 * np.arange(10.0)]))
+
+
+def test_batched_fits_equal_single_fits() -> None:
+    rng = np.random.default_rng(4)
+    sets = []
+    for k in range(4):
+        t = rng.uniform(0.0, 2.0 * np.pi, 30 + k)
+        ring = np.column_stack([(9 + k) * np.cos(t), (5 + k) * np.sin(t)])
+        sets.append(ring + np.array([20.0 * k, 3.0]))
+    sets[2] = sets[2][:3]  # too few points: that set fails, the others do not
+    starts = np.cumsum([0] + [len(p) for p in sets[:-1]])
+    C, ok = fit_ellipses_direct(np.vstack(sets), starts)
+    assert ok.tolist() == [True, True, False, True]
+    for k in (0, 1, 3):
+        single = fit_ellipse_direct(sets[k])
+        np.testing.assert_allclose(
+            C[k] * np.sign(C[k, 0, 0]), single * np.sign(single[0, 0]), atol=1e-12
+        )
 
 
 def test_eccentricity_is_the_ellipse_centre_minus_the_projected_centre() -> None:
