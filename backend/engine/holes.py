@@ -5,18 +5,19 @@ methods [20, 21]" before the homographies of Eq. 20. Here, step by step:
 
 1. **Candidates.** The plate is lit, the holes are dark, and so may be the background; the
    light may fall off towards the corners. A local brightness envelope (block maxima,
-   smoothed) sets a threshold half-way between the darkest level and the local plate
+   smoothed) sets a threshold 70 % of the way from the darkest level to the local plate
    level; the candidates are the dark regions *enclosed* by a bright region (the inner
    contours of the bright mask), so the background around a plate that does not fill the
    frame is never a candidate. Regions that are not convex ellipse-like blobs are dropped.
-2. **Sub-pixel edges.** From each candidate's centre, rays cross the edge; along each ray
-   the grey profile is sampled by bilinear interpolation and the edge is where it crosses
-   the mid-level between its own inner and outer ends (so a light gradient across a hole
-   does not move it). An ellipse is fitted, the rays are cast again from its centre, and
-   stray edge points are dropped before the final fit.
+2. **Sub-pixel edges.** On the image smoothed by a 1 px Gaussian, rays from each
+   candidate's centre cross its edge; along each ray the grey profile is sampled by
+   bilinear interpolation and the edge is where it crosses the mid-level between its own
+   inner and outer ends (so a light gradient across a hole does not move it). A coarse
+   pass recentres the rays, a fine pass measures; all holes go in one batch.
 3. **Undistortion.** The edge points are undistorted with ``K`` and ``dist`` before the
    ellipse fit, so the fit sees the perspective image of a circle, which is an ellipse.
-4. **Ellipse fit** by the direct least-squares method (ref. [21], ``ellipse.py``).
+4. **Ellipse fit** by the direct least-squares method (ref. [21], ``ellipse.py``); edge
+   points beyond 4 robust sigmas are dropped and the fit repeated.
 5. **Matching.** The one larger hole of the face's hole list is found among the
    candidates; hypotheses pairing its two nearest list neighbours with image neighbours
    are grown outwards ring by ring under an affine, then projective, model. Both
@@ -25,7 +26,7 @@ methods [20, 21]" before the homographies of Eq. 20. Here, step by step:
 6. **Eccentricity correction** (ref. [20]): the centre of the image of a circle is not
    the image of its centre. With the homography ``H`` (face mm -> undistorted pixels)
    from the matched centres, each hole's offset ``centre(H^-T C H^-1) - H c`` is removed
-   from its ellipse centre; ``H`` is re-estimated from the corrected centres once more.
+   from its ellipse centre; ``H`` is re-estimated from the corrected centres (3 rounds).
 7. The corrected centres are distorted back: the answer is in the raw image, OpenCV's
    pixel convention (pixel (0, 0)'s centre at (0, 0)), hole-list order, the same meaning
    as a user's ``hole_centres_px``.
