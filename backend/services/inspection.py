@@ -61,11 +61,13 @@ class Reading:
 
     ``T_base_flange`` (a 4x4 list or ``{"xyzabc": [...]}``) is the flange pose the robot
     reported when the flexible sensor took the reading; stationary readings have none.
+    ``sensor``, when given, must be the sensor the station assigns to the point.
     """
 
     point: str
     p_sensor_mm: tuple[float, float, float]
     T_base_flange: Any = None
+    sensor: str | None = None
 
 
 def request_hash(serial: str, body: Mapping[str, Any]) -> str:
@@ -281,6 +283,12 @@ def ingest_product(
         if sensor.id not in poses:
             raise ConflictError(
                 f"sensor {sensor.name!r} has no active calibration", f"readings[{i}].point"
+            )
+        if reading.sensor is not None and reading.sensor != sensor.name:
+            raise InvalidError(
+                f"point {point.name!r} is measured by sensor {sensor.name!r}, "
+                f"not {reading.sensor!r}",
+                f"readings[{i}].sensor",
             )
         calibration_of_point.append(poses[sensor.id][0])
         raw[k] = reading.p_sensor_mm

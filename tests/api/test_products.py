@@ -180,6 +180,8 @@ def test_bad_readings_are_refused_naming_the_field(
         "readings[3].T_base_flange",
     )
     assert _refused(client, plc, variant(r3__sensor="S1")) == (422, "readings[3].sensor")
+    assert _refused(client, plc, variant(r3__sensor="ghost")) == (422, "readings[3].sensor")
+    assert _refused(client, plc, variant(r3__colour="red")) == (422, "readings[3].colour")
     assert _refused(client, plc, {**good, "station": "ghost"}) == (404, "station")
     assert _refused(client, plc, {**good, "cycle": -1}) == (422, "cycle")
     assert _refused(client, plc, {**good, "cycle": 2**40}) == (422, "cycle")

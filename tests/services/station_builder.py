@@ -154,11 +154,12 @@ def readings(
             out.append(
                 {
                     "point": name,
+                    "sensor": sensor,
                     "p_sensor_mm": [float(v) for v in p_sensor],
                     "T_base_flange": as_nested_list(T_base_flange),
                 }
             )
         else:
             p_sensor = transform_points(invert(t.T_base_sensor[sensor]), p_base)
-            out.append({"point": name, "p_sensor_mm": [float(v) for v in p_sensor]})
+            out.append({"point": name, "p_sensor_mm": [float(v) for v in p_sensor]})  # no sensor
     return out

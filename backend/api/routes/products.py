@@ -42,6 +42,9 @@ class PointReadingCreate(Strict):
     """One point's reading: the sensor's measured point, in that sensor's frame (mm)."""
 
     point: Name
+    sensor: Name | None = Field(
+        default=None, description="The sensor that took it (checked against the station)."
+    )
     p_sensor_mm: Vec3
     T_base_flange: Pose | None = Field(
         default=None,
@@ -104,6 +107,7 @@ def post_measurements(
     readings = [
         inspection.Reading(
             point=r.point,
+            sensor=r.sensor,
             p_sensor_mm=r.p_sensor_mm,
             T_base_flange=(
                 r.T_base_flange.model_dump()
