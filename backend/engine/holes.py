@@ -483,17 +483,14 @@ def _measure_blobs(
 
 
 def _fit_model(src: FloatArray, dst: FloatArray) -> FloatArray:
-    """Affine (3 or 4 pairs) or least-squares homography (>= 5 pairs), ``src -> dst``."""
-    if len(src) < 5:
-        A = np.column_stack([src, np.ones(len(src))])
-        sol, *_ = np.linalg.lstsq(A, dst, rcond=None)
-        return np.vstack([sol.T, [0.0, 0.0, 1.0]])
-    H, _ = cv2.findHomography(src, dst, 0)
-    if H is None:
-        A = np.column_stack([src, np.ones(len(src))])
-        sol, *_ = np.linalg.lstsq(A, dst, rcond=None)
-        return np.vstack([sol.T, [0.0, 0.0, 1.0]])
-    return np.asarray(H, dtype=float)
+    """Least-squares homography ``src -> dst`` from >= 5 pairs, else (or if that fails) the
+    least-squares affine map, as a 3x3 matrix."""
+    H = cv2.findHomography(src, dst, 0)[0] if len(src) >= 5 else None
+    if H is not None:
+        return np.asarray(H, dtype=float)
+    A = np.column_stack([src, np.ones(len(src))])
+    sol, *_ = np.linalg.lstsq(A, dst, rcond=None)
+    return np.vstack([sol.T, [0.0, 0.0, 1.0]])
 
 
 def _apply(H: FloatArray, xy: FloatArray) -> FloatArray:
