@@ -144,7 +144,9 @@ class BodyGuard:
             more = message.get("more_body", False)
         body = b"".join(chunks)
         content_type = headers.get(b"content-type", b"").split(b";")[0].strip()
-        if content_type == b"application/json" and body:
+        # Only a body spelling NaN or Infinity somewhere can hold one: skip the parse else.
+        suspicious = b"NaN" in body or b"Infinity" in body
+        if content_type == b"application/json" and suspicious:
             try:
                 document = json.loads(body)
             except (ValueError, RecursionError):

@@ -9,7 +9,7 @@ another body is 409.
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Path, Response, status
 from pydantic import BaseModel, Field
@@ -102,7 +102,7 @@ def post_measurements(
     response: Response,
     _caller: PlcCaller,
     idempotency_key: IdempotencyKey = None,
-) -> ProductPublic:
+) -> dict[str, Any]:
     """Inspect one product: unify (Eq. 1-2), 3-2-1 frame, compensate (Eq. 25), judge, store."""
     readings = [
         inspection.Reading(
@@ -139,7 +139,7 @@ def post_measurements(
                 raise
     if answer.replayed:
         response.headers["Idempotent-Replayed"] = "true"
-    return ProductPublic.model_validate(answer.body)
+    return answer.body  # validated once, by the response model
 
 
 @router.get("/{serial}", response_model=list[ProductPublic], responses={404: {"model": Message}})
