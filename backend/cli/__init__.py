@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from backend.cli import keys, sim, solve, station
+from backend.cli import keys, sim, solve, station, wizard
 
 app = typer.Typer(
     name="hvi",
@@ -16,3 +16,4 @@ station.register(app)
 keys.register(app)
 solve.register(app)
 sim.register(app)
+wizard.register(app)

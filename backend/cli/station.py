@@ -52,6 +52,20 @@ def _station_processes() -> list[Process]:
             f"http://{settings.api_host}:{settings.api_port}/api/v1/docs",
             [*hvi, "serve", "--host", settings.api_host, "--port", str(settings.api_port)],
         ),
+        Process(
+            "wizard",
+            f"http://{settings.api_host}:{settings.wizard_port}",
+            [
+                *hvi,
+                "wizard",
+                "--host",
+                settings.api_host,
+                "--port",
+                str(settings.wizard_port),
+                "--api-url",
+                f"http://{settings.api_host}:{settings.api_port}",
+            ],
+        ),
     ]
 
 

@@ -390,6 +390,7 @@ class CellService:
                     "name": s.name,
                     "kind": s.kind,
                     "K": [list(row) for row in s.K],
+                    "dist": list(s.dist),
                     "image_size_wh": list(s.image_size_wh),
                     "laser_plane": {
                         "normal": list(s.laser_plane.normal),
@@ -406,6 +407,8 @@ class CellService:
             ],
             "target": {
                 "holes_front_mm": [list(h) for h in target.holes_front_mm],
+                "holes_back_mm": [list(h) for h in target.holes_back_mm],
+                "T_front_back": [list(row) for row in target.T_front_back],
                 "plate_outline_mm": [list(p) for p in target.plate_outline_mm],
                 "thickness_mm": target.thickness_mm,
                 "T_flex_front": as_nested_list(

@@ -1,0 +1,1 @@
+"""What people see: the wizard (viser, Python) and the dashboard (a web page)."""

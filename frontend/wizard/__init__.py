@@ -1,0 +1,1 @@
+"""The technician's recalibration wizard (viser), talking to the station over REST only."""

@@ -1,0 +1,179 @@
+"""The wizard's only way to the station: its REST API (``/api/v1``).
+
+:class:`StationApi` wraps the routes the recalibration uses — the cell
+(``/cell/...``: state, moves, captures, plans, offline mode), calibration sessions
+(create, add sphere scans and target captures, solve), calibrations (read, difference,
+activate, history, rollback) and the stateless solver (``/solve/stationary``, for the
+preview before anything is stored). Every failure becomes an :class:`ApiError` carrying
+the API's own message and field, which the wizard shows as a notification.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+
+#: Generous: the station may be rendering and fitting on two shared cores.
+TIMEOUT_S = 120.0
+
+
+@dataclass
+class ApiError(Exception):
+    """An answer other than 2xx, or no answer: the API's message and field."""
+
+    message: str
+    status: int = 0
+    field: str = ""
+
+    def __str__(self) -> str:
+        where = f" (field {self.field})" if self.field else ""
+        code = f"HTTP {self.status}: " if self.status else ""
+        return f"{code}{self.message}{where}"
+
+
+class StationApi:
+    """A client of the station's API with one key (or none: read-only).
+
+    Parameters
+    ----------
+    base_url : str
+        The API's root, e.g. ``http://127.0.0.1:8000`` (``/api/v1`` is added).
+    key : str
+        An API key (``X-API-Key``); empty for the read-only view.
+    transport : httpx.BaseTransport, optional
+        For tests: an in-process transport instead of the network.
+    """
+
+    def __init__(
+        self, base_url: str, key: str = "", transport: httpx.BaseTransport | None = None
+    ) -> None:
+        self.base_url = base_url.rstrip("/")
+        self.key = key.strip()
+        headers = {"X-API-Key": self.key} if self.key else {}
+        self._http = httpx.Client(
+            base_url=f"{self.base_url}/api/v1",
+            headers=headers,
+            timeout=TIMEOUT_S,
+            transport=transport,
+        )
+
+    def close(self) -> None:
+        self._http.close()
+
+    def _call(self, method: str, path: str, **kwargs: Any) -> Any:
+        try:
+            response = self._http.request(method, path, **kwargs)
+        except httpx.HTTPError as exc:
+            raise ApiError(f"the station at {self.base_url} does not answer: {exc}") from exc
+        if response.is_success:
+            return response.json()
+        try:
+            body = response.json()
+        except ValueError:
+            body = {}
+        if not isinstance(body, dict):
+            body = {}
+        message = body.get("error") or body.get("detail") or response.reason_phrase
+        raise ApiError(str(message), response.status_code, str(body.get("field") or ""))
+
+    # --- the cell --------------------------------------------------------------------
+    def cell_state(self) -> dict[str, Any]:
+        state: dict[str, Any] = self._call("GET", "/cell/state")
+        return state
+
+    def connect(self) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("POST", "/cell/connect")
+        return answer
+
+    def move(self, T_base_flange: list[list[float]]) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", "/cell/move", json={"T_base_flange": T_base_flange}
+        )
+        return answer
+
+    def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:
+        body: dict[str, Any] = {"sensor": sensor}
+        if sphere is not None:
+            body["sphere"] = sphere
+        answer: dict[str, Any] = self._call("POST", "/cell/capture/profile", json=body)
+        return answer
+
+    def capture_image(self, sensor: str) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("POST", "/cell/capture/image", json={"sensor": sensor})
+        return answer
+
+    def scan_plan(self, extra: int = 0) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("GET", "/cell/scan-plan", params={"extra": extra})
+        return answer
+
+    def target_plan(self) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("GET", "/cell/target-plan")
+        return answer
+
+    def use_recording(self, zipped: bytes) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", "/cell/offline", content=zipped, headers={"Content-Type": "application/zip"}
+        )
+        return answer
+
+    def use_simulated(self, seed: int = 0) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("POST", "/cell/simulated", json={"seed": seed})
+        return answer
+
+    # --- calibrations ----------------------------------------------------------------
+    def create_session(self, station: str, kind: str) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", f"/stations/{station}/calibration-sessions", json={"kind": kind}
+        )
+        return answer
+
+    def add_scan(self, session_id: int, scan: dict[str, Any]) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", f"/calibration-sessions/{session_id}/sphere-scans", json=scan
+        )
+        return answer
+
+    def add_capture(self, session_id: int, capture: dict[str, Any]) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", f"/calibration-sessions/{session_id}/target-captures", json=capture
+        )
+        return answer
+
+    def solve_session(self, session_id: int) -> list[dict[str, Any]]:
+        answer: list[dict[str, Any]] = self._call(
+            "POST", f"/calibration-sessions/{session_id}/solve"
+        )
+        return answer
+
+    def solve_stationary(self, body: dict[str, Any]) -> dict[str, Any]:
+        """The contract's stateless solve (stores nothing): the preview of step 3."""
+        answer: dict[str, Any] = self._call("POST", "/solve/stationary", json=body)
+        return answer
+
+    def history(self, station: str, sensor: str) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "GET", f"/stations/{station}/sensors/{sensor}/calibrations"
+        )
+        return answer
+
+    def calibration(self, calibration_id: int) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("GET", f"/calibrations/{calibration_id}")
+        return answer
+
+    def difference(self, a: int, b: int) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("GET", "/calibrations/diff", params={"a": a, "b": b})
+        return answer
+
+    def activate(self, calibration_id: int, why: str) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", f"/calibrations/{calibration_id}/activate", json={"why": why}
+        )
+        return answer
+
+    def rollback(self, station: str, sensor: str, why: str) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", f"/stations/{station}/sensors/{sensor}/rollback", json={"why": why}
+        )
+        return answer

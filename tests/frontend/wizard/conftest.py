@@ -1,0 +1,70 @@
+"""The wizard's fixtures: the station's API over a simulated cell, a technician key, and the
+wizard's viser server pointed at that API, all on free 127.0.0.1 ports.
+
+The simulated cell renders its cameras at half resolution (same optics) with 4x
+supersampling, and the store's station is imported from the same configuration (through
+``/cell/connect``), so solves use the intrinsics the images were made with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+
+from backend.api.main import create_app
+from backend.services.cell import CellService
+from backend.services.keys import create_key
+from backend.settings import REPO_ROOT, Settings
+from backend.sim.cell import SimParams
+from backend.station.config import load_station
+from db.migrate import upgrade
+from db.session import transaction
+from tests.frontend.conftest import free_port, serve
+
+SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "wizard"
+STATION = load_station().with_image_scale(0.5)
+PARAMS = SimParams(image_supersample=4)
+SEED = 11
+
+
+@dataclass
+class Station:
+    """The API's URL, its app, the simulated cell and one key per role used."""
+
+    url: str
+    app: Any
+    cell: CellService
+    keys: dict[str, str]
+
+
+@pytest.fixture(scope="module")
+def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
+    url = f"sqlite:///{tmp_path_factory.mktemp('wizard') / 'hvi.db'}"
+    upgrade(url)
+    app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
+    cell = CellService.simulated(seed=SEED, station=STATION, params=PARAMS)
+    app.state.cell = cell
+    with transaction(app.state.sessionmaker) as session:
+        keys = {
+            role: create_key(session, role, name=f"{role}-wizard-test")[1]
+            for role in ("technician", "quality")
+        }
+    for base in serve(app):
+        yield Station(base, app, cell, keys)
+    app.state.engine.dispose()
+
+
+@pytest.fixture(scope="module")
+def wizard_url(station: Station) -> Iterator[str]:
+    """The wizard's viser server, talking to ``station``'s API."""
+    from frontend.wizard.app import serve as serve_wizard
+
+    port = free_port()
+    server = serve_wizard("127.0.0.1", port, station.url)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.stop()
