@@ -41,6 +41,9 @@ KINDS = ("flexible", "stationary", "workpiece", "accuracy")
 #: When both sides of the laser plane are tried, a side is "clearly" better only if its
 #: residual RMS is below this fraction of the other's; else the answer warns.
 SIDE_CLEAR_RATIO = 0.5
+#: Largest magnitude of any number in a body (mm, px, 1/px^k): 1000 km. Beyond it the
+#: products in the solvers overflow; no cell measures such values.
+MAX_ABS_VALUE = 1e9
 
 
 def solve(kind: str, body: Mapping[str, Any], base_dir: Path | None = None) -> dict[str, Any]:
@@ -64,8 +67,33 @@ def solve(kind: str, body: Mapping[str, Any], base_dir: Path | None = None) -> d
         raise InputError(f"unknown command {kind!r}; use one of {list(KINDS)}", "kind")
     if not isinstance(body, Mapping):
         raise InputError("the body must be a JSON object", "")
-    answer = _SOLVERS[kind](body, base_dir)
+    where = _out_of_range_path(body)
+    if where is not None:
+        raise InputError(f"a number beyond +-{MAX_ABS_VALUE:g} (mm, px): not a measurement", where)
+    try:
+        answer = _SOLVERS[kind](body, base_dir)
+    except np.linalg.LinAlgError as exc:
+        raise InputError(f"numerically degenerate input ({exc})", kind) from exc
     return _json_safe(answer, kind)
+
+
+def _out_of_range_path(value: Any, path: str = "") -> str | None:
+    """Path of the first number whose size no cell can have, else ``None``."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, (int, float)):
+        return path if abs(value) > MAX_ABS_VALUE else None
+    if isinstance(value, Mapping):
+        items: Any = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
+    elif isinstance(value, list):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for where, item in items:
+        found = _out_of_range_path(item, where)
+        if found is not None:
+            return found
+    return None
 
 
 # --- field readers --------------------------------------------------------------------

@@ -156,14 +156,16 @@ def solve_flexible(
     translation = [i for i, m in enumerate(motions) if m == "translation"]
     rotation = [i for i, m in enumerate(motions) if m == "rotation"]
     warnings += _rotation_checks(R, rotation if method == "paper" else range(n))
-    if method == "paper":
-        R_F, T_F, more = _paper(R, t, x, translation, rotation)
-        warnings += more
-        C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
-        weights = np.eye(3 * n)
-    else:
-        R_F, T_F, C, weights, more = _default(R, t, x, translation)
-        warnings += more
+    try:
+        if method == "paper":
+            R_F, T_F, more = _paper(R, t, x, translation, rotation)
+            C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
+            weights = np.eye(3 * n)
+        else:
+            R_F, T_F, C, weights, more = _default(R, t, x, translation)
+    except np.linalg.LinAlgError as exc:
+        raise InputError(f"the scans are numerically degenerate ({exc})", "scans") from exc
+    warnings += more
     mapped = _mapped(R, t, x, R_F, T_F)
     residuals = np.linalg.norm(mapped - C, axis=1)
     std_t, std_r = _standard_deviations(R, t, x, R_F, T_F, C, weights)

@@ -300,18 +300,27 @@ def solve_stationary(
             f"{back.shape})",
             "target.holes_back_mm",
         )
-    flex = target_pose(
-        front, px_flex, K_flex, dist_flex, method, "flex.hole_centres_px", "target.holes_front_mm"
-    )
-    stat = target_pose(
-        back,
-        px_stat,
-        K_stat,
-        dist_stat,
-        method,
-        "stationary.hole_centres_px",
-        "target.holes_back_mm",
-    )
+    try:
+        flex = target_pose(
+            front,
+            px_flex,
+            K_flex,
+            dist_flex,
+            method,
+            "flex.hole_centres_px",
+            "target.holes_front_mm",
+        )
+        stat = target_pose(
+            back,
+            px_stat,
+            K_stat,
+            dist_stat,
+            method,
+            "stationary.hole_centres_px",
+            "target.holes_back_mm",
+        )
+    except (np.linalg.LinAlgError, cv2.error) as exc:
+        raise InputError(f"the hole centres are numerically degenerate ({exc})", "target") from exc
     T_back_front = invert(T_front_back)
     T_base_sensor = (
         T_base_flange @ T_flange_flex @ flex.T_cam_face @ invert(stat.T_cam_face @ T_back_front)

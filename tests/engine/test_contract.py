@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from backend.engine.contract import solve
 from backend.engine.errors import InputError
@@ -285,3 +287,63 @@ def test_accuracy_bad_bodies_name_the_field(edit, field, message) -> None:
 def test_unknown_kind_and_non_object_body() -> None:
     refused("calibrate", {}, "kind", "unknown command")
     refused("workpiece", [1, 2], "", "JSON object")
+
+
+# --- any body: an answer or an InputError, never another exception ------------------
+
+STRANGE_VALUES = [
+    None,
+    True,
+    0,
+    -1,
+    1e308,
+    1e8,
+    -5e8,
+    1e-12,
+    "x",
+    "",
+    [],
+    {},
+    [1],
+    [[1, 2, 3]],
+    {"xyzabc": [0] * 6},
+    [[0] * 4] * 4,
+    [None, None, None],
+    [0, 0, 0],
+]
+BASES = {
+    "flexible": flexible_body(seed=1)[0],
+    "stationary": stationary_body(seed=1)[0],
+    "workpiece": workpiece_body(seed=1)[0],
+    "accuracy": accuracy_body(seed=1, n_products=6, n_points=4)[0],
+}
+
+
+def _paths(value: Any, path: tuple = ()) -> list[tuple]:
+    out = [path]
+    if isinstance(value, dict):
+        for key, item in value.items():
+            out += _paths(item, (*path, key))
+    elif isinstance(value, list):
+        for i, item in enumerate(value[:5]):
+            out += _paths(item, (*path, i))
+    return out
+
+
+@pytest.mark.parametrize("kind", list(BASES))
+@given(data=st.data())
+@settings(max_examples=60, deadline=None)
+def test_mutated_bodies_get_an_answer_or_an_input_error(kind: str, data: st.DataObject) -> None:
+    body = copy.deepcopy(BASES[kind])
+    path = data.draw(st.sampled_from(_paths(body)[1:]))
+    target = body
+    for key in path[:-1]:
+        target = target[key]
+    if data.draw(st.booleans()) and isinstance(target, dict):
+        target.pop(path[-1])
+    else:
+        target[path[-1]] = copy.deepcopy(data.draw(st.sampled_from(STRANGE_VALUES)))
+    try:
+        json.dumps(solve(kind, body), allow_nan=False)
+    except InputError as exc:
+        assert isinstance(exc.field, str) and exc.message
