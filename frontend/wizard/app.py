@@ -283,7 +283,12 @@ class Wizard:
             )
             self.upload_btn = g.add_upload_button("Upload recording (zip)", mime_type=".zip")
             self.upload_btn.on_upload(
-                lambda _: self._action("Loading the recording", self.use_recording)
+                lambda _: self._action(
+                    "Loading the recording",
+                    lambda: self.use_recording(
+                        self.upload_btn.value.name, self.upload_btn.value.content
+                    ),
+                )
             )
             self.sim_btn = g.add_button("Use the simulated cell")
             self.sim_btn.on_click(lambda _: self._action("Switching", self.use_simulated))
@@ -502,14 +507,11 @@ class Wizard:
                 if calibration["id"] == active_id:
                     s.active[sensor] = calibration
 
-    def use_recording(self) -> None:
-        """Offline mode: replay the uploaded recording instead of the simulated cell."""
-        upload = self.upload_btn.value
-        answer = self._api().use_recording(upload.content)
+    def use_recording(self, name: str, content: bytes) -> None:
+        """Offline mode: replay an uploaded recording (zip) instead of the simulated cell."""
+        answer = self._api().use_recording(content)
         self.restart()
-        self.notify(
-            "Offline mode", f"replaying {upload.name}: {answer['steps']} recorded steps", "blue"
-        )
+        self.notify("Offline mode", f"replaying {name}: {answer['steps']} recorded steps", "blue")
 
     def use_simulated(self) -> None:
         self._api().use_simulated()
@@ -780,18 +782,18 @@ class Wizard:
     def _review_table(self) -> str:
         s = self.state
         rows = [
-            "| sensor | in force (x y z / a b c) | new | change mm | change deg |",
+            "| sensor | in force x y z mm | new x y z mm | change mm | change deg |",
             "|---|---|---|---|---|",
         ]
         for sensor, T_new in self.new_poses().items():
             active = s.active.get(sensor)
+            new = " ".join(f"{v:.1f}" for v in T_new[:3, 3])
             if active is None:
-                rows.append(f"| {sensor} | none | {fmt_pose(T_new)} | | |")
+                rows.append(f"| {sensor} | none | {new} | | |")
                 continue
+            old = " ".join(f"{v:.1f}" for v in np.asarray(active["T"])[:3, 3])
             dt, dr = pose_change(active["T"], T_new)
-            rows.append(
-                f"| {sensor} | {fmt_pose(active['T'])} | {fmt_pose(T_new)} | {dt:.3f} | {dr:.4f} |"
-            )
+            rows.append(f"| {sensor} | {old} | {new} | {dt:.2f} | {dr:.3f} |")
         return "\n".join(rows)
 
     def ask_activation(self) -> None:
@@ -894,6 +896,10 @@ class Wizard:
 def serve(host: str, port: int, api_url: str) -> viser.ViserServer:
     """Start the wizard's viser server; each browser that connects gets its own wizard."""
     server = viser.ViserServer(host=host, port=port, label="HVI recalibration wizard")
+    server.gui.configure_theme(control_width="large")
+    # Look at the cell (metres) from the front right, above the panel.
+    server.initial_camera.position = (3.0, -2.4, 2.2)
+    server.initial_camera.look_at = (1.0, 0.0, 0.4)
     wizards: dict[int, Wizard] = {}
 
     @server.on_client_connect

@@ -1,9 +1,10 @@
 """The wizard's fixtures: the station's API over a simulated cell, a technician key, and the
 wizard's viser server pointed at that API, all on free 127.0.0.1 ports.
 
-The simulated cell renders its cameras at half resolution (same optics) with 4x
-supersampling, and the store's station is imported from the same configuration (through
-``/cell/connect``), so solves use the intrinsics the images were made with.
+The store holds the station with its design poses in force (a commissioned cell). The
+simulated cell renders its cameras at half resolution (same optics) with 4x
+supersampling, and the store's station is imported from the same configuration, so solves
+use the intrinsics the images were made with.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 import pytest
 
 from backend.api.main import create_app
+from backend.services import calibrations, stations
 from backend.services.cell import CellService
 from backend.services.keys import create_key
 from backend.settings import REPO_ROOT, Settings
@@ -40,6 +42,31 @@ class Station:
     keys: dict[str, str]
 
 
+#: The reason of the calibrations in force before the wizard runs.
+DESIGN_REASON = "commissioning: the cell drawing's design poses"
+
+
+def seed_design_calibrations(app: Any) -> None:
+    """Import the station and put its design poses in force, as a commissioned cell has
+    some calibration in force (the review then compares old against new)."""
+    with transaction(app.state.sessionmaker) as session:
+        row = stations.import_station(session, stations.spec_from_config(STATION))
+        for sensor in stations.sensors_of(session, row.id):
+            design = STATION.sensor(sensor.name).design_pose()
+            calibration = calibrations.record_calibration(
+                session,
+                sensor,
+                design.tolist(),
+                inputs={},
+                result={},
+                residuals=[],
+                residual_rms=None,
+                warnings=[],
+                who="commissioning",
+            )
+            calibrations.activate(session, calibration.id, "commissioning", DESIGN_REASON)
+
+
 @pytest.fixture(scope="module")
 def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
     url = f"sqlite:///{tmp_path_factory.mktemp('wizard') / 'hvi.db'}"
@@ -52,6 +79,7 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
             role: create_key(session, role, name=f"{role}-wizard-test")[1]
             for role in ("technician", "quality")
         }
+    seed_design_calibrations(app)
     for base in serve(app):
         yield Station(base, app, cell, keys)
     app.state.engine.dispose()

@@ -17,7 +17,7 @@ from playwright.sync_api import Locator, Page, expect
 
 from backend.engine.frames import invert, rotation_angle_deg
 from backend.station.sim_driver import SimDriver
-from tests.frontend.wizard.conftest import SCREENSHOTS, STATION, Station
+from tests.frontend.wizard.conftest import DESIGN_REASON, SCREENSHOTS, STATION, Station
 
 #: Long steps (ten target captures) on two loaded cores.
 STEP_TIMEOUT_MS = 180_000
@@ -113,7 +113,8 @@ def test_a_whole_recalibration_in_the_browser(
         active = next(c for c in history["calibrations"] if c["id"] == history["active_id"])
         assert active["created_by"] == "technician-wizard-test"
         assert active["session_id"] is not None
-        (event,) = history["events"]
+        before, event = history["events"]
+        assert before["why"] == DESIGN_REASON and event["previous_id"] == before["activated_id"]
         assert (event["action"], event["why"], event["who"]) == (
             "activate",
             REASON,

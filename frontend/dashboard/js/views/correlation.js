@@ -82,7 +82,7 @@ async function scatter(chart, v) {
 }
 
 async function histogram(chart, v) {
-  const d = v.pairs.map((p) => p.deviation_mm);
+  const d = v.pairs.map((p) => p.hybrid_mm - p.cmm_mm);
   const n = d.length;
   const bins = Math.max(5, Math.min(40, Math.ceil(Math.sqrt(n)) + 2));
   const lo = Math.min(...d);

@@ -21,16 +21,18 @@ export async function render(root, ctx) {
   }
   const body = el("div");
   const chart = el("div", { id: "trend-chart", class: "chart" });
+  const daily = el("div", { id: "daily-chart", class: "chart" });
   const choice = pointAndAxis(root, ctx, () => draw().catch((e) => body.replaceChildren(note(e.message, "error"))));
-  root.append(body, chart);
+  root.append(body, chart, daily);
   const draw = async () => {
-    const data = await ctx.api.get(ctx.path("individuals"), {
-      ...ctx.range,
-      point: choice.point.value,
-      axis: choice.axis.value,
-    });
+    const asked = { ...ctx.range, point: choice.point.value };
+    const [data, days] = await Promise.all([
+      ctx.api.get(ctx.path("individuals"), { ...asked, axis: choice.axis.value }),
+      ctx.api.get(ctx.path("trend"), { ...asked, bucket: "day" }),
+    ]);
     body.replaceChildren(summary(data));
     await plot(chart, data);
+    await plotDaily(daily, days, data);
     chart.dataset.drawn = `${data.point}.${data.axis}`;
   };
   await draw();
@@ -49,7 +51,9 @@ function summary(d) {
     "div",
     {},
     el("dl", { id: "trend-summary", class: "summary" }, items.flatMap(([k, v]) => [el("dt", {}, k), el("dd", { dataset: { key: k } }, v)])),
-    d.truncated ? note(`The chart draws the latest ${d.data.length} of ${d.n} products; the limits use all of them.`) : null,
+    d.truncated
+      ? note(`The individuals chart draws the latest ${d.data.length} of the window's ${d.n} products; its centre line and limits are theirs. The daily chart below covers the whole window.`)
+      : null,
   );
 }
 
@@ -81,5 +85,33 @@ async function plot(chart, d) {
     xaxis: { title: { text: "measured (UTC)" } },
     yaxis: { title: { text: "deviation from nominal (mm)" }, zeroline: true },
     height: 460,
+  }, PLOT_CONFIG);
+}
+
+// The whole window, a point per UTC day: the day's mean deviation (from the store's
+// per-day sums) against the tolerance.
+async function plotDaily(chart, days, d) {
+  const k = ["x", "y", "z"].indexOf(d.axis);
+  const x = days.data.map((b) => b.start);
+  const first = x[0];
+  const last = x[x.length - 1];
+  const line = (y, name) => ({
+    x: [first, last], y: [y, y], name, mode: "lines", type: "scatter",
+    line: { color: "#d62728", width: 1.5 }, hoverinfo: "name+y",
+  });
+  await Plotly.react(chart, [
+    {
+      x, y: days.data.map((b) => b.mean_deviation_mm[k]), name: "daily mean",
+      text: days.data.map((b) => `${b.n} products, ${b.nok} NOK`),
+      mode: "lines+markers", type: "scatter", marker: { size: 4, color: "#6a51a3" }, line: { width: 1, color: "#6a51a3" },
+    },
+    line(d.tolerance_mm, "+tolerance"),
+    line(-d.tolerance_mm, "−tolerance"),
+  ], {
+    ...PLOT_LAYOUT,
+    title: { text: `${d.point} ${d.axis}: mean deviation per day over the window (${days.data.length} days)` },
+    xaxis: { title: { text: "day (UTC)" } },
+    yaxis: { title: { text: "mean deviation (mm)" } },
+    height: 340,
   }, PLOT_CONFIG);
 }
