@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from backend.cli import keys, sim, solve, station, wizard
+from backend.cli import keys, line, sim, solve, station, wizard
 
 app = typer.Typer(
     name="hvi",
@@ -16,4 +16,5 @@ station.register(app)
 keys.register(app)
 solve.register(app)
 sim.register(app)
+line.register(sim.sim_app)
 wizard.register(app)

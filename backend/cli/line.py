@@ -1,0 +1,135 @@
+"""``hvi sim line``: a simulated PLC bridge posting the simulated cell's products over REST.
+
+Each cycle it measures one product on the simulated cell (``SimulatedCell.measure_product``)
+and posts its raw readings to ``POST /api/v1/products/{serial}/measurements`` with an
+``Idempotency-Key``, retrying the same key while the station is unreachable or answers 503,
+as a real bridge must. One product in ``--cmm-every`` (default 20, as a plant samples) is
+also measured by the simulated CMM and its result imported as CSV, with ``--cmm-key`` (a
+quality key; the PLC's key may not import CMM results).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Annotated, Any
+
+import httpx
+import typer
+
+RETRY_S = 2.0
+
+
+def _post(
+    client: httpx.Client,
+    url: str,
+    headers: dict[str, str],
+    sleep: Callable[[float], None],
+    **kwargs: Any,
+) -> httpx.Response:
+    """POST until the station answers something else than unreachable or 503."""
+    while True:
+        try:
+            response = client.post(url, headers=headers, **kwargs)
+        except httpx.TransportError as exc:
+            typer.echo(f"station unreachable ({exc.__class__.__name__}), retrying", err=True)
+            sleep(RETRY_S)
+            continue
+        if response.status_code != 503:
+            return response
+        sleep(float(response.headers.get("Retry-After", RETRY_S)))
+
+
+def run_line(
+    client: httpx.Client,
+    key: str,
+    *,
+    seed: int = 0,
+    count: int | None = None,
+    every_s: float = 60.0,
+    cmm_key: str | None = None,
+    cmm_every: int = 20,
+    station_path: Path | None = None,
+    sleep: Callable[[float], None] = time.sleep,
+) -> list[dict[str, Any]]:
+    """Measure and post ``count`` products (forever when ``None``); their answers."""
+    from backend.sim.cell import SimulatedCell
+    from backend.station.config import load_station
+
+    station = load_station(station_path) if station_path is not None else load_station()
+    cell = SimulatedCell(station, seed)
+    answers = []
+    i = 0
+    while count is None or i < count:
+        serial = f"SIM{seed:03d}-{i:06d}"
+        reading = cell.measure_product(serial, seed=i, day=i * every_s / 86400.0)
+        body = {
+            "station": station.name,
+            "cycle": 1,
+            "measured_at": datetime.now(UTC).isoformat(),
+            "readings": reading.as_json()["readings"],
+        }
+        response = _post(
+            client,
+            f"/api/v1/products/{serial}/measurements",
+            {"X-API-Key": key, "Idempotency-Key": f"{serial}-1"},
+            sleep,
+            json=body,
+        )
+        if response.status_code != 201:
+            typer.echo(f"{serial}: refused {response.status_code} {response.text}", err=True)
+            raise typer.Exit(1)
+        answer = response.json()
+        answers.append(answer)
+        nok = [p["point"] for p in answer["points"] if not p["ok"]]
+        typer.echo(f"{serial}: {'OK' if answer['ok'] else 'NOK ' + ', '.join(nok)}")
+        if cmm_key is not None and i % cmm_every == 0:
+            lines = ["serial,point,x,y,z"] + [
+                f"{serial},{point},{xyz[0]!r},{xyz[1]!r},{xyz[2]!r}"
+                for point, xyz in ((p, [float(v) for v in c]) for p, c in
+                                   cell.cmm_measure(serial, seed=i).items())
+            ]  # fmt: skip
+            cmm = _post(
+                client,
+                f"/api/v1/stations/{station.name}/cmm-results?format=csv",
+                {"X-API-Key": cmm_key, "Content-Type": "text/plain"},
+                sleep,
+                content="\n".join(lines) + "\n",
+            )
+            if cmm.status_code != 201:
+                typer.echo(f"{serial}: CMM refused {cmm.status_code} {cmm.text}", err=True)
+            else:
+                typer.echo(f"{serial}: CMM result imported")
+        i += 1
+        if count is None or i < count:
+            sleep(every_s)
+    return answers
+
+
+def line(
+    url: Annotated[str, typer.Option(help="The station's base URL, e.g. http://127.0.0.1:8000")],
+    key: Annotated[str, typer.Option(help="A PLC API key (hvi keys create --role plc).")],
+    every: Annotated[float, typer.Option(min=0.0, help="Seconds between products.")] = 60.0,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated cell.")] = 0,
+    count: Annotated[int | None, typer.Option(min=1, help="Stop after N products.")] = None,
+    cmm_key: Annotated[
+        str | None, typer.Option(help="A quality key: import a CMM result every --cmm-every.")
+    ] = None,
+    cmm_every: Annotated[int, typer.Option(min=1, help="Products per CMM sample.")] = 20,
+    station: Annotated[
+        Path | None, typer.Option(help="Station YAML of the cell (default: the paper's cell).")
+    ] = None,
+) -> None:
+    """Post the simulated cell's products to a station, as the line's PLC bridge does."""
+    with httpx.Client(base_url=url.rstrip("/"), timeout=30) as client:
+        run_line(
+            client, key, seed=seed, count=count, every_s=every, cmm_key=cmm_key,
+            cmm_every=cmm_every, station_path=station,
+        )  # fmt: skip
+
+
+def register(sim_app: typer.Typer) -> None:
+    """Add ``line`` to the ``hvi sim`` group."""
+    sim_app.command("line")(line)
