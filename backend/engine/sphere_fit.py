@@ -61,6 +61,8 @@ class SphereFitOptions:
         Consensus band of the arc extraction, mm (several times the sensor noise).
     radius_tolerance : float
         Relative excess of the fitted ``r`` over ``R`` tolerated as noise.
+    max_off_plane_mm : float
+        Largest median distance of the points from the (given or fitted) laser plane.
     """
 
     min_points: int = 12
@@ -69,6 +71,7 @@ class SphereFitOptions:
     max_offset_ratio: float = 0.95
     inlier_mm: float = 0.1
     radius_tolerance: float = 0.002
+    max_off_plane_mm: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -268,6 +271,13 @@ def sphere_centre_from_profile(
             field,
         )
     n, d = _plane(points, laser_plane, field)
+    off_plane = float(np.median(np.abs(points @ n - d)))
+    if off_plane > opts.max_off_plane_mm:
+        raise InputError(
+            f"profile points lie {off_plane:.3f} mm (median) off the laser plane: wrong "
+            "laser_plane, or not a line sensor's profile",
+            field,
+        )
     e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)

@@ -129,6 +129,17 @@ def test_refuses_too_few_points_and_bad_input() -> None:
         sphere_centre_from_profile(line, R)
 
 
+def test_refuses_points_off_the_given_laser_plane() -> None:
+    profile = _stripe([0.0, 5.0, 150.0])
+    wrong_plane = (np.array([0.0, 1.0, 0.0]), 2.0)
+    with pytest.raises(InputError, match=r"2\.000 mm \(median\) off the laser plane"):
+        sphere_centre_from_profile(profile, R, laser_plane=wrong_plane)
+    tilted = profile.copy()
+    tilted[:, 1] += 0.5 * np.nan_to_num(profile[:, 0])  # no longer one plane: not a stripe
+    with pytest.raises(InputError, match="off the laser plane"):
+        sphere_centre_from_profile(tilted, R, laser_plane=PLANE_XZ)
+
+
 def test_refuses_a_side_lying_in_the_plane() -> None:
     with pytest.raises(InputError, match="lies in the laser plane") as err:
         sphere_centre_from_profile(_stripe([0.0, 5.0, 150.0]), R, centre_side=np.array([1.0, 0, 0]))
