@@ -409,6 +409,10 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     moving = np.abs(np.diff(y)).mean()
     assert ind["ucl_mm"] == pytest.approx(y.mean() + 3 * moving / 1.128, abs=1e-6)
     assert page.locator("#trend-chart .scatterlayer .trace").count() == 6
+    days = api.get(f"{base}/trend", params={**params, "point": "P02", "bucket": "day"}).json()
+    daily = page.evaluate("() => document.getElementById('daily-chart').data[0].y")
+    assert len(daily) == 10  # 40 products, four a day
+    assert daily == pytest.approx([b["mean_deviation_mm"][1] for b in days["data"]], abs=1e-12)
     shoot(page, "04_trend")
 
     # --- Correlation of P01 x (Figure 6).

@@ -15,9 +15,10 @@
   band: the mean deviation of the latest products beyond ``tolerance - 3 sigma`` of the
   window, where Cpk drops below 1).
 - ``products``: the products of a window, newest first.
-- ``individuals``: one point and axis per product with the individuals (I-MR) chart's
-  limits: centre ``mean``, limits ``mean +/- 2.66 MR`` (``3 MR / d2``, ``d2 = 1.128``),
-  ``MR`` the mean moving range of consecutive products.
+- ``individuals``: one point and axis per product (the latest ``limit`` of the window)
+  with the individuals (I-MR) chart's centre ``mean`` and limits ``mean +/- 2.66 MR``
+  (``3 MR / d2``, ``d2 = 1.128``), ``MR`` the mean moving range of consecutive products,
+  over the products drawn.
 - ``vector``: one vector's hybrid against CMM pairs (relative to nominal, mm), the
   least-squares line, Pearson r (Eq. 26) and the deviations' mean and standard deviation
   for the fitted normal of the paper's Figure 6.
@@ -656,14 +657,15 @@ class Individual(BaseModel):
 class IndividualsPublic(BaseModel):
     point: str
     axis: str
-    #: Products in the window; the limits are computed over all of them.
+    #: Products in the window.
     n: int
     tolerance_mm: float
+    #: Centre line and limits, over the products drawn.
     centre_mm: float | None
     moving_range_mm: float | None
     ucl_mm: float | None
     lcl_mm: float | None
-    #: The latest ``limit`` values, oldest first.
+    #: The latest ``limit`` products of the window, oldest first.
     data: list[Individual]
     truncated: bool
 
@@ -677,25 +679,32 @@ def individuals(
     axis: Axis = "z",
     start: datetime | None = Start,
     end: datetime | None = End,
-    limit: int = Query(default=5000, ge=2, le=200_000),
+    limit: int = Query(default=5000, ge=2, le=50_000),
 ) -> IndividualsPublic:
-    """One point's deviation per product with the I-chart's centre line and limits."""
+    """One point's deviation per product, the latest ``limit`` of the window, with the
+    individuals chart's centre line and control limits over those products."""
     st = get_station(session, station)
     fp = _point(session, st, point)
     pm = PointMeasurement
     dev = getattr(pm, f"dev_{axis}")
     conditions = [pm.point_id == fp.id, *dashboard_service.time_range(pm.measured_at, start, end)]
-    previous = func.lag(dev).over(order_by=(pm.measured_at, pm.product_id))
-    ranges = select(dev.label("d"), (dev - previous).label("step")).where(*conditions).subquery()
-    n, centre, moving_range = session.execute(
-        select(func.count(ranges.c.d), func.avg(ranges.c.d), func.avg(func.abs(ranges.c.step)))
-    ).one()
-    rows = session.execute(
-        select(Product.serial, pm.measured_at, dev, pm.ok)
-        .join(Product, Product.id == pm.product_id)
+    n = session.scalar(select(func.count()).select_from(pm).where(*conditions)) or 0
+    latest = (
+        select(pm.product_id, pm.measured_at, dev.label("d"), pm.ok)
         .where(*conditions)
         .order_by(pm.measured_at.desc(), pm.product_id.desc())
         .limit(limit)
+        .subquery("latest")
+    )
+    previous = func.lag(latest.c.d).over(order_by=(latest.c.measured_at, latest.c.product_id))
+    steps = select(latest.c.d, (latest.c.d - previous).label("step")).subquery("steps")
+    centre, moving_range = session.execute(
+        select(func.avg(steps.c.d), func.avg(func.abs(steps.c.step)))
+    ).one()
+    rows = session.execute(
+        select(Product.serial, latest.c.measured_at, latest.c.d, latest.c.ok)
+        .join(Product, Product.id == latest.c.product_id)
+        .order_by(latest.c.measured_at, latest.c.product_id)
     ).all()
     half = None if moving_range is None else I_CHART_FACTOR * float(moving_range)
     return IndividualsPublic(
@@ -709,7 +718,7 @@ def individuals(
         lcl_mm=None if half is None else float(centre) - half,
         data=[
             Individual(serial=s, measured_at=_utc(t) or t, deviation_mm=float(d), ok=bool(ok))
-            for s, t, d, ok in reversed(rows)
+            for s, t, d, ok in rows
         ],
         truncated=int(n) > len(rows),
     )
@@ -720,17 +729,16 @@ def individuals(
 
 class Pair(BaseModel):
     serial: str
-    measured_at: datetime
+    #: Compensated hybrid and CMM values relative to the nominal, mm.
     hybrid_mm: float
     cmm_mm: float
-    deviation_mm: float
 
 
 class VectorPublic(BaseModel):
     point: str
     axis: str
     n: int
-    #: Hybrid and CMM relative to the nominal (mm); deviation = hybrid - CMM.
+    #: Oldest first; the deviation of a pair is ``hybrid_mm - cmm_mm``.
     pairs: list[Pair]
     correlation: float | None
     slope: float | None
@@ -769,34 +777,24 @@ def vector(
     """One vector's hybrid against CMM pairs with r, the fitted line and the deviations."""
     st = get_station(session, station)
     fp = _point(session, st, point)
-    pm, cmm = PointMeasurement, CmmResult
+    cmm = CmmResult
     nominal = getattr(fp, f"nominal_{axis}")
-    hybrid = getattr(pm, f"comp_{axis}")
-    measured = getattr(cmm, axis)
     rows = session.execute(
-        select(Product.serial, pm.measured_at, hybrid - nominal, measured - nominal)
-        .select_from(pm)
-        .join(cmm, and_(cmm.product_id == pm.product_id, cmm.point_id == pm.point_id))
-        .join(Product, Product.id == pm.product_id)
-        .where(pm.point_id == fp.id, *dashboard_service.time_range(pm.measured_at, start, end))
-        .order_by(pm.measured_at, pm.product_id)
-    ).all()
-    pairs = [
-        Pair(
-            serial=s,
-            measured_at=_utc(t) or t,
-            hybrid_mm=float(h),
-            cmm_mm=float(c),
-            deviation_mm=float(h) - float(c),
+        select(
+            Product.serial, getattr(cmm, f"hybrid_{axis}") - nominal, getattr(cmm, axis) - nominal
         )
-        for s, t, h, c in rows
-    ]
+        .join(Product, Product.id == cmm.product_id)
+        .where(cmm.point_id == fp.id, *dashboard_service.time_range(cmm.measured_at, start, end))
+        .order_by(cmm.measured_at, cmm.product_id)
+    ).all()
+    pairs = [Pair(serial=s, hybrid_mm=float(h), cmm_mm=float(c)) for s, h, c in rows]
     r, slope, intercept = _fit(pairs)
     n = len(pairs)
-    mean = math.fsum(p.deviation_mm for p in pairs) / n if n else None
+    deviations = [p.hybrid_mm - p.cmm_mm for p in pairs]
+    mean = math.fsum(deviations) / n if n else None
     std = None
     if n >= 2 and mean is not None:
-        std = math.sqrt(math.fsum((p.deviation_mm - mean) ** 2 for p in pairs) / (n - 1))
+        std = math.sqrt(math.fsum((d - mean) ** 2 for d in deviations) / (n - 1))
     return VectorPublic(
         point=fp.name,
         axis=axis,
