@@ -15,7 +15,7 @@ from db.session import make_engine, make_sessionmaker, transaction
 
 def test_migration_creates_every_table(migrated_url: str) -> None:
     engine = make_engine(migrated_url)
-    assert current_revision(engine) == head_revision() == "0002_rollups"
+    assert current_revision(engine) == head_revision() == "0003_cmm_rollups"
     tables = set(inspect(engine).get_table_names())
     assert {
         "stations",
@@ -35,6 +35,7 @@ def test_migration_creates_every_table(migrated_url: str) -> None:
         "idempotency_records",
         "api_keys",
         "point_daily",
+        "cmm_daily",
     } <= tables
     engine.dispose()
 
@@ -157,6 +158,8 @@ def test_0002_backfills_rollups_and_cmm_hybrid_values(database_url: str) -> None
             text("SELECT day, n, nok, s_x, ss_x, min_x, max_x FROM point_daily")
         ).all()
         cmm = c.execute(text("SELECT hybrid_x, measured_at FROM cmm_results")).one()
+        cmm_daily = c.execute(text("SELECT day, n, sh_x, sc_x, shc_x FROM cmm_daily")).all()
     assert daily == [("2026-03-01", 2, 1, 0.25, 0.3125, -0.25, 0.5)]
     assert cmm[0] == 0.5
+    assert cmm_daily == [("2026-03-01", 1, 0.5, 0.1, 0.05)]
     engine.dispose()
