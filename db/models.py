@@ -50,8 +50,8 @@ __all__ = [
     "PointDaily",
     "PointMeasurement",
     "Product",
-    "SessionInput",
     "Sensor",
+    "SessionInput",
     "Station",
 ]
 
