@@ -262,7 +262,10 @@ def _view_calls(station: str) -> dict[str, list[tuple[str, dict[str, Any]]]]:
         "overview": [(f"{base}/overview", {"max_calibration_age_days": 90, "recent": 20})],
         "points": [(f"{base}/points", {}), (f"{base}/correlation", {})],
         "table1": [(f"{base}/correlation", {})],
-        "trend": [(f"{base}/individuals", {"point": TREND_POINT, "axis": "z"})],
+        "trend": [
+            (f"{base}/individuals", {"point": TREND_POINT, "axis": "z", "limit": 2000}),
+            (f"{base}/trend", {"point": TREND_POINT, "bucket": "day"}),
+        ],
         "correlation": [
             (f"{base}/vector", {"point": TREND_POINT, "axis": "z"}),
             (f"{base}/correlation", {}),

@@ -307,8 +307,21 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
         stored = quality.get(f"/api/v1/dashboards/{STATION}/products", params={"cmm_only": True})
     assert [p["serial"] for p in stored.json()["data"][:2]] == [serial(44), serial(40)]
 
-    # --- Filters: a product range, then an offset set, then a calibration.
+    # --- Filters: a time range, a product range, an offset set, a calibration.
     open_view(page, "overview")
+    page.fill("#f-start", "2026-03-02T00:00")
+    page.fill("#f-end", "2026-03-04T00:00")
+    apply(page, "overview")
+    expect(page.locator("#window")).to_have_attribute("data-products", "8")
+    assert page.inner_text("#card-products") == "8"
+    page.fill("#f-start", "")
+    page.fill("#f-end", "")
+    page.fill("#f-first", "SN9999")
+    page.click("#apply")
+    page.wait_for_selector('#view[data-ready="error"]')
+    expect(page.locator("#error")).to_have_text(
+        "no product 'SN9999' on this station (first_serial)"
+    )
     page.fill("#f-first", serial(8))
     page.fill("#f-last", serial(19))
     apply(page, "overview")

@@ -679,7 +679,7 @@ def individuals(
     axis: Axis = "z",
     start: datetime | None = Start,
     end: datetime | None = End,
-    limit: int = Query(default=5000, ge=2, le=50_000),
+    limit: int = Query(default=2000, ge=2, le=50_000),
 ) -> IndividualsPublic:
     """One point's deviation per product, the latest ``limit`` of the window, with the
     individuals chart's centre line and control limits over those products."""

@@ -22,12 +22,19 @@ export async function render(root, ctx) {
   const body = el("div");
   const chart = el("div", { id: "trend-chart", class: "chart" });
   const daily = el("div", { id: "daily-chart", class: "chart" });
-  const choice = pointAndAxis(root, ctx, () => draw().catch((e) => body.replaceChildren(note(e.message, "error"))));
+  const redraw = () => draw().catch((e) => body.replaceChildren(note(e.message, "error")));
+  const choice = pointAndAxis(root, ctx, redraw);
+  const limit = el(
+    "select",
+    { id: "v-limit", onchange: redraw },
+    [500, 2000, 5000, 20000].map((n) => el("option", { value: String(n), selected: n === 2000 }, String(n))),
+  );
+  choice.point.parentElement.parentElement.append(el("label", {}, "Latest products drawn ", limit));
   root.append(body, chart, daily);
   const draw = async () => {
     const asked = { ...ctx.range, point: choice.point.value };
     const [data, days] = await Promise.all([
-      ctx.api.get(ctx.path("individuals"), { ...asked, axis: choice.axis.value }),
+      ctx.api.get(ctx.path("individuals"), { ...asked, axis: choice.axis.value, limit: limit.value }),
       ctx.api.get(ctx.path("trend"), { ...asked, bucket: "day" }),
     ]);
     body.replaceChildren(summary(data));
@@ -69,7 +76,7 @@ async function plot(chart, d) {
     {
       x, y: d.data.map((p) => p.deviation_mm), text: d.data.map((p) => p.serial),
       name: "deviation", mode: d.data.length > 300 ? "markers" : "lines+markers",
-      type: d.data.length > 2000 ? "scattergl" : "scatter",
+      type: "scatter",
       marker: { size: 5, color: d.data.map((p) => (p.ok ? "#1f77b4" : "#d62728")) },
       line: { width: 1, color: "#1f77b4" },
     },
