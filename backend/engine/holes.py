@@ -167,10 +167,15 @@ def _grey(image: Any, field: str) -> NDArray[np.uint8]:
     arr = np.asarray(image)
     if arr.dtype != np.uint8:
         raise InputError(f"image must be 8-bit (uint8), got {arr.dtype}", field)
-    if arr.ndim == 3 and arr.shape[2] in (3, 4):
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    elif arr.ndim == 3 and arr.shape[2] in (3, 4):
         arr = cv2.cvtColor(np.ascontiguousarray(arr[:, :, :3]), cv2.COLOR_BGR2GRAY)
     if arr.ndim != 2 or min(arr.shape) < 16:
-        raise InputError(f"image must be (H, W) or (H, W, 3), got shape {arr.shape}", field)
+        raise InputError(
+            f"image must be (H, W), (H, W, 1), (H, W, 3) or (H, W, 4), got shape {arr.shape}",
+            field,
+        )
     return np.ascontiguousarray(arr)
 
 

@@ -205,10 +205,13 @@ def test_holes_cut_by_the_image_border_are_measured_and_reported() -> None:
     assert np.median(_errors(det, truth)) < 0.02
 
 
-def test_colour_image_is_accepted() -> None:
+def test_colour_and_single_channel_images_are_accepted() -> None:
     image, truth = _case("clean")
-    det = hole_centres_from_image(np.dstack([image] * 3), K, None, HOLES)
-    assert _errors(det, truth).max() < 0.025
+    for layout in (np.dstack([image] * 3), np.dstack([image] * 4), image[:, :, None]):
+        det = hole_centres_from_image(layout, K, None, HOLES)
+        assert _errors(det, truth).max() < 0.025
+    with pytest.raises(InputError, match="got shape"):
+        hole_centres_from_image(np.dstack([image] * 2), K, None, HOLES)
 
 
 def test_dot_grid_finder_orders_a_square_grid_by_its_big_dot() -> None:
