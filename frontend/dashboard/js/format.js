@@ -121,6 +121,26 @@ export function note(text, cls = "muted") {
   return el("p", { class: cls }, text);
 }
 
+// plotly.js (4.8 MB) is loaded when a view first draws a chart, not with the page, so
+// signing in and the overview do not wait for it.
+let plotlyLoading = null;
+
+export function plotly() {
+  if (!plotlyLoading) {
+    plotlyLoading = new Promise((resolve, reject) => {
+      const script = document.createElement("script");
+      script.src = "vendor/plotly.min.js";
+      script.onload = () => resolve(window.Plotly);
+      script.onerror = () => {
+        plotlyLoading = null;
+        reject(new Error("could not load the charts library (vendor/plotly.min.js)"));
+      };
+      document.head.append(script);
+    });
+  }
+  return plotlyLoading;
+}
+
 export const PLOT_CONFIG = { displaylogo: false, responsive: true };
 export const PLOT_LAYOUT = {
   margin: { l: 60, r: 20, t: 40, b: 50 },

@@ -10,7 +10,9 @@ use the intrinsics the images were made with.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -67,9 +69,10 @@ def seed_design_calibrations(app: Any) -> None:
             calibrations.activate(session, calibration.id, "commissioning", DESIGN_REASON)
 
 
-@pytest.fixture(scope="module")
-def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
-    url = f"sqlite:///{tmp_path_factory.mktemp('wizard') / 'hvi.db'}"
+@contextmanager
+def running_station(directory: Path) -> Iterator[Station]:
+    """The API on a fresh store in ``directory``, over a fresh simulated cell."""
+    url = f"sqlite:///{directory / 'hvi.db'}"
     upgrade(url)
     app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
     cell = CellService.simulated(seed=SEED, station=STATION, params=PARAMS)
@@ -80,9 +83,17 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
             for role in ("technician", "quality")
         }
     seed_design_calibrations(app)
-    for base in serve(app):
-        yield Station(base, app, cell, keys)
-    app.state.engine.dispose()
+    try:
+        for base in serve(app):
+            yield Station(base, app, cell, keys)
+    finally:
+        app.state.engine.dispose()
+
+
+@pytest.fixture(scope="module")
+def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
+    with running_station(tmp_path_factory.mktemp("wizard")) as running:
+        yield running
 
 
 @pytest.fixture(scope="module")

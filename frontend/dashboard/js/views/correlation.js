@@ -1,7 +1,7 @@
 // Correlation of one vector with the CMM: hybrid against CMM with r and the fitted line,
 // and the deviations' histogram with the fitted normal (the paper's Figure 6).
 
-import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT } from "../format.js";
+import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT, plotly } from "../format.js";
 import { pointAndAxis } from "./trend.js";
 
 export async function render(root, ctx) {
@@ -27,6 +27,7 @@ export async function render(root, ctx) {
     const lillie = all.per_vector.find((x) => x.point === v.point && x.axis === v.axis) || null;
     body.replaceChildren(summary(v, lillie));
     if (v.n === 0) {
+      const Plotly = await plotly();
       Plotly.purge(charts.children[0]);
       Plotly.purge(charts.children[1]);
       charts.children[0].replaceChildren(note("No product of the window has a CMM result for this point."));
@@ -71,7 +72,7 @@ async function scatter(chart, v) {
       line: { color: "#d62728" },
     });
   }
-  await Plotly.react(chart, traces, {
+  await (await plotly()).react(chart, traces, {
     ...PLOT_LAYOUT,
     title: { text: `${v.point} ${v.axis}: hybrid against CMM, r = ${fmt(v.correlation)}` },
     xaxis: { title: { text: "CMM − nominal (mm)" } },
@@ -106,7 +107,7 @@ async function histogram(chart, v) {
     }
     traces.push({ x: xs, y: ys, type: "scatter", mode: "lines", name: `normal(${fmt(m, 3)}, ${fmt(s, 3)})`, line: { color: "#d62728" } });
   }
-  await Plotly.react(chart, traces, {
+  await (await plotly()).react(chart, traces, {
     ...PLOT_LAYOUT,
     title: { text: `${v.point} ${v.axis}: deviations and fitted normal` },
     xaxis: { title: { text: "hybrid − CMM (mm)" } },

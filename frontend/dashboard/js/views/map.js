@@ -2,7 +2,7 @@
 // coloured by their mean deviation: signed for one axis, the length of the mean
 // deviation vector for all three.
 
-import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT } from "../format.js";
+import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT, plotly } from "../format.js";
 
 export async function render(root, ctx) {
   root.append(el("h2", {}, "Panel map"));
@@ -59,7 +59,7 @@ export async function render(root, ctx) {
       },
     },
   ];
-  await Plotly.react(chart, traces, {
+  await (await plotly()).react(chart, traces, {
     ...PLOT_LAYOUT,
     title: { text: "Mean deviation on the panel" },
     xaxis: { title: { text: "x (mm)" }, scaleanchor: "y" },

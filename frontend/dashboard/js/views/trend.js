@@ -1,7 +1,7 @@
 // Trend of one point: the individuals chart of its deviation per product, with the
 // tolerance and the I-chart's control limits (mean ± 2.66 MR).
 
-import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT } from "../format.js";
+import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT, plotly } from "../format.js";
 
 export function pointAndAxis(root, ctx, onChange) {
   const point = el("select", { id: "v-point" }, ctx.points.map((p) => el("option", { value: p }, p)));
@@ -86,7 +86,7 @@ async function plot(chart, d) {
     line(d.tolerance_mm, "+tolerance", "#d62728", "solid"),
     line(-d.tolerance_mm, "−tolerance", "#d62728", "solid"),
   ];
-  await Plotly.react(chart, traces, {
+  await (await plotly()).react(chart, traces, {
     ...PLOT_LAYOUT,
     title: { text: `${d.point} ${d.axis}: deviation per product (individuals chart)` },
     xaxis: { title: { text: "measured (UTC)" } },
@@ -106,7 +106,7 @@ async function plotDaily(chart, days, d) {
     x: [first, last], y: [y, y], name, mode: "lines", type: "scatter",
     line: { color: "#d62728", width: 1.5 }, hoverinfo: "name+y",
   });
-  await Plotly.react(chart, [
+  await (await plotly()).react(chart, [
     {
       x, y: days.data.map((b) => b.mean_deviation_mm[k]), name: "daily mean",
       text: days.data.map((b) => `${b.n} products, ${b.nok} NOK`),

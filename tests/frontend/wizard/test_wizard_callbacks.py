@@ -1,0 +1,332 @@
+"""The wizard's GUI callbacks, called directly on a viser server's GUI and scene, against
+the station's live API over the simulated cell (no browser).
+
+Each test gets a fresh store (design poses in force) and a fresh simulated cell, and checks
+both what the wizard shows (step, buttons, tables, notifications) and what the store holds.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+import viser
+
+from backend.station.captures import capture_sphere_scans, capture_stationary
+from backend.station.file_driver import FileRecorder
+from backend.station.sim_driver import SimDriver
+from frontend.wizard.app import Wizard, holes_overlay, stripe_plot
+from tests.frontend.conftest import free_port
+from tests.frontend.wizard.conftest import PARAMS, SEED, STATION, Station, running_station
+
+Notes = list[tuple[str, str, str]]
+
+
+@pytest.fixture
+def station(tmp_path: Path) -> Iterator[Station]:
+    with running_station(tmp_path) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[viser.ViserServer]:
+    viewer = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield viewer
+    viewer.stop()
+
+
+def _wizard(server: viser.ViserServer, url: str) -> tuple[Wizard, Notes]:
+    server.gui.reset()
+    server.scene.reset()
+    notes: Notes = []
+    wizard = Wizard(server.gui, server.scene, lambda *note: notes.append(note), url, poll_s=3600.0)
+    return wizard, notes
+
+
+def _connected(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
+    wizard, notes = _wizard(server, station.url)
+    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.connect)
+    assert wizard.state.step == 1, notes
+    return wizard, notes
+
+
+def _history(station: Station, sensor: str) -> dict[str, Any]:
+    with httpx.Client(
+        base_url=f"{station.url}/api/v1", headers={"X-API-Key": station.keys["quality"]}
+    ) as api:
+        answer: dict[str, Any] = api.get(
+            f"/stations/{STATION.name}/sensors/{sensor}/calibrations"
+        ).json()
+    return answer
+
+
+def test_read_only_view_then_a_technician_connects(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _wizard(server, station.url)
+    # Without a key: the cell is drawn, nothing can be done.
+    for node in ("/base", "/base/flange", "/base/flange/sensor", "/base/S01", "/base/work"):
+        assert node in wizard.cell.nodes
+    assert "Read-only" in wizard.status.content
+    assert wizard.next_btn.disabled and wizard.upload_btn.disabled
+    wizard._action("Connecting", wizard.connect)
+    assert notes[-1][0] == "The station refused"
+    assert "an API key is required" in notes[-1][1] and "401" in notes[-1][1]
+    wizard.key_in.value = station.keys["quality"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.connect)
+    assert "role 'quality' may not do this" in notes[-1][1]
+    assert wizard.state.step == 0 and wizard.api is None
+
+    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.connect)
+    assert notes[-1][:2] == ("Connected", "station paper_cell (simulated cell)")
+    assert wizard.state.step == 1 and "Connected to **paper_cell**" in wizard.status.content
+    assert sorted(wizard.state.active) == sorted(s.name for s in STATION.sensors)
+    assert wizard.title.content == "### Step 1 of 5: Sphere scans"
+    # Step 1 is not complete: no moving on, but Back is there.
+    wizard.go(2)
+    assert wizard.state.step == 1 and not wizard.back_btn.disabled
+    wizard.toggle("/base/S01", False)
+    assert wizard.cell.nodes["/base/S01"].visible is False
+
+
+def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _connected(server, station)
+    wizard.extra_in.value = 2  # type: ignore[misc]
+    wizard._action("Planning", wizard.propose_plan)
+    scans = wizard.state.scans
+    assert [s.motion for s in scans] == ["translation"] * 4 + ["rotation"] * 6 + ["translation"] * 2
+    assert "Scans 0 / 12, 0 stripes taken" in wizard.scans_md.content
+    assert wizard.solve_he_btn.disabled and not wizard.scan_btn.disabled
+
+    # Scan 1 taken from where no sphere is in view: bad, to be retaken.
+    planned = scans[0].T_base_flange
+    scans[0].T_base_flange = STATION.sensor("S01").calibration_pose().tolist()
+    wizard._action("Scanning", wizard.scan_next)
+    assert scans[0].capture is not None and scans[0].capture["bad"]
+    assert notes[-1][0] == "Scan 1 is bad"
+    wizard._action("Scanning", wizard.scan_all)
+    assert "Scans 12 / 12, 12 stripes taken" in wizard.scans_md.content
+    assert wizard.solve_he_btn.disabled and wizard.progress.value == pytest.approx(91.7)
+    scans[0].T_base_flange = planned
+    wizard.retake_in.value = "scan 1"  # type: ignore[misc]
+    wizard._action("Retaking", wizard.retake_selected)
+    assert not scans[0].capture["bad"] and scans[0].takes == 2
+    assert wizard.progress.value == 100.0 and not wizard.solve_he_btn.disabled
+    assert "/base/stripes/scan_12" in wizard.cell.scene._handle_from_node_name
+
+    flex_before = _history(station, "flex")
+    wizard._action("Solving", wizard.solve_hand_eye)
+    assert wizard.state.step == 2, notes
+    he = wizard.state.hand_eye
+    assert he is not None and not he["active"]
+    diff = wizard.state.hand_eye_diff
+    assert diff is not None and diff["a"] == flex_before["active_id"] and diff["b"] == he["id"]
+    text = wizard.hand_eye_md.content
+    assert f"{diff['translation_norm_mm']:.3f} mm, {diff['rotation_deg']:.4f} deg" in text
+    assert f"Residual RMS **{he['result']['residual_rms_mm']:.4f} mm**" in text
+    assert text.count("| translation |") == 6 and text.count("| rotation |") == 6
+    # Solved, stored, not in force.
+    assert _history(station, "flex")["active_id"] == flex_before["active_id"]
+    wizard.go(1)
+    assert wizard.state.step == 1 and wizard.state.hand_eye is not None
+
+
+def _through_hand_eye(wizard: Wizard) -> None:
+    wizard._action("Planning", wizard.propose_plan)
+    wizard._action("Scanning", wizard.scan_all)
+    wizard._action("Solving", wizard.solve_hand_eye)
+    assert wizard.state.step == 2
+    wizard.go(3)
+    assert wizard.state.targets == [s.name for s in STATION.stationary_sensors]
+
+
+def test_target_needs_mounting_and_a_closed_browser_leaves_nothing_half_written(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _connected(server, station)
+    _through_hand_eye(wizard)
+    assert wizard.capture_btn.disabled
+    wizard._action("Capturing", wizard.capture_next)
+    assert "mount the target" in notes[-1][1] and not wizard.state.captures
+    wizard.mounted_in.value = True  # type: ignore[misc]
+    wizard._render()
+    wizard._action("Capturing", wizard.capture_next)
+    wizard._action("Capturing", wizard.capture_next)
+    assert sorted(wizard.state.captures) == ["S01", "S02"]
+    assert "Sensors captured 2 / 10, solved 0" in wizard.targets_md.content
+    assert wizard.progress.value == 20.0 and wizard.next_btn.disabled
+
+    wizard.close()  # the browser goes away here
+    flex = _history(station, "flex")
+    assert len(flex["calibrations"]) == 2 and len(flex["events"]) == 1
+    for sensor in ("S01", "S02", "S03"):
+        history = _history(station, sensor)
+        assert len(history["calibrations"]) == 1 and len(history["events"]) == 1
+
+
+def _png(image: np.ndarray) -> str:
+    return base64.b64encode(cv2.imencode(".png", image)[1].tobytes()).decode("ascii")
+
+
+def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _connected(server, station)
+    _through_hand_eye(wizard)
+    wizard.mounted_in.value = True  # type: ignore[misc]
+    wizard._action("Capturing", lambda: wizard.capture_target("S04"))
+    capture = wizard.state.captures["S04"]
+    overlay = holes_overlay(capture.stationary)
+    green = overlay[..., 1].astype(int) - overlay[..., 0] > 100
+    # A grey image with the 35 holes found circled in green.
+    assert overlay.shape[1] == 360 and green.sum() > 35 * 10
+    wizard._action("Solving", wizard.solve_targets)
+    assert wizard.can_advance()
+    wizard.go(4)
+    assert wizard.state.step == 4
+    review = wizard.review_md.content
+    assert len(review.splitlines()) == 4 and "| flex |" in review and "| S04 |" in review
+    assert "/base/new/S04" in wizard.cell.scene._handle_from_node_name
+
+    wizard.reason_in.value = "  "  # type: ignore[misc]
+    wizard.ask_activation()
+    assert notes[-1][0] == "A reason is needed"
+
+    design = {s: _history(station, s)["active_id"] for s in ("flex", "S04")}
+    good = capture.stationary["image_base64"]
+    capture.stationary["image_base64"] = _png(np.full((480, 640), 40, np.uint8))
+    wizard._action("Activating", lambda: wizard.activate("S04 replaced"))
+    assert notes[-1][0] == "The station refused" and "422" in notes[-1][1]
+    assert "stationary.image" in notes[-1][1]
+    flex = _history(station, "flex")
+    assert flex["active_id"] == design["flex"]
+    assert [e["action"] for e in flex["events"]] == ["activate", "activate", "rollback"]
+    assert _history(station, "S04")["active_id"] == design["S04"]
+    assert wizard.state.step == 4 and not wizard.state.activated
+
+    capture.stationary["image_base64"] = good
+    wizard._action("Activating", lambda: wizard.activate("S04 replaced"))
+    assert wizard.state.step == 5, notes
+    assert sorted(wizard.state.activated) == ["S04", "flex"]
+    for sensor, calibration_id in wizard.state.activated.items():
+        history = _history(station, sensor)
+        assert history["active_id"] == calibration_id
+        assert history["events"][-1]["why"] == "S04 replaced"
+    assert "Recalibration took" in wizard.done_md.content
+    assert wizard.state.active["S04"]["id"] == wizard.state.activated["S04"]
+
+
+def _zip(folder: Path) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for path in sorted(folder.rglob("*")):
+            archive.write(path, path.relative_to(folder))
+    return buffer.getvalue()
+
+
+def test_offline_mode_calibrates_from_a_recording(
+    server: viser.ViserServer, station: Station, tmp_path: Path
+) -> None:
+    recorder = FileRecorder(SimDriver(STATION, seed=SEED + 1, params=PARAMS), tmp_path / "usb")
+    recorded = capture_sphere_scans(recorder)
+    capture_stationary(recorder, "S01")
+    wizard, notes = _connected(server, station)
+    wizard._action("Loading", lambda: wizard.use_recording("usb.zip", _zip(tmp_path / "usb")))
+    assert notes[-1] == ("Offline mode", "replaying usb.zip: 11 recorded steps", "blue")
+    assert "offline cell" in wizard.robot_md.content
+    _through_hand_eye(wizard)
+    # The replayed stripes are the recorded ones, so the hand-eye is the contract's answer
+    # to the scans as taken (up to the recording's 1e-6 rounding of poses and points).
+    body = {
+        "sphere_radius_mm": STATION.spheres[0].radius_mm,
+        "scans": [
+            {
+                "T_base_flange": scan.T_base_flange.tolist(),
+                "motion": scan.motion,
+                "profile_mm": [None if np.isnan(p).any() else p.tolist() for p in scan.profile_mm],
+            }
+            for scan in recorded
+        ],
+    }
+    expected = httpx.post(f"{station.url}/api/v1/solve/flexible", json=body, timeout=60).json()
+    assert wizard.state.hand_eye is not None
+    np.testing.assert_allclose(wizard.state.hand_eye["T"], expected["T_flange_sensor"], atol=1e-5)
+    wizard.mounted_in.value = True  # type: ignore[misc]
+    wizard._action("Capturing", wizard.capture_next)
+    assert list(wizard.state.captures) == ["S01"]
+    assert wizard.state.captures["S01"].stationary["reprojection_rms_px"] < 0.1
+    # S02 was not recorded: the replay says so, the wizard notifies it.
+    wizard._action("Capturing", wizard.capture_next)
+    assert "no recorded step" in notes[-1][1] and "T_base_flange" in notes[-1][1]
+    wizard._action("Switching", wizard.use_simulated)
+    assert station.cell.mode == "simulated" and wizard.state.step == 1
+
+
+def test_one_action_at_a_time_and_an_unreachable_station(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _connected(server, station)
+    called = []
+    with wizard._busy:
+        wizard._action("Scanning", lambda: called.append(1))
+        # While an action runs, every button of this browser waits for it.
+        wizard._render()
+        assert all(button.disabled for button in wizard._buttons())
+    assert not called and notes[-1][0] == "Busy"
+    wizard._action("Scanning", lambda: called.append(1))
+    assert called == [1]
+
+    lost, lost_notes = _wizard(server, f"http://127.0.0.1:{free_port()}")
+    assert "does not answer" in lost_notes[-1][1]
+    lost.key_in.value = "anything"  # type: ignore[misc]
+    lost._action("Connecting", lost.connect)
+    assert "does not answer" in lost_notes[-1][1] and lost.api is None
+
+
+def test_stripe_plot_draws_the_fitted_circle() -> None:
+    t = np.linspace(0.2, 2.6, 200)
+    n = np.array([0.0, -0.9284766908852593, 0.3713906763541037])
+    a = np.cross(n, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    centre = np.array([0.0, -1.0, 248.0])
+    points = centre + 24.0 * (np.outer(np.cos(t), a) + np.outer(np.sin(t), b))
+    capture = {
+        "profile_mm": points.tolist(),
+        "fit": {
+            "circle_centre_mm": centre.tolist(),
+            "circle_radius_mm": 24.0,
+            "plane_normal": n.tolist(),
+        },
+        "bad": False,
+    }
+    image = stripe_plot(capture).astype(int)
+    # The circle (blue) all round at the plot's radius, the stripe (yellow) on its arc only.
+    radius_px = 0.42 * 240
+
+    def polar(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ys, xs = np.nonzero(mask)
+        return np.hypot(xs - 180, 120 - ys), np.degrees(np.arctan2(120 - ys, xs - 180)) % 360
+
+    blue = image[..., 2] - image[..., 0] > 60
+    yellow = (image[..., 0] > 200) & (image[..., 2] < 60)
+    r_blue, _ = polar(blue)
+    assert np.all(np.abs(r_blue - radius_px) < 2.0)
+    _, a_drawn = polar(blue | yellow)
+    assert np.all(np.diff(np.sort(a_drawn)) < 2.0) and np.ptp(a_drawn) > 355
+    r_yellow, a_yellow = polar(yellow)
+    assert np.all(np.abs(r_yellow - radius_px) < 2.5)
+    span = np.degrees(2.6 - 0.2)
+    assert np.ptp(a_yellow) == pytest.approx(span, abs=3.0)
