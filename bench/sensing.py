@@ -4,7 +4,7 @@
    tilts, with blur, vignetting, noise and lens distortion (``backend.sim.render``, exact
    truth). Ours (``hole_centres_from_image``) beside OpenCV's ``cv2.findCirclesGrid`` on
    the same images in the same run: centre error median and p95 against the truth, time
-   per image (the best of 3 runs of each image, wall and CPU; median over the images).
+   per image (the best of 5 runs of each image, wall and CPU; median over the images).
 2. Sphere centres: stripes of about 300 points with 0.01 mm noise and 1 % reflections on
    a 12.7 mm sphere; centre error median, p95 and max, time per stripe.
 
@@ -54,7 +54,7 @@ def _poses(n: int) -> list[np.ndarray]:
     return out
 
 
-def _timed(fn, repeats: int = 3):
+def _timed(fn, repeats: int = 5):
     """Result and the best (wall, CPU) seconds of ``repeats`` runs: the machines are
     shared, so the least disturbed run is the fairest."""
     wall, cpu, result = [], [], None
