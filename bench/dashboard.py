@@ -13,7 +13,8 @@ For each view of the dashboard, over the whole year:
 - ``page``: in headless Chromium (DESIGN.md's launch arguments), from switching to the
   view's tab to the view drawn (its data in the DOM, plotly's charts drawn, a frame
   painted), timed in the page with ``performance.now()``: the browser's own API calls,
-  JSON parsing, DOM and plotly.
+  JSON parsing, DOM and plotly. ``1st page`` is the first of the repeats (the first
+  chart view also loads plotly.js), ``sign-in`` the page load to the first overview.
 
 Medians of 5. Target (issue 8): each view under 1 s.
 """
@@ -309,9 +310,10 @@ async (view) => {
 """
 
 
-def _time_page(page: Page, view: str) -> float:
+def _time_page(page: Page, view: str) -> tuple[float, float]:
+    """(median, first) of switching to ``view``; the first chart view loads plotly.js."""
     times = [float(page.evaluate(SWITCH_JS, view)) for _ in range(REPEATS)]
-    return statistics.median(times)
+    return statistics.median(times), times[0]
 
 
 def main() -> None:
@@ -327,7 +329,7 @@ def main() -> None:
         f"dashboard over {PRODUCTS:,} products x 58 points (a year of one cell, SQLite), "
         f"median of {REPEATS}, ms; target < 1000 per view"
     )
-    print(f"{'view':<26} {'API ms':>9} {'page ms':>9}", flush=True)
+    print(f"{'view':<26} {'API ms':>9} {'page ms':>9} {'1st page':>9}", flush=True)
     calls = _view_calls(station)
     with (
         _server(url) as (base_url, _app),
@@ -346,15 +348,18 @@ def main() -> None:
         page.wait_for_selector('#view[data-view="overview"][data-ready="true"]')
         sign_in_ms = 1000 * (time.perf_counter() - start)
         name = "sign-in (context, window)"
-        print(f"{name:<26} {_time_api(client, calls[name]):9.1f} {sign_in_ms:9.1f}", flush=True)
+        print(f"{name:<26} {_time_api(client, calls[name]):9.1f} {'':>9} {sign_in_ms:9.1f}")
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
         for view in ("overview", "points", "table1", "trend", "correlation", "map"):
             api_ms = _time_api(client, calls[view])
-            page_ms = _time_page(page, view)
-            print(f"{view:<26} {api_ms:9.1f} {page_ms:9.1f}", flush=True)
+            page_ms, first_ms = _time_page(page, view)
+            print(f"{view:<26} {api_ms:9.1f} {page_ms:9.1f} {first_ms:9.1f}", flush=True)
             page.screenshot(path=str(SCREENSHOTS / f"year_{view}.png"), full_page=True)
         browser.close()
-    print("(sign-in: page load, plotly.js, sign-in and the first overview, once, not a median)")
+    print(
+        "(sign-in: page load, sign-in and the first overview, once; 1st page: the first of the "
+        "repeats, the first chart view (trend) also loads plotly.js)"
+    )
 
 
 if __name__ == "__main__":
