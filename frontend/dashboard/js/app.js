@@ -157,13 +157,15 @@ async function render() {
   const root = $("view");
   root.dataset.view = name;
   root.dataset.ready = "false";
-  root.replaceChildren(el("p", { class: "muted" }, "Loading…"));
+  // The view draws into the page itself: plotly sizes a chart by its place in the layout.
+  const loading = el("p", { class: "muted" }, "Loading…");
+  const content = el("div");
+  root.replaceChildren(loading, content);
   showError(null);
   try {
-    const content = el("div");
     await VIEWS[name].render(content, viewContext());
     if (token !== state.renderToken) return;
-    root.replaceChildren(content);
+    loading.remove();
     root.dataset.ready = "true";
   } catch (error) {
     if (token !== state.renderToken) return;

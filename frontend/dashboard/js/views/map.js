@@ -24,14 +24,14 @@ export async function render(root, ctx) {
       const tolerance = one ? p.axes.find((a) => a.axis === one).tolerance_mm : Math.min(...p.axes.map((a) => a.tolerance_mm));
       return { point: p.point, value, tolerance, xy: nominal.get(p.point).nominal_mm, rps: nominal.get(p.point).rps_role };
     });
-  const limit = Math.max(...rows.map((r) => r.tolerance), 1e-6);
+  const limit = Math.max(...rows.map((r) => Math.abs(r.value || 0)), 0.01);
   const outline = ctx.context.panel.outline_mm;
   const chart = el("div", { id: "map-chart", class: "chart tall" });
   root.append(
     note(
       `${rows.length} points at their nominal position on the ${ctx.context.panel.name} (work frame x, y; mm), ` +
         (one ? `coloured by the mean deviation in ${one}.` : "coloured by the length of the mean deviation vector.") +
-        " The colour scale spans ± the largest tolerance; locating points are diamonds.",
+        ` The colour scale spans the largest |mean| shown, ${fmt(limit, 3)} mm; locating points are diamonds.`,
     ),
     chart,
   );
@@ -43,15 +43,15 @@ export async function render(root, ctx) {
     {
       x: rows.map((r) => r.xy[0]), y: rows.map((r) => r.xy[1]),
       text: rows.map((r) => r.point),
-      customdata: rows.map((r) => fmt(r.value)),
-      hovertemplate: "%{text}: %{customdata} mm<extra></extra>",
+      customdata: rows.map((r) => `${fmt(r.value)} mm (tolerance ± ${fmt(r.tolerance, 2)})`),
+      hovertemplate: "%{text}: %{customdata}<extra></extra>",
       mode: "markers+text", type: "scatter", textposition: "top center", name: "points",
       marker: {
         size: 16,
         symbol: rows.map((r) => (r.rps ? "diamond" : "circle")),
         color: rows.map((r) => r.value),
         colorscale: one ? "RdBu" : "YlOrRd",
-        reversescale: Boolean(one),
+        reversescale: true,
         cmin: one ? -limit : 0,
         cmax: limit,
         line: { color: "#333", width: 1 },
