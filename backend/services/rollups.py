@@ -29,6 +29,32 @@ def day_of(moment: datetime) -> str:
     return moment.strftime("%Y-%m-%d")
 
 
+_STATEMENTS: dict[tuple[str, str], Any] = {}
+
+
+def _statement(
+    dialect: str,
+    model: Any,
+    added: Iterable[str],
+    minima: Iterable[str],
+    maxima: Iterable[str],
+) -> Any:
+    """The upsert of ``model`` for ``dialect``, built once (building it costs more than
+    running it)."""
+    key = (dialect, model.__tablename__)
+    if key not in _STATEMENTS:
+        insert = sqlite_insert if dialect == "sqlite" else postgresql_insert
+        statement = insert(model)
+        new, old = statement.excluded, model.__table__.c
+        changes: dict[str, Any] = {c: old[c] + new[c] for c in added}
+        changes.update({c: case((new[c] < old[c], new[c]), else_=old[c]) for c in minima})
+        changes.update({c: case((new[c] > old[c], new[c]), else_=old[c]) for c in maxima})
+        _STATEMENTS[key] = statement.on_conflict_do_update(
+            index_elements=["point_id", "day"], set_=changes
+        )
+    return _STATEMENTS[key]
+
+
 def _upsert(
     session: Session,
     model: Any,
@@ -39,17 +65,8 @@ def _upsert(
 ) -> None:
     if not rows:
         return
-    insert = sqlite_insert if session.get_bind().dialect.name == "sqlite" else postgresql_insert
-    statement = insert(model)
-    new, old = statement.excluded, model.__table__.c
-    changes: dict[str, Any] = {c: old[c] + new[c] for c in added}
-    changes.update({c: case((new[c] < old[c], new[c]), else_=old[c]) for c in minima})
-    changes.update({c: case((new[c] > old[c], new[c]), else_=old[c]) for c in maxima})
-    ordered = sorted(rows, key=lambda row: (row["point_id"], row["day"]))
-    session.execute(
-        statement.on_conflict_do_update(index_elements=["point_id", "day"], set_=changes),
-        ordered,
-    )
+    statement = _statement(session.get_bind().dialect.name, model, added, minima, maxima)
+    session.execute(statement, sorted(rows, key=lambda row: (row["point_id"], row["day"])))
 
 
 def add_to_daily(
