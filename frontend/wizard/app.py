@@ -375,8 +375,6 @@ class Wizard:
     def toggle(self, node: str, visible: bool) -> None:
         """Show or hide one frame's node (its children follow)."""
         self.cell.set_visible(node, visible)
-        if node in ("/base/stripes", "/base/new", "/base/links"):
-            self.cell.scene.add_frame(node, show_axes=False, visible=visible)
 
     def _status_text(self) -> str:
         if self.api is None:
@@ -523,8 +521,7 @@ class Wizard:
         station, flexible, active = self.state.station, self.state.flexible, self.state.active
         self.state = WizardState(step=1, station=station, flexible=flexible, active=active)
         self.cell.clear_stripes()
-        self.cell.scene.remove_by_name("/base/new")
-        self.cell.scene.remove_by_name("/base/flange/sensor_new")
+        self.cell.clear_new_frames()
         self.mounted_in.value = False  # type: ignore[misc]
         if self.api is not None:
             self.cell_static = self.api.cell_state()
@@ -850,8 +847,7 @@ class Wizard:
         if s.started_at is not None:
             s.elapsed_s = time.monotonic() - s.started_at
         self._read_active(list({*s.active, *s.activated}))
-        self.cell.scene.remove_by_name("/base/new")
-        self.cell.scene.remove_by_name("/base/flange/sensor_new")
+        self.cell.clear_new_frames()
         self.refresh_scene()
         self.done_md.content = self._done_text()
         self.notify("Activated", f"{len(s.activated)} calibrations in force", "green")

@@ -113,18 +113,31 @@ class CellScene:
 
     def draw(self, state: Mapping[str, Any], sensor_poses: Mapping[str, FloatArray]) -> None:
         """Draw everything (first call) or move what moved (robot, sensor frames)."""
-        self.sensor_poses = {k: np.asarray(v, dtype=float) for k, v in sensor_poses.items()}
+        poses = {k: np.asarray(v, dtype=float) for k, v in sensor_poses.items()}
+        changed = poses.keys() != self.sensor_poses.keys() or any(
+            not np.array_equal(T, self.sensor_poses[k]) for k, T in poses.items()
+        )
+        self.sensor_poses = poses
         if not self._drawn_static:
             self._draw_static(state)
+            self._draw_sensors(state)
             self._drawn_static = True
-        self._draw_sensors(state)
+        elif changed:
+            self._draw_sensors(state)
         if state["moves"] != self.moves or self.moves < 0:
             self._draw_robot(state)
             self.moves = int(state["moves"])
 
+    def _group(self, name: str) -> None:
+        """An axis-less parent node that shows or hides its children together."""
+        visible = self.nodes[name].visible if name in self.nodes else True
+        self._node(name, self.scene.add_frame(name, show_axes=False, visible=visible))
+
     def _draw_static(self, state: Mapping[str, Any]) -> None:
         s = self.scene
         self._node("/base", s.add_frame("/base", axes_length=0.25, axes_radius=0.008))
+        for group in ("/base/links", "/base/stripes", "/base/new"):
+            self._group(group)
         s.add_grid("/grid", width=4.0, height=4.0, position=(1.0, 0.0, 0.0))
         for sphere in state["spheres"]:
             name = f"/base/{sphere['name']}"
@@ -280,12 +293,18 @@ class CellScene:
             )
 
     def clear_stripes(self) -> None:
-        self.scene.add_frame("/base/stripes", show_axes=False)
+        """Remove the stripes drawn (a new scan plan)."""
         self.scene.remove_by_name("/base/stripes")
+        self._group("/base/stripes")
+
+    def clear_new_frames(self) -> None:
+        """Remove the frames of a new calibration (activated or dropped)."""
+        self.scene.remove_by_name("/base/new")
+        self.scene.remove_by_name("/base/flange/sensor_new")
+        self._group("/base/new")
 
     def draw_new_frames(self, new_poses: Mapping[str, FloatArray], flexible: str) -> None:
         """The frames a new calibration gives, beside the active ones (``/base/new``)."""
-        self.scene.add_frame("/base/new", show_axes=False)
         for sensor, T in new_poses.items():
             name = "/base/flange/sensor_new" if sensor == flexible else f"/base/new/{sensor}"
             self.scene.add_frame(

@@ -13,7 +13,7 @@ import time
 
 import httpx
 import numpy as np
-from playwright.sync_api import Locator, Page, expect
+from playwright.sync_api import Browser, Locator, Page, expect
 
 from backend.engine.frames import invert, rotation_angle_deg
 from backend.station.sim_driver import SimDriver
@@ -49,7 +49,7 @@ def _button(page: Page, name: str) -> None:
 
 
 def test_a_whole_recalibration_in_the_browser(
-    page: Page, station: Station, wizard_url: str
+    page: Page, browser: Browser, station: Station, wizard_url: str
 ) -> None:
     started = time.monotonic()
     page.goto(wizard_url)
@@ -61,6 +61,14 @@ def test_a_whole_recalibration_in_the_browser(
     _button(page, "Connect")
     expect(page.get_by_text("Step 1 of 5: Sphere scans")).to_be_visible()
     _shot(page, "01_connected")
+
+    # A second tab has its own wizard: read-only, at the start, not driven by the first.
+    other = browser.new_context(viewport={"width": 1400, "height": 1000})
+    tab = other.new_page()
+    tab.goto(wizard_url)
+    expect(tab.get_by_text("Step 0 of 5: Start")).to_be_visible(timeout=30_000)
+    expect(tab.get_by_text("Read-only view: connect with a technician key.")).to_be_visible()
+    other.close()
 
     _button(page, "Propose scan plan")
     expect(page.get_by_text("Scans 0 / 10")).to_be_visible()
