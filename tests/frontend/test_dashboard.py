@@ -421,7 +421,13 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     assert ind["centre_mm"] == pytest.approx(y.mean(), abs=1e-6)
     moving = np.abs(np.diff(y)).mean()
     assert ind["ucl_mm"] == pytest.approx(y.mean() + 3 * moving / 1.128, abs=1e-6)
-    assert page.locator("#trend-chart .scatterlayer .trace").count() == 6
+    lines = page.evaluate(
+        "() => document.getElementById('trend-chart').layout.shapes.map(s => s.y0)"
+    )
+    limits = [ind["centre_mm"], ind["ucl_mm"], ind["lcl_mm"], 1.0, -1.0]
+    assert lines == pytest.approx(limits, abs=1e-12)
+    drawn = page.evaluate("() => document.getElementById('trend-chart').data[0].y")
+    assert drawn == pytest.approx(y.tolist(), abs=1e-9)
     days = api.get(f"{base}/trend", params={**params, "point": "P02", "bucket": "day"}).json()
     daily = page.evaluate("() => document.getElementById('daily-chart').data[0].y")
     assert len(daily) == 10  # 40 products, four a day
@@ -440,7 +446,11 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     assert same(shown_vec["Pearson r"], vec["correlation"])
     assert same(shown_vec["mean deviation (mm)"], by_vector[("P01", "x")]["mean_deviation_mm"])
     assert same(shown_vec["std deviation (mm)"], vec["std_deviation_mm"])
-    assert same(shown_vec["Lilliefors p"], by_vector[("P01", "x")]["lilliefors_p"])
+    assert same(shown_vec["Lilliefors D"], vec["lilliefors_d"])
+    assert same(shown_vec["Lilliefors p"], vec["lilliefors_p"])
+    # The vector's Lilliefors (engine, exact normal CDF) is the dashboard's (SQL, A&S 26.2.17).
+    assert vec["lilliefors_d"] == pytest.approx(by_vector[("P01", "x")]["lilliefors_d"], abs=1e-6)
+    assert vec["lilliefors_p"] == pytest.approx(by_vector[("P01", "x")]["lilliefors_p"], abs=1e-5)
     assert same(shown_vec["slope"], vec["slope"])
     title = page.text_content("#scatter-chart .gtitle") or ""
     assert re.search(r"r = (-?\d\.\d{4})", title)

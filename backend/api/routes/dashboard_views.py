@@ -20,8 +20,9 @@
   (``3 MR / d2``, ``d2 = 1.128``), ``MR`` the mean moving range of consecutive products,
   over the products drawn.
 - ``vector``: one vector's hybrid against CMM pairs (relative to nominal, mm), the
-  least-squares line, Pearson r (Eq. 26) and the deviations' mean and standard deviation
-  for the fitted normal of the paper's Figure 6.
+  least-squares line, Pearson r (Eq. 26), the deviations' mean and standard deviation for
+  the fitted normal of the paper's Figure 6, and their Lilliefors D and p (section 4.3),
+  by the engine's ``accuracy`` functions over the few thousand pairs of a window.
 
 Every aggregate over the products is computed by the database; only the rows a chart
 draws come into Python.
@@ -33,6 +34,7 @@ import math
 from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
+import numpy as np
 from fastapi import APIRouter, Query
 from pydantic import BaseModel
 from sqlalchemy import Float, and_, cast, exists, func, select
@@ -40,6 +42,7 @@ from sqlalchemy.orm import Session
 
 from backend.api.deps import QualityCaller, ReaderCaller, SessionDep
 from backend.api.schemas.common import Message, Name
+from backend.engine.accuracy import lilliefors_pvalue, lilliefors_statistic, pearson_r
 from backend.services import calibrations as calibration_service
 from backend.services import dashboards as dashboard_service
 from backend.services import offsets as offset_service
@@ -647,13 +650,6 @@ def overview(
 # --- individuals chart -------------------------------------------------------------------
 
 
-class Individual(BaseModel):
-    serial: str
-    measured_at: datetime
-    deviation_mm: float
-    ok: bool
-
-
 class IndividualsPublic(BaseModel):
     point: str
     axis: str
@@ -665,8 +661,11 @@ class IndividualsPublic(BaseModel):
     moving_range_mm: float | None
     ucl_mm: float | None
     lcl_mm: float | None
-    #: The latest ``limit`` products of the window, oldest first.
-    data: list[Individual]
+    #: The latest ``limit`` products of the window, oldest first, column by column.
+    serials: list[str]
+    measured_at: list[datetime]
+    deviation_mm: list[float]
+    ok: list[bool]
     truncated: bool
 
 
@@ -716,10 +715,10 @@ def individuals(
         moving_range_mm=None if moving_range is None else float(moving_range),
         ucl_mm=None if half is None else float(centre) + half,
         lcl_mm=None if half is None else float(centre) - half,
-        data=[
-            Individual(serial=s, measured_at=_utc(t) or t, deviation_mm=float(d), ok=bool(ok))
-            for s, t, d, ok in rows
-        ],
+        serials=[r[0] for r in rows],
+        measured_at=[_utc(r[1]) or r[1] for r in rows],
+        deviation_mm=[float(r[2]) for r in rows],
+        ok=[bool(r[3]) for r in rows],
         truncated=int(n) > len(rows),
     )
 
@@ -727,41 +726,26 @@ def individuals(
 # --- one vector against the CMM ----------------------------------------------------------
 
 
-class Pair(BaseModel):
-    serial: str
-    #: Compensated hybrid and CMM values relative to the nominal, mm.
-    hybrid_mm: float
-    cmm_mm: float
-
-
 class VectorPublic(BaseModel):
     point: str
     axis: str
     n: int
-    #: Oldest first; the deviation of a pair is ``hybrid_mm - cmm_mm``.
-    pairs: list[Pair]
+    #: The products with a CMM result, oldest first, column by column: compensated hybrid
+    #: and CMM values relative to the nominal (mm); a deviation is ``hybrid - cmm``.
+    serials: list[str]
+    hybrid_mm: list[float]
+    cmm_mm: list[float]
     correlation: float | None
     slope: float | None
     intercept_mm: float | None
     mean_deviation_mm: float | None
     std_deviation_mm: float | None
+    lilliefors_d: float | None
+    lilliefors_p: float | None
 
 
-def _fit(pairs: list[Pair]) -> tuple[float | None, float | None, float | None]:
-    """Pearson r (Eq. 26) and the least-squares line of CMM (x) to hybrid (y)."""
-    n = len(pairs)
-    if n < 2:
-        return None, None, None
-    mx = math.fsum(p.cmm_mm for p in pairs) / n
-    my = math.fsum(p.hybrid_mm for p in pairs) / n
-    sxx = math.fsum((p.cmm_mm - mx) ** 2 for p in pairs)
-    syy = math.fsum((p.hybrid_mm - my) ** 2 for p in pairs)
-    sxy = math.fsum((p.cmm_mm - mx) * (p.hybrid_mm - my) for p in pairs)
-    r = sxy / math.sqrt(sxx * syy) if sxx > 0 and syy > 0 else None
-    if sxx <= 0:
-        return r, None, None
-    slope = sxy / sxx
-    return r, slope, my - slope * mx
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
 
 
 @router.get("/{station}/vector", response_model=VectorPublic, responses=ERRORS)
@@ -787,22 +771,36 @@ def vector(
         .where(cmm.point_id == fp.id, *dashboard_service.time_range(cmm.measured_at, start, end))
         .order_by(cmm.measured_at, cmm.product_id)
     ).all()
-    pairs = [Pair(serial=s, hybrid_mm=float(h), cmm_mm=float(c)) for s, h, c in rows]
-    r, slope, intercept = _fit(pairs)
-    n = len(pairs)
-    deviations = [p.hybrid_mm - p.cmm_mm for p in pairs]
-    mean = math.fsum(deviations) / n if n else None
-    std = None
-    if n >= 2 and mean is not None:
-        std = math.sqrt(math.fsum((d - mean) ** 2 for d in deviations) / (n - 1))
+    hybrid = np.array([float(r[1]) for r in rows])
+    measured = np.array([float(r[2]) for r in rows])
+    n = len(rows)
+    r = slope = intercept = mean = std = d_stat = p = None
+    if n >= 2:
+        r = _finite(float(pearson_r(hybrid, measured)))
+        spread = float(np.sum((measured - measured.mean()) ** 2))
+        if spread > 0:
+            slope = float(np.sum((measured - measured.mean()) * (hybrid - hybrid.mean())) / spread)
+            intercept = float(hybrid.mean() - slope * measured.mean())
+        deviation = hybrid - measured
+        mean, std = float(deviation.mean()), float(deviation.std(ddof=1))
+        if n >= dashboard_service.LILLIEFORS_MIN_N:
+            d = lilliefors_statistic(deviation[:, None])
+            d_stat = _finite(float(d[0]))
+            p = _finite(float(lilliefors_pvalue(d, n)[0]))
+    elif n == 1:
+        mean = float(hybrid[0] - measured[0])
     return VectorPublic(
         point=fp.name,
         axis=axis,
         n=n,
-        pairs=pairs,
+        serials=[row[0] for row in rows],
+        hybrid_mm=hybrid.tolist(),
+        cmm_mm=measured.tolist(),
         correlation=r,
         slope=slope,
         intercept_mm=intercept,
         mean_deviation_mm=mean,
         std_deviation_mm=std,
+        lilliefors_d=d_stat,
+        lilliefors_p=p,
     )

@@ -20,12 +20,8 @@ export async function render(root, ctx) {
   const choice = pointAndAxis(root, ctx, () => draw().catch((e) => body.replaceChildren(note(e.message, "error"))));
   root.append(body, charts);
   const draw = async () => {
-    const [v, all] = await Promise.all([
-      ctx.api.get(ctx.path("vector"), { ...ctx.range, point: choice.point.value, axis: choice.axis.value }),
-      ctx.api.get(ctx.path("correlation"), ctx.range),
-    ]);
-    const lillie = all.per_vector.find((x) => x.point === v.point && x.axis === v.axis) || null;
-    body.replaceChildren(summary(v, lillie));
+    const v = await ctx.api.get(ctx.path("vector"), { ...ctx.range, point: choice.point.value, axis: choice.axis.value });
+    body.replaceChildren(summary(v));
     if (v.n === 0) {
       const Plotly = await plotly();
       Plotly.purge(charts.children[0]);
@@ -41,7 +37,7 @@ export async function render(root, ctx) {
   await draw();
 }
 
-function summary(v, lillie) {
+function summary(v) {
   const items = [
     ["n", String(v.n)],
     ["Pearson r", fmt(v.correlation)],
@@ -49,19 +45,19 @@ function summary(v, lillie) {
     ["intercept (mm)", fmt(v.intercept_mm)],
     ["mean deviation (mm)", fmt(v.mean_deviation_mm)],
     ["std deviation (mm)", fmt(v.std_deviation_mm)],
-    ["Lilliefors D", fmt(lillie && lillie.lilliefors_d)],
-    ["Lilliefors p", fmt(lillie && lillie.lilliefors_p)],
+    ["Lilliefors D", fmt(v.lilliefors_d)],
+    ["Lilliefors p", fmt(v.lilliefors_p)],
   ];
   return el("dl", { id: "vector-summary", class: "summary" }, items.flatMap(([k, val]) => [el("dt", {}, k), el("dd", { dataset: { key: k } }, val)]));
 }
 
 async function scatter(chart, v) {
-  const xs = v.pairs.map((p) => p.cmm_mm);
+  const xs = v.cmm_mm;
   const lo = Math.min(...xs);
   const hi = Math.max(...xs);
   const traces = [
     {
-      x: xs, y: v.pairs.map((p) => p.hybrid_mm), text: v.pairs.map((p) => p.serial),
+      x: xs, y: v.hybrid_mm, text: v.serials,
       mode: "markers", type: "scatter", name: "products", marker: { size: 7, color: "#1f77b4" },
     },
   ];
@@ -83,7 +79,7 @@ async function scatter(chart, v) {
 }
 
 async function histogram(chart, v) {
-  const d = v.pairs.map((p) => p.hybrid_mm - p.cmm_mm);
+  const d = v.hybrid_mm.map((h, i) => h - v.cmm_mm[i]);
   const n = d.length;
   const bins = Math.max(5, Math.min(40, Math.ceil(Math.sqrt(n)) + 2));
   const lo = Math.min(...d);

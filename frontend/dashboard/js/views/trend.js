@@ -59,38 +59,44 @@ function summary(d) {
     {},
     el("dl", { id: "trend-summary", class: "summary" }, items.flatMap(([k, v]) => [el("dt", {}, k), el("dd", { dataset: { key: k } }, v)])),
     d.truncated
-      ? note(`The individuals chart draws the latest ${d.data.length} of the window's ${d.n} products; its centre line and limits are theirs. The daily chart below covers the whole window.`)
+      ? note(`The individuals chart draws the latest ${d.serials.length} of the window's ${d.n} products; its centre line and limits are theirs. The daily chart below covers the whole window.`)
       : null,
   );
 }
 
 async function plot(chart, d) {
-  const x = d.data.map((p) => p.measured_at);
+  const x = d.measured_at;
   const first = x[0];
   const last = x[x.length - 1];
-  const line = (y, name, color, dash) => ({
-    x: [first, last], y: [y, y], name, mode: "lines", type: "scatter",
-    line: { color, dash, width: 1.5 }, hoverinfo: "name+y",
+  // Limits as shapes: cheaper to draw than traces, and named in the legend-free title.
+  const line = (y, color, dash) => ({
+    type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color, dash, width: 1.5 },
   });
-  const traces = [
+  const shapes = [
+    line(d.centre_mm, "#2ca02c", "solid"),
+    line(d.ucl_mm, "#ff7f0e", "dash"),
+    line(d.lcl_mm, "#ff7f0e", "dash"),
+    line(d.tolerance_mm, "#d62728", "solid"),
+    line(-d.tolerance_mm, "#d62728", "solid"),
+  ].filter((shape) => shape.y0 !== null);
+  const many = d.serials.length > 300;
+  await (await plotly()).react(chart, [
     {
-      x, y: d.data.map((p) => p.deviation_mm), text: d.data.map((p) => p.serial),
-      name: "deviation", mode: d.data.length > 300 ? "markers" : "lines+markers",
-      type: "scatter",
-      marker: { size: 5, color: d.data.map((p) => (p.ok ? "#1f77b4" : "#d62728")) },
+      x, y: d.deviation_mm, text: d.serials, name: "deviation",
+      mode: many ? "markers" : "lines+markers", type: "scatter",
+      marker: { size: many ? 4 : 6, color: d.ok.map((ok) => (ok ? "#1f77b4" : "#d62728")) },
       line: { width: 1, color: "#1f77b4" },
     },
-    line(d.centre_mm, "centre", "#2ca02c", "solid"),
-    line(d.ucl_mm, "UCL", "#ff7f0e", "dash"),
-    line(d.lcl_mm, "LCL", "#ff7f0e", "dash"),
-    line(d.tolerance_mm, "+tolerance", "#d62728", "solid"),
-    line(-d.tolerance_mm, "−tolerance", "#d62728", "solid"),
-  ];
-  await (await plotly()).react(chart, traces, {
+  ], {
     ...PLOT_LAYOUT,
-    title: { text: `${d.point} ${d.axis}: deviation per product (individuals chart)` },
-    xaxis: { title: { text: "measured (UTC)" } },
+    title: {
+      text: `${d.point} ${d.axis}: deviation per product (individuals chart)<br>` +
+        "<sup>green centre, orange UCL/LCL, red tolerance; NOK products red</sup>",
+    },
+    xaxis: { title: { text: "measured (UTC)" }, range: [first, last] },
     yaxis: { title: { text: "deviation from nominal (mm)" }, zeroline: true },
+    shapes,
+    showlegend: false,
     height: 460,
   }, PLOT_CONFIG);
 }
