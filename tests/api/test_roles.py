@@ -32,15 +32,12 @@ def _routes() -> list[tuple[str, str, set[str]]]:
         router = importlib.import_module(name).router
         for route in router.routes:
             assert isinstance(route, APIRoute)
-            callers = [
-                d.call.__name__
-                for d in route.dependant.dependencies
-                if getattr(d.call, "__name__", "").startswith("caller_")
-            ]
+            names = [getattr(d.call, "__name__", "") for d in route.dependant.dependencies]
+            callers = [n for n in names if n.startswith("caller_")]
             assert len(callers) == 1, f"{route.path} declares no roles"
             roles = set(callers[0].removeprefix("caller_").split("_"))
             path = "/api/v1" + re.sub(r"\{[^}]+\}", "1", route.path)
-            for method in route.methods:
+            for method in route.methods or ():
                 found.append((method, path, roles))
     return sorted(found)
 
