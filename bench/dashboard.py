@@ -13,8 +13,8 @@ For each view of the dashboard, over the whole year:
 - ``page``: in headless Chromium (DESIGN.md's launch arguments), from switching to the
   view's tab to the view drawn (its data in the DOM, plotly's charts drawn, a frame
   painted), timed in the page with ``performance.now()``: the browser's own API calls,
-  JSON parsing, DOM and plotly. ``1st page`` is the first of the repeats (the first
-  chart view also loads plotly.js), ``sign-in`` the page load to the first overview.
+  JSON parsing, DOM and plotly. ``1st page`` is the first of the repeats, ``sign-in``
+  the page load to the first overview (plotly.js then loads in the background).
 
 Medians of 5. Target (issue 8): each view under 1 s.
 """
@@ -267,10 +267,7 @@ def _view_calls(station: str) -> dict[str, list[tuple[str, dict[str, Any]]]]:
             (f"{base}/individuals", {"point": TREND_POINT, "axis": "z", "limit": 2000}),
             (f"{base}/trend", {"point": TREND_POINT, "bucket": "day"}),
         ],
-        "correlation": [
-            (f"{base}/vector", {"point": TREND_POINT, "axis": "z"}),
-            (f"{base}/correlation", {}),
-        ],
+        "correlation": [(f"{base}/vector", {"point": TREND_POINT, "axis": "z"})],
         "map": [(f"{base}/points", {})],
     }
 
@@ -358,7 +355,7 @@ def main() -> None:
         browser.close()
     print(
         "(sign-in: page load, sign-in and the first overview, once; 1st page: the first of the "
-        "repeats, the first chart view (trend) also loads plotly.js)"
+        "repeats)"
     )
 
 

@@ -5,7 +5,7 @@
 // charts of a view are shown.
 
 import { Api, ApiError } from "./api.js";
-import { AXES, el, when } from "./format.js";
+import { AXES, el, plotly, when } from "./format.js";
 import * as overview from "./views/overview.js";
 import * as points from "./views/points.js";
 import * as table1 from "./views/table1.js";
@@ -221,6 +221,8 @@ async function signIn(key) {
   fillSelect($("f-station"), stations.data.map((s) => [s, s]));
   const wanted = new URLSearchParams(location.search).get("station");
   await chooseStation(stations.data.includes(wanted) ? wanted : stations.data[0]);
+  // The charts library loads while the engineer reads the overview.
+  setTimeout(() => plotly().catch(showError), 0);
 }
 
 function signOut() {
