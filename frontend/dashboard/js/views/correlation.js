@@ -58,7 +58,7 @@ async function scatter(chart, v) {
   const traces = [
     {
       x: xs, y: v.hybrid_mm, text: v.serials,
-      mode: "markers", type: "scatter", name: "products", marker: { size: 7, color: "#1f77b4" },
+      mode: "markers", type: "scatter", name: "products", marker: { size: xs.length > 500 ? 4 : 7, color: "#1f77b4" },
     },
   ];
   if (v.slope !== null) {
