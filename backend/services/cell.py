@@ -75,6 +75,9 @@ MAX_EXTRA_SCANS = 40
 BAD_FIT_RMS_MM = 0.05
 #: A stripe with fewer points on the circle than this is flagged bad.
 MIN_STRIPE_POINTS = 30
+#: Poses farther than this from the base along any axis (mm) are refused before any inverse
+#: kinematics (which would overflow on absurd ones).
+MAX_REACH_MM = 10_000.0
 #: Largest uploaded recording, bytes, once unpacked.
 MAX_RECORDING_BYTES = 512 * 1024 * 1024
 
@@ -200,6 +203,12 @@ class CellService:
 
     def move(self, T_base_flange: FloatArray) -> FloatArray:
         """Move the flange to ``T_base_flange`` (4, 4); the pose the controller reports."""
+        if not np.max(np.abs(np.asarray(T_base_flange)[:3, 3])) <= MAX_REACH_MM:
+            raise InputError(
+                f"the flange pose is more than {MAX_REACH_MM:.0f} mm from the robot base "
+                "along an axis",
+                "T_base_flange",
+            )
         with self._lock:
             self.driver.move_to_pose(T_base_flange)
             reported = self.driver.read_flange_pose()

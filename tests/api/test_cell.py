@@ -86,9 +86,10 @@ def test_move_reports_the_commanded_pose_and_refuses_bad_ones(
     state = client.get("/api/v1/cell/state").json()
     assert np.allclose(state["robot"]["T_base_links"][-1], T, atol=1e-6)
 
-    far = {"T_base_flange": {"xyzabc": [5000.0, 0.0, 0.0, 0.0, 0.0, 0.0]}}
-    answer = client.post("/api/v1/cell/move", json=far, headers=tech)
-    assert answer.status_code == 422 and answer.json()["field"] == "T_base_flange"
+    for x in (5000.0, 1.3e154):
+        far = {"T_base_flange": {"xyzabc": [x, 0.0, 0.0, 0.0, 0.0, 0.0]}}
+        answer = client.post("/api/v1/cell/move", json=far, headers=tech)
+        assert answer.status_code == 422 and answer.json()["field"] == "T_base_flange"
     skew = T.copy()
     skew[0, 0] = 2.0
     answer = client.post("/api/v1/cell/move", json={"T_base_flange": skew.tolist()}, headers=tech)
