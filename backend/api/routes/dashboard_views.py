@@ -37,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 from fastapi import APIRouter, Query
 from pydantic import BaseModel
-from sqlalchemy import Float, and_, cast, exists, func, select
+from sqlalchemy import and_, case, exists, func, select
 from sqlalchemy.orm import Session
 
 from backend.api.deps import QualityCaller, ReaderCaller, SessionDep
@@ -567,7 +567,9 @@ def overview(
         *dashboard_service.time_range(Product.measured_at, start, end),
     ]
     total, ok_count = session.execute(
-        select(func.count(Product.id), func.sum(cast(Product.ok, Float))).where(*window_conditions)
+        select(func.count(Product.id), func.sum(case((Product.ok.is_(True), 1), else_=0))).where(
+            *window_conditions
+        )
     ).one()
     total, ok_count = int(total), int(ok_count or 0)
     rows = _products(session, st, start, end, latest)
