@@ -48,7 +48,8 @@ export async function render(root, ctx) {
   root.append(
     note(
       `${vectors.length} vectors of ${answer.products} products with a CMM result` +
-        (every ? "." : " (the chosen points and axes)."),
+        (every ? "" : " (the chosen points and axes)") +
+        `; ${correlationBins.reduce((sum, b) => sum + b.count, 0)} of them have a correlation coefficient (a vector whose values do not vary has none).`,
     ),
     el(
       "table",
