@@ -535,6 +535,7 @@ class Wizard:
         s.radius_mm = float(plan["radius_mm"])
         s.scans = [Scan(p["motion"], p["T_base_flange"]) for p in plan["scans"]]
         s.hand_eye = None
+        s.previews.clear()
         s.started_at = time.monotonic()
         self.cell.clear_stripes()
         self.retake_in.options = tuple(f"scan {i + 1}" for i in range(len(s.scans)))
@@ -547,7 +548,9 @@ class Wizard:
         capture = api.capture_profile(self.state.flexible)
         scan.capture = capture
         scan.takes += 1
+        # A new stripe makes the hand-eye, and the previews made with it, stale.
         self.state.hand_eye = None
+        self.state.previews.clear()
         self.stripe_img.image = stripe_plot(capture)
         sensor_pose = self._sensor_pose(self.state.flexible, np.eye(4))
         T_base_sensor = np.asarray(capture["T_base_flange"]) @ sensor_pose
@@ -613,6 +616,7 @@ class Wizard:
             )
         made = api.solve_session(run["id"])
         s.hand_eye = made[0]
+        s.previews.clear()
         active = s.active.get(s.flexible)
         s.hand_eye_diff = api.difference(active["id"], made[0]["id"]) if active else None
         self.hand_eye_md.content = self._hand_eye_text()
