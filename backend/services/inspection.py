@@ -180,12 +180,14 @@ def _flange_poses(values: Sequence[tuple[int, Any]]) -> list[FloatArray]:
     the error naming ``readings[i].T_base_flange``.
     """
     out: list[FloatArray | None] = [None] * len(values)
-    stack = [
-        (k, np.asarray(v, dtype=float))
-        for k, (_, v) in enumerate(values)
-        if isinstance(v, list | tuple)
-    ]
-    stack = [(k, T) for k, T in stack if T.shape == (4, 4)]
+    stack = []
+    for k, (_, value) in enumerate(values):
+        try:
+            T = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            continue  # parse_pose names what is wrong
+        if T.shape == (4, 4):
+            stack.append((k, T))
     if stack:
         T = np.stack([T for _, T in stack])
         R = T[:, :3, :3]
