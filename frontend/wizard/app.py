@@ -552,7 +552,7 @@ class Wizard:
         self.state.hand_eye = None
         self.state.previews.clear()
         self.stripe_img.image = stripe_plot(capture)
-        sensor_pose = self._sensor_pose(self.state.flexible, np.eye(4))
+        sensor_pose = self._sensor_pose(self.state.flexible, self._design_pose(self.state.flexible))
         T_base_sensor = np.asarray(capture["T_base_flange"]) @ sensor_pose
         self.cell.draw_stripe(
             index, T_base_sensor, capture["profile_mm"], capture["fit"], capture["bad"]
@@ -766,6 +766,12 @@ class Wizard:
         return "\n".join(rows)
 
     # --- step 4: review and activate ---------------------------------------------------
+    def _design_pose(self, sensor: str) -> FloatArray:
+        """The station YAML's design pose of ``sensor`` (where the 3D view puts it uncalibrated)."""
+        assert self.cell_static is not None
+        config = next(c for c in self.cell_static["sensors"] if c["name"] == sensor)
+        return np.asarray(config["design_pose"], dtype=float)
+
     def _sensor_pose(self, sensor: str, default: FloatArray) -> FloatArray:
         active = self.state.active.get(sensor)
         return np.asarray(active["T"], dtype=float) if active else default
