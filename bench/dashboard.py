@@ -13,8 +13,9 @@ For each view of the dashboard, over the whole year:
 - ``page``: in headless Chromium (DESIGN.md's launch arguments), from switching to the
   view's tab to the view drawn (its data in the DOM, plotly's charts drawn, a frame
   painted), timed in the page with ``performance.now()``: the browser's own API calls,
-  JSON parsing, DOM and plotly. ``1st page`` is the first of the repeats, ``sign-in``
-  the page load to the first overview (plotly.js then loads in the background).
+  JSON parsing, DOM and plotly. ``1st page`` is the first of the repeats; ``page load
+  and sign-in`` runs from opening ``/dashboard`` to the first overview drawn, once
+  (plotly.js then loads in the background).
 
 Medians of 5. Target (issue 8): each view under 1 s.
 """
@@ -259,7 +260,14 @@ def _view_calls(station: str) -> dict[str, list[tuple[str, dict[str, Any]]]]:
     """The API calls each view makes (a year: no filters)."""
     base = f"/api/v1/dashboards/{station}"
     return {
-        "sign-in (context, window)": [(f"{base}/context", {}), (f"{base}/window", {})],
+        "page load and sign-in": [
+            ("/api/v1/dashboards/me", {}),
+            ("/api/v1/stations", {}),
+            (f"{base}/context", {}),
+            (f"{base}/products", {"limit": 200}),
+            (f"{base}/window", {}),
+            (f"{base}/overview", {"max_calibration_age_days": 90, "recent": 20}),
+        ],
         "overview": [(f"{base}/overview", {"max_calibration_age_days": 90, "recent": 20})],
         "points": [(f"{base}/points", {}), (f"{base}/correlation", {})],
         "table1": [(f"{base}/correlation", {})],
@@ -344,7 +352,7 @@ def main() -> None:
         page.click("#sign-in-button")
         page.wait_for_selector('#view[data-view="overview"][data-ready="true"]')
         sign_in_ms = 1000 * (time.perf_counter() - start)
-        name = "sign-in (context, window)"
+        name = "page load and sign-in"
         print(f"{name:<26} {_time_api(client, calls[name]):9.1f} {'':>9} {sign_in_ms:9.1f}")
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
         for view in ("overview", "points", "table1", "trend", "correlation", "map"):
@@ -354,8 +362,8 @@ def main() -> None:
             page.screenshot(path=str(SCREENSHOTS / f"year_{view}.png"), full_page=True)
         browser.close()
     print(
-        "(sign-in: page load, sign-in and the first overview, once; 1st page: the first of the "
-        "repeats)"
+        "(page load and sign-in: from opening /dashboard to the first overview drawn, once; "
+        "1st page: the first of the repeats)"
     )
 
 

@@ -94,11 +94,13 @@ function fillFilterOptions() {
 }
 
 async function loadContext() {
-  state.context = await state.api.get(`/dashboards/${encodeURIComponent(state.station)}/context`);
+  const station = encodeURIComponent(state.station);
+  const [context, latest] = await Promise.all([
+    state.api.get(`/dashboards/${station}/context`),
+    state.api.get(`/dashboards/${station}/products`, { limit: 200 }),
+  ]);
+  state.context = context;
   fillFilterOptions();
-  const latest = await state.api.get(`/dashboards/${encodeURIComponent(state.station)}/products`, {
-    limit: 200,
-  });
   $("serials").replaceChildren(...latest.data.map((p) => el("option", { value: p.serial })));
 }
 
@@ -221,8 +223,8 @@ async function signIn(key) {
   fillSelect($("f-station"), stations.data.map((s) => [s, s]));
   const wanted = new URLSearchParams(location.search).get("station");
   await chooseStation(stations.data.includes(wanted) ? wanted : stations.data[0]);
-  // The charts library loads while the engineer reads the overview.
-  setTimeout(() => plotly().catch(showError), 0);
+  // The charts library loads while the engineer reads the overview, once it is painted.
+  requestIdleCallback(() => plotly().catch(showError), { timeout: 2000 });
 }
 
 function signOut() {
