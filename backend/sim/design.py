@@ -44,8 +44,33 @@ STANDOFF_MM = 250.0
 LASER_BASELINE_MM = 100.0
 IMAGE_SIZE_WH = (1280, 960)
 SPHERE_RADIUS_MM = 25.0
-#: Planned distance of the sphere centre from the laser plane during the scans.
-SPHERE_PLANE_OFFSET_MM = 8.0
+#: Planned distance of the sphere centre behind the laser plane during the scans: the middle
+#: of the band ``sphere_fit`` accepts (0.1 R to 0.95 R), so that the sphere's placement
+#: (2 mm) and the robot's absolute error (1-3 mm) leave every stripe well inside it; the
+#: centre's error along the plane normal, ``r / h`` times the circle's, is half that at 0.3 R.
+SPHERE_PLANE_OFFSET_MM = 13.0
+#: Translation scans: where the sphere centre sits in the view, ``(a, b, dh)`` mm (see
+#: :func:`sphere_scan_poses`). The four corners of the field the stripe stays whole in at
+#: the near end of the working range (stand-off 250 +- 37 mm), so each scan, the first
+#: included, adds leverage on R_F; ``dh`` alternates so the differences span 3D.
+TRANSLATION_SCANS: tuple[tuple[float, float, float], ...] = (
+    (-45.0, -40.0, 1.0),
+    (45.0, -40.0, -1.0),
+    (45.0, 40.0, 1.0),
+    (-45.0, 40.0, -1.0),
+)
+#: Rotation scans: the sphere centre in the view ``(a, b, dh)``, the rotation's axis
+#: (sensor frame) and angle (deg). Six axes, 28-35 deg, the sphere somewhere else in the
+#: view each time, so that these scans fix R_F too (the same spot in every view fixes only
+#: ``R_F x + T_F``).
+ROTATION_SCANS: tuple[tuple[tuple[float, float, float], tuple[float, float, float], float], ...] = (
+    ((45.0, 30.0, 0.0), (1.0, 0.0, 0.0), 30.0),
+    ((-45.0, 30.0, 0.0), (0.0, 1.0, 0.0), -30.0),
+    ((0.0, -50.0, 0.0), (0.0, 0.0, 1.0), 35.0),
+    ((45.0, -25.0, 0.0), (1.0, 1.0, 0.0), -30.0),
+    ((-45.0, -25.0, 0.0), (1.0, -1.0, 1.0), 32.0),
+    ((0.0, 50.0, 0.0), (-1.0, 0.0, 1.0), -28.0),
+)
 TARGET_ROWS, TARGET_COLS, TARGET_PITCH_MM = 5, 7, 15.0
 HOLE_DIAMETER_MM, LARGE_HOLE_DIAMETER_MM = 6.0, 9.0
 TARGET_THICKNESS_MM = 8.0
@@ -344,36 +369,33 @@ def sphere_scan_poses(
 ) -> list[dict[str, Any]]:
     """Four translation and six rotation scan poses of a sphere (section 4.2).
 
-    The sphere centre is planned :data:`SPHERE_PLANE_OFFSET_MM` behind the laser plane at
-    the stand-off; the translations move it across the stripe and along the plane (and a
-    little through it, so Eq. 10's differences span 3D); the rotations tilt the sensor by
-    15-25 degrees about varied axes.
+    Where the sphere centre sits in the sensor frame is planned in the laser plane's axes:
+    ``a`` along the stripe (camera x), ``b`` along the plane away from it (mostly depth),
+    ``h`` behind the plane, about the stand-off point ``(0, 0, standoff)``. The
+    translations (:data:`TRANSLATION_SCANS`) spread the sphere over the field and the
+    working range; the rotations (:data:`ROTATION_SCANS`) tilt the sensor about varied
+    axes and put the sphere elsewhere in the view each time. The first orientation of the
+    translations for which all ten poses are reachable with margin is taken.
     """
     n = np.asarray(plane["normal"])
     u1 = np.array([1.0, 0.0, 0.0])
     u2 = np.cross(n, u1)
-    c0 = np.array([0.0, 0.0, STANDOFF_MM]) + SPHERE_PLANE_OFFSET_MM * n
-    translations = [(0.0, 0.0, 0.0), (15.0, 6.0, 1.5), (-12.0, 18.0, -1.0), (6.0, -18.0, 0.8)]
-    rotations = [
-        ((1.0, 0.0, 0.0), 20.0),
-        ((0.0, 1.0, 0.0), -20.0),
-        ((0.0, 0.0, 1.0), 25.0),
-        ((1.0, 1.0, 0.0), -18.0),
-        ((1.0, -1.0, 1.0), 22.0),
-        ((-1.0, 0.0, 1.0), -15.0),
-    ]
+    standoff_point = np.array([0.0, 0.0, STANDOFF_MM])
+
+    def in_view(a: float, b: float, dh: float) -> FloatArray:
+        return standoff_point + a * u1 + b * u2 + (SPHERE_PLANE_OFFSET_MM + dh) * n
+
     down = np.array([0.0, 0.0, -1.0])
     for view, roll in view_directions(down):
         R0 = look_at(np.zeros(3), view, roll)[:3, :3]
         poses = []
-        for a, b, c in translations:
-            c_s = c0 + a * u1 + b * u2 + c * n
-            T_base_sensor = transform_from_rt(R0, centre_base - R0 @ c_s)
+        for a, b, dh in TRANSLATION_SCANS:
+            T_base_sensor = transform_from_rt(R0, centre_base - R0 @ in_view(a, b, dh))
             poses.append(("translation", T_base_sensor @ invert(T_flange_sensor)))
-        for axis, angle in rotations:
+        for (a, b, dh), axis, angle in ROTATION_SCANS:
             k = np.asarray(axis) / np.linalg.norm(axis)
             R = R0 @ rotation_from_rotvec(np.radians(angle) * k)
-            T_base_sensor = transform_from_rt(R, centre_base - R @ c0)
+            T_base_sensor = transform_from_rt(R, centre_base - R @ in_view(a, b, dh))
             poses.append(("rotation", T_base_sensor @ invert(T_flange_sensor)))
         if all(planner.reachable(T, centre_base[2] + 150.0) for _, T in poses):
             return [{"motion": m, "pose_xyzabc": _rounded_pose(T, 3)} for m, T in poses]
