@@ -336,7 +336,7 @@ class Wizard:
         with g.add_folder("Target") as folder:
             self.folders[3] = folder
             self.mounted_in = g.add_checkbox("Target mounted", initial_value=False)
-            self.mounted_in.on_update(lambda _: self._render())
+            self.mounted_in.on_update(lambda _: self.mount_target(bool(self.mounted_in.value)))
             self.capture_btn = g.add_button("Capture next sensor")
             self.capture_btn.on_click(lambda _: self._action("Capturing", self.capture_next))
             self.capture_all_btn = g.add_button("Capture all sensors")
@@ -523,6 +523,7 @@ class Wizard:
         self.cell.clear_stripes()
         self.cell.clear_new_frames()
         self.mounted_in.value = False  # type: ignore[misc]
+        self.mount_target(False)
         if self.api is not None:
             self.cell_static = self.api.cell_state()
         self.refresh_scene()
@@ -662,6 +663,12 @@ class Wizard:
         return "\n".join(rows)
 
     # --- step 3: target --------------------------------------------------------------
+    def mount_target(self, mounted: bool) -> None:
+        """The technician has mounted (or removed) the target: show it on the rod in 3D."""
+        self.cell.target_mounted = mounted
+        self.cell.set_visible("/base/flange/sensor/target", mounted)
+        self._render()
+
     def _plan_targets(self) -> None:
         plan = self._api().target_plan()
         self.state.targets = [t["sensor"] for t in plan["sensors"]]

@@ -106,6 +106,7 @@ class CellScene:
         self.moves = -1
         self.sensor_poses: dict[str, FloatArray] = {}
         self._drawn_static = False
+        self.target_mounted = False
         self.nodes: dict[str, Any] = {}
 
     def _node(self, name: str, handle: Any) -> None:
@@ -213,11 +214,17 @@ class CellScene:
                 s.add_label(f"{name}/label", sensor["name"], position=(0.0, 0.0, -0.03))
 
     def _draw_target(self, name: str, target: Mapping[str, Any]) -> None:
+        """The target's front face on its rod; hidden until the technician mounts it."""
         s = self.scene
+        visible = self.nodes[name].visible if name in self.nodes else self.target_mounted
         self._node(
             name,
             s.add_frame(
-                name, axes_length=0.05, axes_radius=0.003, **pose_kwargs(target["T_flex_front"])
+                name,
+                axes_length=0.05,
+                axes_radius=0.003,
+                visible=visible,
+                **pose_kwargs(target["T_flex_front"]),
             ),
         )
         outline = np.asarray(target["plate_outline_mm"], dtype=float)

@@ -160,8 +160,11 @@ def test_target_needs_mounting_and_a_closed_browser_leaves_nothing_half_written(
     assert wizard.capture_btn.disabled
     wizard._action("Capturing", wizard.capture_next)
     assert "mount the target" in notes[-1][1] and not wizard.state.captures
+    target = wizard.cell.nodes["/base/flange/sensor/target"]
+    assert target.visible is False
     wizard.mounted_in.value = True  # type: ignore[misc]
-    wizard._render()
+    wizard.mount_target(True)
+    assert target.visible is True
     wizard._action("Capturing", wizard.capture_next)
     wizard._action("Capturing", wizard.capture_next)
     assert sorted(wizard.state.captures) == ["S01", "S02"]
