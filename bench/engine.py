@@ -6,6 +6,11 @@ Each solve runs beside the paper's method and, for target poses, OpenCV's
 in the paper's layout (4 translation + 6 rotation scans, centres 0.03 mm noise, 0.02 mm
 repeatability), a 5 x 7 hole target seen by two distorted cameras (0.1 px noise), 3-2-1
 locating points and 58 points x 30 products.
+
+The hand-eye is also measured on the simulated cell (``backend/sim``, the station's paper
+cell): its taught scan poses, the laser stripes rendered by the simulator and fitted by
+``sphere_fit``, the hand-eye against the simulator's truth, with an ideal robot (joint noise
+only) and with the simulator's default kinematic errors (stripes only, no images).
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 from typing import Any
 
@@ -26,6 +32,12 @@ from backend.engine.frames import invert, transform_from_rt, transform_points
 from backend.engine.handeye import solve_flexible
 from backend.engine.stationary import solve_stationary, target_pose
 from backend.engine.workpiece import solve_321
+from backend.sim.cell import SimParams
+from backend.sim.robot import RobotErrors
+from backend.sim.study import sphere_centres
+from backend.station.captures import capture_sphere_scans
+from backend.station.config import load_station
+from backend.station.sim_driver import SimDriver
 from tests.utils.synthetic import (
     DIST_FLEX,
     DIST_STAT,
@@ -117,6 +129,63 @@ def handeye_rows(name: str, **options: Any) -> list[Row]:
             )
         )
     return rows
+
+
+def simulated_cell_rows(ideal: bool) -> tuple[list[Row], dict[str, float]]:
+    """Hand-eye on the simulated cell, paper against default, per seed.
+
+    Besides the seeds on which the default is worse, the note gives the largest excess of
+    its error over the paper's in units of its own reported standard deviation (norm of
+    ``std_translation_mm``): no estimator other than the paper's own can be better on
+    every seed, both being linear in the same noise.
+    """
+    station = load_station()
+    robot = RobotErrors(0.0, 0.0, 0.0, compliance_rad_per_nm=(0.0,) * 6) if ideal else None
+    params = replace(SimParams(), robot=robot) if robot else SimParams()
+    errors: dict[str, list[list[float]]] = {"paper": [], "default": []}
+    excess = []
+    first = None
+    for seed in range(SEEDS):
+        driver = SimDriver(station, seed=seed, params=params)
+        scans = capture_sphere_scans(driver)
+        centres = sphere_centres(station, scans)
+        T = np.stack([s.T_base_flange for s in scans])
+        motions = [s.motion for s in scans]
+        if first is None:
+            first = (T, centres, motions)
+        truth = driver.cell.truth.T_flange_flex
+        results = {m: solve_flexible(T, centres, motions, m) for m in errors}
+        for m, r in results.items():
+            errors[m].append(
+                [
+                    translation_error_mm(r.T_flange_sensor, truth),
+                    rotation_error_deg(r.T_flange_sensor, truth),
+                ]
+            )
+        std = float(np.linalg.norm(results["default"].std_translation_mm))
+        excess.append((errors["default"][-1][0] - errors["paper"][-1][0]) / std)
+    paper, default = np.array(errors["paper"]), np.array(errors["default"])
+    ratio = default[:, 0] / paper[:, 0]
+    change = 100 * (np.median(default[:, 0]) / np.median(paper[:, 0]) - 1)
+    name = "ideal robot (joint noise only)" if ideal else "kinematic errors (simulator's default)"
+    rows = []
+    for m, e, note in (
+        ("paper", paper, ""),
+        (
+            "default",
+            default,
+            f"median {abs(change):.0f}% {'below' if change < 0 else 'above'} the paper's, worse"
+            f" on {int(np.sum(ratio > 1))}/{SEEDS} seeds (worst x{ratio.max():.2f}), by at most "
+            f"{max(excess):.2f} of its own std",
+        ),
+    ):
+        assert first is not None  # SEEDS > 0
+        ms = median_ms(partial(solve_flexible, *first, m))
+        label = "paper (Eq. 9-14)" if m == "paper" else "default"
+        error = f"{np.median(e[:, 0]):.3f} mm / {np.median(e[:, 1]):.3f} deg"
+        rows.append((f"hand-eye on the simulated cell, {name}", label, ms, error, note))
+    summary = {"change_pct": change, "worse": float(np.sum(ratio > 1)), "excess": max(excess)}
+    return rows, summary
 
 
 def handeye_general_rows() -> list[Row]:
@@ -343,6 +412,9 @@ def main() -> None:
         kinematic_angle_deg=0.1,
     )
     rows += handeye_general_rows()
+    sim_ideal, ideal = simulated_cell_rows(ideal=True)
+    sim_errors, errors = simulated_cell_rows(ideal=False)
+    rows += sim_ideal + sim_errors
     rows += stationary_rows(distorted=True)
     rows += stationary_rows(distorted=False)
     rows += target_pose_rows()
@@ -380,6 +452,19 @@ def main() -> None:
         print(
             f"target {name} < {limit:g} ms: median {median:.2f} ms, best {best:.2f} ms: {verdict}"
         )
+    gain = -ideal["change_pct"]
+    print(
+        f"target simulated cell, ideal robot: default's median translation error >= 30% below "
+        f"the paper's: {gain:.0f}% below: {'met' if gain >= 30 else 'MISSED'}"
+    )
+    worse = int(ideal["worse"] + errors["worse"])
+    excess = max(ideal["excess"], errors["excess"])
+    print(
+        f"target simulated cell: default no worse than the paper on any seed: worse on "
+        f"{int(ideal['worse'])}/{SEEDS} (ideal) and {int(errors['worse'])}/{SEEDS} (kinematic "
+        f"errors) seeds: {'met' if worse == 0 else 'MISSED'}; never worse by more than its own "
+        f"std (at most {excess:.2f} std): {'met' if excess <= 1 else 'MISSED'}"
+    )
 
 
 if __name__ == "__main__":
