@@ -25,8 +25,8 @@ REASON = "S04 replaced after a collision"
 #: Against the simulator's truth. The robot's absolute error (1-3 mm: the poses reported are
 #: the nominal model's) enters both solves, as on a real cell; Eq. 23 carries it, at the
 #: calibration pose, straight into T_base_sensor (the per-point offsets of Eq. 24-25 are what
-#: remove it from the measurements). Seed 11 gives 0.67 mm / 0.07 deg for the hand-eye and
-#: 1.1-3.0 mm / 0.09-0.15 deg for the stationary sensors.
+#: remove it from the measurements). Seed 11 gives about 0.7 mm / 0.06 deg for the hand-eye
+#: and 1.1-2.9 mm / 0.10-0.16 deg for the stationary sensors.
 HAND_EYE_TOLERANCE = (1.5, 0.15)  # mm, deg
 STATIONARY_TOLERANCE = (4.0, 0.3)  # mm, deg
 
@@ -106,7 +106,8 @@ def test_a_whole_recalibration_in_the_browser(
     expect(page.get_by_text("Recalibration took")).to_be_visible(timeout=STEP_TIMEOUT_MS)
     _shot(page, "07_done")
     browser_s = time.monotonic() - started
-    print(f"\nwhole recalibration in the browser: {browser_s:.1f} s")
+    took = page.get_by_text("Recalibration took").inner_text()
+    print(f"\nwhole browser session: {browser_s:.1f} s; the wizard says: {took}")
 
     sim = station.cell.driver
     assert isinstance(sim, SimDriver)
