@@ -37,8 +37,9 @@ CHROMIUM_ARGS = [
     "--disable-quic",
 ]
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "dashboard"
-#: Generous: two shared cores, Chromium rendering WebGL in software.
-TIMEOUT_MS = 30_000
+#: Generous: two shared cores, Chromium rendering WebGL in software, and plotly.js (3.5 MB)
+#: parsed in the background after sign-in took over 30 s once under a load average of 8.
+TIMEOUT_MS = 90_000
 
 
 def free_port() -> int:
