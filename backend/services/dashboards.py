@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
-from sqlalchemy import Float, and_, case, cast, func, literal, or_, select, union_all
+import numpy as np
+from sqlalchemy import Float, and_, case, cast, func, literal, select, union_all
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 from statsmodels.stats._lilliefors import get_lilliefors_table
@@ -52,6 +53,7 @@ LILLIEFORS_MIN_N = 4
 #: The Lilliefors test uses each point's latest CMM'd products in range, as many as the
 #: paper's follow-up study (30): over a year's thousands it would reject any real process.
 LILLIEFORS_N = 30
+EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -247,7 +249,7 @@ def _latest_pairs(
     fp, cmm = FeaturePoint, CmmResult
     in_range = time_range(cmm.measured_at, start, end)
     point_ids = session.scalars(select(fp.id).where(fp.station_id == station_id)).all()
-    latest = []
+    cutoffs = []
     for point_id in point_ids:
         cutoff = session.scalar(
             select(cmm.measured_at)
@@ -256,20 +258,31 @@ def _latest_pairs(
             .offset(LILLIEFORS_N - 1)
             .limit(1)
         )
-        latest.append(
-            and_(cmm.point_id == point_id, cmm.measured_at >= cutoff)
-            if cutoff is not None
-            else cmm.point_id == point_id
+        if cutoff is None:  # fewer than LILLIEFORS_N in range: all of them
+            cutoff = _utc(start) or EPOCH
+        cutoffs.append(
+            select(
+                literal(point_id).label("point_id"),
+                literal(cutoff, type_=cmm.measured_at.type).label("cutoff"),
+            )
         )
+    # A table of (point, cutoff) joined on the (point, time) index: one short range each.
+    latest = (union_all(*cutoffs) if len(cutoffs) > 1 else cutoffs[0]).subquery("cutoffs")
     selects = [
         select(
             cmm.point_id.label("point_id"),
             literal(i).label("axis"),
             (getattr(cmm, f"hybrid_{a}") - getattr(cmm, a)).label("d"),
-        ).where(or_(*latest), *in_range)
+        )
+        .select_from(latest)
+        .join(
+            cmm,
+            and_(cmm.point_id == latest.c.point_id, cmm.measured_at >= latest.c.cutoff),
+        )
+        .where(*in_range)
         for i, a in enumerate(AXES)
     ]
-    return union_all(*selects).subquery("pairs")
+    return union_all(*selects).cte("pairs")
 
 
 def _cmm_aggregates(
@@ -357,6 +370,20 @@ def _bins(
     ]
 
 
+def _lilliefors_p(tests: dict[tuple[int, int], tuple[Any, Any]]) -> dict[tuple[int, int], float]:
+    """p-values of the ``(D, n)`` Lilliefors statistics, one table lookup per sample size."""
+    table = get_lilliefors_table("norm")
+    by_n: dict[int, list[tuple[tuple[int, int], float]]] = {}
+    for key, (d_stat, m) in tests.items():
+        if d_stat is not None and m >= LILLIEFORS_MIN_N:
+            by_n.setdefault(int(m), []).append((key, float(d_stat)))
+    out = {}
+    for m, items in by_n.items():
+        probabilities = np.atleast_1d(table.prob(np.array([d for _, d in items]), m))
+        out.update({key: float(p) for (key, _), p in zip(items, probabilities, strict=True)})
+    return out
+
+
 def correlation(
     session: Session, station_name: str, start: datetime | None, end: datetime | None
 ) -> Correlation:
@@ -378,18 +405,6 @@ def correlation(
             ),
         ]
     per_point = select(*columns).group_by(parts.c.point_id).subquery("per_point")
-    sums = union_all(
-        *(
-            select(
-                per_point.c.point_id,
-                literal(i).label("axis"),
-                per_point.c.n,
-                per_point.c[f"mean_d_{a}"].label("mean_d"),
-                per_point.c[f"r_{a}"].label("r"),
-            )
-            for i, a in enumerate(AXES)
-        )
-    ).subquery("sums")
 
     pairs = _latest_pairs(session, station.id, start, end)
     vector = (pairs.c.point_id, pairs.c.axis)
@@ -404,7 +419,7 @@ def correlation(
         w_n.label("n"),
         w_mean.label("mean"),
         _std(w_mean * w_n, w_sq, w_n).label("sd"),
-    ).subquery("ranked")
+    ).cte("ranked")
     phi = _normal_cdf((ranked.c.d - ranked.c.mean) / ranked.c.sd)
     above = cast(ranked.c.i, Float) / ranked.c.n - phi
     below = phi - cast(ranked.c.i - 1, Float) / ranked.c.n
@@ -420,36 +435,36 @@ def correlation(
         .group_by(ranked.c.point_id, ranked.c.axis)
         .subquery("lillie")
     )
-    # Two queries: joined in one, SQLite re-runs the window query for every vector.
+    # Apart from the sums: joined, SQLite re-runs the window query for every vector.
     tests = {
         (point_id, int(axis)): (d_stat, m)
         for point_id, axis, d_stat, m in session.execute(select(lillie))
     }
     fp = FeaturePoint
     query = (
-        select(fp.id, fp.name, sums.c.axis, sums.c.n, sums.c.mean_d, sums.c.r)
-        .select_from(sums)
-        .join(fp, fp.id == sums.c.point_id)
-        .order_by(fp.ordinal, sums.c.axis)
+        select(fp.id, fp.name, per_point)
+        .join(per_point, per_point.c.point_id == fp.id)
+        .order_by(fp.ordinal)
     )
+    p_values = _lilliefors_p(tests)
     per_vector = []
-    for point_id, name, axis, count, mean_d, r in session.execute(query):
-        d_stat, m = tests.get((point_id, int(axis)), (None, 0))
-        p = None
-        if d_stat is not None and m >= LILLIEFORS_MIN_N:
-            p = float(get_lilliefors_table("norm").prob(float(d_stat), int(m)))
-        per_vector.append(
-            {
-                "point": name,
-                "axis": AXES[int(axis)],
-                "n": int(count),
-                "mean_deviation_mm": float(mean_d),
-                "correlation": None if r is None else float(r),
-                "lilliefors_n": int(m),
-                "lilliefors_d": None if d_stat is None else float(d_stat),
-                "lilliefors_p": p,
-            }
-        )
+    for row in session.execute(query).mappings():
+        for i, a in enumerate(AXES):
+            d_stat, m = tests.get((row["id"], i), (None, 0))
+            p = p_values.get((row["id"], i))
+            r = row[f"r_{a}"]
+            per_vector.append(
+                {
+                    "point": row["name"],
+                    "axis": a,
+                    "n": int(row["n"]),
+                    "mean_deviation_mm": float(row[f"mean_d_{a}"]),
+                    "correlation": None if r is None else float(r),
+                    "lilliefors_n": int(m),
+                    "lilliefors_d": None if d_stat is None else float(d_stat),
+                    "lilliefors_p": p,
+                }
+            )
     # Every CMM'd product has all its points measured, so this is the number of products.
     products = max((v["n"] for v in per_vector), default=0)
     deviations = [abs(v["mean_deviation_mm"]) for v in per_vector]
