@@ -46,6 +46,7 @@ from backend.settings import REPO_ROOT, Settings
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
+from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
 
 PRODUCTS = 100_000
 CMM_EVERY = 20
@@ -56,17 +57,6 @@ SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "dashboard"
 #: Bump when the seed changes, so a cached store is rebuilt.
 SEED_VERSION = "1"
 FIRST_REVISION = "0001_core"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 TREND_POINT = "P01"  # what the trend and correlation views draw first
 
 
@@ -342,7 +332,7 @@ def main() -> None:
         sync_playwright() as playwright,
     ):
         browser = playwright.chromium.launch(
-            executable_path="/usr/bin/chromium", headless=True, args=CHROMIUM_ARGS
+            executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS
         )
         page = browser.new_page(viewport={"width": 1400, "height": 1000})
         page.set_default_timeout(300_000)

@@ -12,7 +12,6 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -23,19 +22,8 @@ from playwright.sync_api import Browser, Page, sync_playwright
 from backend.api.main import create_app
 from backend.settings import REPO_ROOT, Settings
 from db.migrate import upgrade
+from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "dashboard"
 #: Generous: two shared cores, Chromium rendering WebGL in software, and plotly.js (3.5 MB)
 #: parsed in the background after sign-in took over 30 s once under a load average of 8.
