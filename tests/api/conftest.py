@@ -8,11 +8,10 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.services import calibrations
 from backend.services.keys import ROLES, create_key
-from backend.services.stations import get_sensor, get_station
 from db.session import transaction
 from tests.services.station_builder import FLEXIBLE, STATIONARY, Truth, station_yaml, truth
+from tests.utils.seed import put_in_force
 
 
 def factory_of(client: TestClient) -> sessionmaker[Session]:
@@ -50,19 +49,6 @@ def cell(client: TestClient, station: str) -> Truth:
     t = truth()
     poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
     with transaction(factory_of(client)) as session:
-        st = get_station(session, station)
         for name in (FLEXIBLE, *STATIONARY):
-            sensor = get_sensor(session, st.id, name)
-            cal = calibrations.record_calibration(
-                session,
-                sensor,
-                poses[name].tolist(),
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
-                who="test",
-            )
-            calibrations.activate(session, cal.id, "test", "ground truth")
+            put_in_force(session, station, name, poses[name], who="test", reason="ground truth")
     return t

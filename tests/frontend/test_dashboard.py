@@ -22,14 +22,12 @@ import numpy as np
 import pytest
 from playwright.sync_api import FilePayload, Page, expect
 
-from backend.services import calibrations
 from backend.services.keys import create_key
-from backend.services.stations import get_sensor, get_station
-from db.models import Calibration
 from db.session import transaction
 from tests.frontend.conftest import SCREENSHOTS, TIMEOUT_MS, LiveServer
 from tests.services.station_builder import FLEXIBLE, POINTS, STATIONARY, readings, station_yaml
 from tests.services.station_builder import truth as station_truth
+from tests.utils.seed import put_in_force
 
 pytestmark = pytest.mark.browser
 
@@ -101,25 +99,10 @@ def seeded(live_server: LiveServer) -> Seeded:
     poses = {FLEXIBLE: truth.T_flange_sensor, **truth.T_base_sensor}
 
     def calibrate(name: str, age: timedelta | None = None) -> int:
-        # No route records a calibration without solving one: the truth goes in through
-        # the calibrations service, as the API tests' fixture does.
         with transaction(factory) as session:
-            sensor = get_sensor(session, get_station(session, STATION).id, name)
-            cal = calibrations.record_calibration(
-                session,
-                sensor,
-                poses[name].tolist(),
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
-                who="seed",
+            return put_in_force(
+                session, STATION, name, poses[name], who="seed", reason="ground truth", age=age
             )
-            if age is not None:
-                session.get_one(Calibration, cal.id).created_at = datetime.now(UTC) - age
-            calibrations.activate(session, cal.id, "seed", "ground truth")
-            return cal.id
 
     s3_old = 0
     for name in (FLEXIBLE, *STATIONARY):

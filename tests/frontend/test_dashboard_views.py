@@ -20,11 +20,10 @@ from statsmodels.stats.diagnostic import lilliefors
 
 from backend.services import calibrations
 from backend.services.keys import create_key
-from backend.services.stations import get_sensor, get_station
-from db.models import Calibration
 from db.session import transaction
 from tests.services.station_builder import FLEXIBLE, POINTS, STATIONARY, readings, station_yaml
 from tests.services.station_builder import truth as station_truth
+from tests.utils.seed import put_in_force
 
 STATION = "test_cell"
 BASE = f"/api/v1/dashboards/{STATION}"
@@ -62,27 +61,11 @@ def _factory(client: TestClient) -> Any:
 def _calibrate(client: TestClient, name: str, age_days: float | None = None) -> int:
     t = station_truth()
     poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
-    # No route records a calibration without solving one: the truth goes in through the
-    # calibrations service, as the API tests' fixture does.
+    age = None if age_days is None else timedelta(days=age_days)
     with transaction(_factory(client)) as session:
-        sensor = get_sensor(session, get_station(session, STATION).id, name)
-        made = calibrations.record_calibration(
-            session,
-            sensor,
-            poses[name].tolist(),
-            inputs={},
-            result={},
-            residuals=[],
-            residual_rms=None,
-            warnings=[],
-            who="seed",
+        return put_in_force(
+            session, STATION, name, poses[name], who="seed", reason="truth", age=age
         )
-        if age_days is not None:
-            session.get_one(Calibration, made.id).created_at = datetime.now(UTC) - timedelta(
-                days=age_days
-            )
-        calibrations.activate(session, made.id, "seed", "truth")
-        return made.id
 
 
 def _activate(client: TestClient, calibration_id: int) -> None:
