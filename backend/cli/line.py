@@ -48,21 +48,23 @@ def run_line(
     *,
     seed: int = 0,
     count: int | None = None,
+    first: int = 0,
     every_s: float = 60.0,
     cmm_key: str | None = None,
     cmm_every: int = 20,
     station_path: Path | None = None,
     sleep: Callable[[float], None] = time.sleep,
 ) -> list[dict[str, Any]]:
-    """Measure and post ``count`` products (forever when ``None``); their answers."""
+    """Post ``count`` products from index ``first`` (forever when ``None``); their answers."""
     from backend.sim.cell import SimulatedCell
     from backend.station.config import load_station
 
     station = load_station(station_path) if station_path is not None else load_station()
     cell = SimulatedCell(station, seed)
     answers = []
-    i = 0
-    while count is None or i < count:
+    i = first
+    end = None if count is None else first + count
+    while end is None or i < end:
         serial = f"SIM{seed:03d}-{i:06d}"
         reading = cell.measure_product(serial, seed=i, day=i * every_s / 86400.0)
         body = {
@@ -103,7 +105,7 @@ def run_line(
             else:
                 typer.echo(f"{serial}: CMM result imported")
         i += 1
-        if count is None or i < count:
+        if end is None or i < end:
             sleep(every_s)
     return answers
 
@@ -114,6 +116,9 @@ def line(
     every: Annotated[float, typer.Option(min=0.0, help="Seconds between products.")] = 60.0,
     seed: Annotated[int, typer.Option(help="Seed of the simulated cell.")] = 0,
     count: Annotated[int | None, typer.Option(min=1, help="Stop after N products.")] = None,
+    first: Annotated[
+        int, typer.Option(min=0, help="Index of the first product (continue an earlier run).")
+    ] = 0,
     cmm_key: Annotated[
         str | None, typer.Option(help="A quality key: import a CMM result every --cmm-every.")
     ] = None,
@@ -125,7 +130,7 @@ def line(
     """Post the simulated cell's products to a station, as the line's PLC bridge does."""
     with httpx.Client(base_url=url.rstrip("/"), timeout=30) as client:
         run_line(
-            client, key, seed=seed, count=count, every_s=every, cmm_key=cmm_key,
+            client, key, seed=seed, count=count, first=first, every_s=every, cmm_key=cmm_key,
             cmm_every=cmm_every, station_path=station,
         )  # fmt: skip
 
