@@ -28,6 +28,12 @@ class Settings(BaseSettings):
     api_host: str = "127.0.0.1"
     api_port: int = Field(default=8000, ge=1, le=65535)
     wizard_port: int = Field(default=8080, ge=1, le=65535)
+    line_every: float = Field(
+        default=5.0,
+        ge=0.0,
+        description="Seconds between the simulated line's products under ``hvi run`` (a real"
+        " line makes one a minute; the demo shows the dashboard filling faster).",
+    )
     max_body_bytes: int = Field(
         default=32 * 1024 * 1024, gt=0, description="Requests larger than this get 413."
     )

@@ -6,17 +6,26 @@ import json
 import os
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+from sqlalchemy import func, select
 from typer.testing import CliRunner
 
 from backend.cli import app
-from db.migrate import head_revision
+from backend.services import calibrations, demo
+from backend.services.keys import authenticate
+from backend.services.stations import get_station, sensors_of
+from db.migrate import head_revision, upgrade
+from db.models import ActivationEvent, ApiKey, Calibration, Product
+from db.session import make_engine, make_sessionmaker, transaction
 
 runner = CliRunner()
 
@@ -42,25 +51,24 @@ def test_migrate_creates_and_migrates_an_sqlite_store(tmp_path: Path) -> None:
     assert (tmp_path / "sub" / "hvi.db").exists()
 
 
-def _get_json(url: str, deadline: float) -> dict:
+def _get_json(url: str, deadline: float, headers: dict[str, str] | None = None) -> Any:
+    """GET ``url`` until it answers 200 (unreachable or 404 until ``deadline``)."""
     while True:
         try:
-            with urllib.request.urlopen(url, timeout=2) as response:
+            request = urllib.request.Request(url, headers=headers or {})
+            with urllib.request.urlopen(request, timeout=2) as response:
                 return json.loads(response.read())
+        except urllib.error.HTTPError as exc:
+            if exc.code != 404 or time.monotonic() > deadline:
+                raise
         except (urllib.error.URLError, ConnectionError):
             if time.monotonic() > deadline:
                 raise
-            time.sleep(0.2)
+        time.sleep(0.2)
 
 
-def test_run_serves_health_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -> None:
-    port = _free_port()
-    env = {
-        **os.environ,
-        "DATABASE_URL": f"sqlite:///{tmp_path / 'hvi.db'}",
-        "HVI_API_PORT": str(port),
-    }
-    process = subprocess.Popen(
+def _start_run(env: dict[str, str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
         [sys.executable, "-m", "backend", "run"],
         env=env,
         stdout=subprocess.PIPE,
@@ -68,17 +76,129 @@ def test_run_serves_health_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -> None:
         text=True,
         start_new_session=True,
     )
+
+
+def _ctrl_c(process: subprocess.Popen[str]) -> str:
+    process.send_signal(signal.SIGINT)
+    output, _ = process.communicate(timeout=30)
+    assert process.returncode == 0, output
+    assert "station stopped" in output
+    return output
+
+
+def _store_counts(database_url: str) -> dict[str, int]:
+    engine = make_engine(database_url)
     try:
-        health = _get_json(f"http://127.0.0.1:{port}/api/v1/health", time.monotonic() + 60)
+        with make_sessionmaker(engine)() as session:
+            return {
+                model.__name__: int(session.scalar(select(func.count()).select_from(model)) or 0)
+                for model in (ApiKey, Calibration, ActivationEvent, Product)
+            }
+    finally:
+        engine.dispose()
+
+
+def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -> None:
+    port = _free_port()
+    database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
+    env = {
+        **os.environ,
+        "DATABASE_URL": database_url,
+        "HVI_API_PORT": str(port),
+        "HVI_WIZARD_PORT": str(_free_port()),
+        "HVI_LINE_EVERY": "0.5",
+    }
+    api = f"http://127.0.0.1:{port}/api/v1"
+    keys_file = tmp_path / "demo-keys.txt"
+    process = _start_run(env)
+    try:
+        health = _get_json(f"{api}/health", time.monotonic() + 60)
         assert health["status"] == "ok"
         assert health["migration"] == head_revision()
-        process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=30)
+        assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
+        keys = dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line)
+        assert set(keys) == {"plc", "quality"}
+        quality = {"X-API-Key": keys["quality"]}
+        # The line's first product, judged with the design calibrations put in force.
+        (product,) = _get_json(
+            f"{api}/products/SIM000-000000?station=paper_cell", time.monotonic() + 60, quality
+        )
+        assert len(product["points"]) == 58
+        assert len(product["calibration_ids"]) == 11
+        output = _ctrl_c(process)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 0, output
-    assert f"http://127.0.0.1:{port}/api/v1/docs" in output
-    assert "station stopped" in output
+    assert f"{api}/docs" in output
+    assert "design calibration in force for 11 sensors; demo keys created" in output
+    assert keys["quality"] in output and str(keys_file) in output
+    assert f"http://127.0.0.1:{port}/dashboard" in output
     with socket.socket() as sock:
         assert sock.connect_ex(("127.0.0.1", port)) != 0, "the API outlived hvi run"
+    first = _store_counts(database_url)
+    assert first["ApiKey"] == 2
+    assert first["Calibration"] == first["ActivationEvent"] == 11
+    assert first["Product"] >= 1
+
+    # A second start on the same store: same keys, no new calibration, the line goes on
+    # after the products it posted (a replayed serial would be refused with 409).
+    process = _start_run(env)
+    try:
+        _get_json(
+            f"{api}/products/SIM000-{first['Product']:06d}?station=paper_cell",
+            time.monotonic() + 60,
+            quality,
+        )
+        output = _ctrl_c(process)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert "demo store: ready from an earlier run" in output
+    assert dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line) == keys
+    second = _store_counts(database_url)
+    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (2, 11, 11)
+    assert second["Product"] > first["Product"]
+
+
+def test_demo_store_keeps_what_the_user_changed_and_renews_lost_keys(tmp_path: Path) -> None:
+    database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
+    upgrade(database_url)
+    engine = make_engine(database_url)
+    factory = make_sessionmaker(engine)
+    keys_file = demo.keys_path(database_url)
+    assert keys_file == tmp_path / "demo-keys.txt"
+    try:
+        with transaction(factory) as session:
+            made = demo.prepare(session, keys_file)
+        assert made.imported and len(made.calibrated) == 11 and made.keys_created
+        assert made.line_products == 0
+        with transaction(factory) as session:
+            events = session.scalars(select(ActivationEvent)).all()
+            assert {(e.who, e.why) for e in events} == {("hvi run", demo.DESIGN_REASON)}
+            # A technician recalibrates one sensor; the next start must keep it in force.
+            station = get_station(session, "paper_cell")
+            sensor = sensors_of(session, station.id)[1]
+            recalibrated = calibrations.record_calibration(
+                session, sensor, np.eye(4).tolist(), inputs={}, result={}, residuals=[],
+                residual_rms=None, warnings=[], who="technician",
+            )  # fmt: skip
+            calibrations.activate(session, recalibrated.id, "technician", "target recalibration")
+        keys_file.unlink()
+        with transaction(factory) as session:
+            again = demo.prepare(session, keys_file)
+            assert not again.imported and again.calibrated == () and again.keys_created
+            assert calibrations.active_calibration_id(session, sensor.id) == recalibrated.id
+            # The lost file's keys cannot be handed out again, so they no longer sign in.
+            for role in ("plc", "quality"):
+                assert authenticate(session, made.keys[role]) is None
+                principal = authenticate(session, again.keys[role])
+                assert principal is not None and principal.role == role
+        assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
+        keys_file.chmod(0o644)
+        keys_file.write_text(f"plc={again.keys['plc']}\nquality=hvi_00000000_not-a-key\n")
+        with transaction(factory) as session:
+            renewed = demo.prepare(session, keys_file)
+        assert renewed.keys_created and renewed.keys["plc"] != again.keys["plc"]
+        assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
+    finally:
+        engine.dispose()
