@@ -74,11 +74,10 @@ def test_unreachable_database_is_503_with_retry_after() -> None:
     app.state.engine.dispose()
 
 
+@pytest.mark.sqlite_only
 def test_locked_sqlite_is_503_with_retry_after(
     client: TestClient, keys: dict[str, str], settings: Settings, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    if not settings.database_url.startswith("sqlite"):
-        pytest.skip("SQLite's writer lock")
     monkeypatch.setattr(db.session, "SQLITE_BUSY_TIMEOUT_MS", 50)
     app = create_app(settings)
     blocker = sqlite3.connect(str(make_url(settings.database_url).database), timeout=0.05)

@@ -15,7 +15,6 @@ from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
 from backend.services.keys import ROLES
-from backend.settings import Settings
 from tests.api.conftest import auth
 
 MODULES = {
@@ -50,17 +49,16 @@ def test_every_store_route_is_covered() -> None:
     assert len(ROUTES) >= 25
 
 
+# Roles are decided before a route touches the store, so one backend covers them.
+@pytest.mark.sqlite_only
 @pytest.mark.parametrize(("method", "path", "roles"), ROUTES)
 def test_roles_are_enforced(
     client: TestClient,
     keys: dict[str, str],
-    settings: Settings,
     method: str,
     path: str,
     roles: set[str],
 ) -> None:
-    if not settings.database_url.startswith("sqlite"):
-        pytest.skip("roles are decided before a route touches the store: SQLite covers them")
     kwargs: dict[str, Any] = {}
     assert client.request(method, path, **kwargs).status_code == 401
     for role in set(ROLES) - roles:
