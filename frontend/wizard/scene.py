@@ -21,8 +21,10 @@ design pose of the station YAML.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+import functools
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 import viser
@@ -92,6 +94,26 @@ def polyline_segments(points: FloatArray) -> FloatArray:
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+def _serialised(method: Callable[_P, _R]) -> Callable[_P, _R]:
+    """Run a scene method under the scene's lock.
+
+    The wizard redraws from two threads (its once-a-second poll and the technician's
+    action): unserialised, one could remove a node while the other re-creates it, which
+    viser refuses ("Cannot assign to 'visible' on a removed ... Handle").
+    """
+
+    @functools.wraps(method)
+    def locked(*args: _P.args, **kwargs: _P.kwargs) -> _R:
+        with args[0]._lock:  # type: ignore[attr-defined]
+            return method(*args, **kwargs)
+
+    return locked
+
+
 class CellScene:
     """Draws a cell state into one client's scene and keeps it up to date.
 
@@ -108,10 +130,12 @@ class CellScene:
         self._drawn_static = False
         self.target_mounted = False
         self.nodes: dict[str, Any] = {}
+        self._lock = threading.RLock()
 
     def _node(self, name: str, handle: Any) -> None:
         self.nodes[name] = handle
 
+    @_serialised
     def draw(self, state: Mapping[str, Any], sensor_poses: Mapping[str, FloatArray]) -> None:
         """Draw everything (first call) or move what moved (robot, sensor frames)."""
         poses = {k: np.asarray(v, dtype=float) for k, v in sensor_poses.items()}
@@ -270,6 +294,7 @@ class CellScene:
         )
 
     # --- per-step overlays -----------------------------------------------------------
+    @_serialised
     def draw_stripe(
         self,
         index: int,
@@ -299,17 +324,20 @@ class CellScene:
                 thickness=0.0008,
             )
 
+    @_serialised
     def clear_stripes(self) -> None:
         """Remove the stripes drawn (a new scan plan)."""
         self.scene.remove_by_name("/base/stripes")
         self._group("/base/stripes")
 
+    @_serialised
     def clear_new_frames(self) -> None:
         """Remove the frames of a new calibration (activated or dropped)."""
         self.scene.remove_by_name("/base/new")
         self.scene.remove_by_name("/base/flange/sensor_new")
         self._group("/base/new")
 
+    @_serialised
     def draw_new_frames(self, new_poses: Mapping[str, FloatArray], flexible: str) -> None:
         """The frames a new calibration gives, beside the active ones (``/base/new``)."""
         for sensor, T in new_poses.items():
@@ -318,6 +346,7 @@ class CellScene:
                 name, axes_length=0.1, axes_radius=0.006, origin_color=NEW_COLOR, **pose_kwargs(T)
             )
 
+    @_serialised
     def set_visible(self, prefix: str, visible: bool) -> None:
         """Show or hide the node ``prefix`` (its children follow it)."""
         handle = self.nodes.get(prefix)
