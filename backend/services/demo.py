@@ -2,10 +2,11 @@
 
 Idempotent, run on every start: the default (paper) station is imported if missing; each
 sensor with no calibration in force gets the cell drawing's design pose, activated and
-audited; a PLC key (for the simulated line) and a quality key (its CMM samples, and the
-dashboard's sign-in) are created once and kept in a keys file beside the store (mode
-0600). A later start finds the keys in that file and creates nothing; a sensor whose
-calibration was replaced in the wizard keeps the wizard's.
+audited; a PLC key (for the simulated line), a quality key (its CMM samples, and the
+dashboard's sign-in) and a technician key (the wizard's sign-in) are created once and
+kept in a keys file beside the store (mode 0600). A later start finds the keys in that
+file and creates nothing; a sensor whose calibration was replaced in the wizard keeps the
+wizard's.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ DESIGN_REASON = "initial design calibration for the simulated cell"
 #: Who the demo's audit events and keys name.
 WHO = "hvi run"
 #: The demo's keys by role, and the names they are stored under.
-KEY_NAMES = {"plc": "demo-plc", "quality": "demo-quality"}
+KEY_NAMES = {"plc": "demo-plc", "quality": "demo-quality", "technician": "demo-technician"}
 #: The simulated line's seed: the API's simulated cell (what the wizard calibrates) is
 #: drawn from seed 0 too, so a calibration made in the wizard fits the line's products.
 LINE_SEED = 0
@@ -51,7 +52,7 @@ class DemoStore:
     calibrated : tuple of str
         The sensors whose design calibration was put in force now.
     keys : dict
-        The demo's key per role (``"plc"``, ``"quality"``).
+        The demo's key per role (``"plc"``, ``"quality"``, ``"technician"``).
     keys_created : bool
         Whether the keys were created now (else read back from the keys file).
     line_products : int

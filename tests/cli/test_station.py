@@ -117,7 +117,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
         assert health["migration"] == head_revision()
         assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
         keys = dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line)
-        assert set(keys) == {"plc", "quality"}
+        assert set(keys) == {"plc", "quality", "technician"}
         quality = {"X-API-Key": keys["quality"]}
         # The line's first product, judged with the design calibrations put in force.
         (product,) = _get_json(
@@ -136,7 +136,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     with socket.socket() as sock:
         assert sock.connect_ex(("127.0.0.1", port)) != 0, "the API outlived hvi run"
     first = _store_counts(database_url)
-    assert first["ApiKey"] == 2
+    assert first["ApiKey"] == 3
     assert first["Calibration"] == first["ActivationEvent"] == 11
     assert first["Product"] >= 1
 
@@ -156,7 +156,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     assert "demo store: ready from an earlier run" in output
     assert dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line) == keys
     second = _store_counts(database_url)
-    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (2, 11, 11)
+    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (3, 11, 11)
     assert second["Product"] > first["Product"]
 
 
@@ -189,7 +189,7 @@ def test_demo_store_keeps_what_the_user_changed_and_renews_lost_keys(tmp_path: P
             assert not again.imported and again.calibrated == () and again.keys_created
             assert calibrations.active_calibration_id(session, sensor.id) == recalibrated.id
             # The lost file's keys cannot be handed out again, so they no longer sign in.
-            for role in ("plc", "quality"):
+            for role in ("plc", "quality", "technician"):
                 assert authenticate(session, made.keys[role]) is None
                 principal = authenticate(session, again.keys[role])
                 assert principal is not None and principal.role == role
