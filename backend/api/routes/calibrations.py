@@ -88,7 +88,8 @@ def calibration_public(calibration: Calibration, active_id: int | None) -> Calib
     )
 
 
-def _event(event: ActivationEvent) -> EventPublic:
+def event_public(event: ActivationEvent) -> EventPublic:
+    """The audit record of an activation or rollback, of a calibration or an offset set."""
     return EventPublic(
         id=event.id,
         action=event.action,
@@ -138,7 +139,7 @@ def activate(
 ) -> EventPublic:
     """Put a calibration in force for its sensor (audited: who, when, why)."""
     event = service.activate(session, calibration_id, caller.name, body.why)
-    answer = _event(event)
+    answer = event_public(event)
     session.commit()
     return answer
 
@@ -159,7 +160,7 @@ def sensor_history(
         sensor=row.name,
         active_id=active_id,
         calibrations=[calibration_public(c, active_id) for c in calibrations],
-        events=[_event(e) for e in events],
+        events=[event_public(e) for e in events],
     )
 
 
@@ -171,6 +172,6 @@ def rollback(
 ) -> EventPublic:
     """Put back the calibration that was in force before the current one (audited)."""
     row = get_sensor(session, get_station(session, station).id, sensor)
-    answer = _event(service.rollback(session, row, caller.name, body.why))
+    answer = event_public(service.rollback(session, row, caller.name, body.why))
     session.commit()
     return answer

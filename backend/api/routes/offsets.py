@@ -9,7 +9,7 @@ from fastapi import APIRouter, status
 from pydantic import BaseModel, Field
 
 from backend.api.deps import QualityCaller, ReaderCaller, SessionDep
-from backend.api.routes.calibrations import EventPublic, Reason
+from backend.api.routes.calibrations import EventPublic, Reason, event_public
 from backend.api.schemas.common import Message, Name, RowId, Strict, Text
 from backend.services import offsets as service
 from db.models import OffsetSet
@@ -99,14 +99,6 @@ def activate(
 ) -> EventPublic:
     """Compensate products with this offset set from now on (audited: who, when, why)."""
     event = service.activate_offset_set(session, offset_set_id, caller.name, body.why)
-    answer = EventPublic(
-        id=event.id,
-        action=event.action,
-        activated_id=event.activated_id,
-        previous_id=event.previous_id,
-        who=event.who,
-        why=event.why,
-        at=event.at,
-    )
+    answer = event_public(event)
     session.commit()
     return answer
