@@ -30,6 +30,17 @@ def upgrade(url: str, revision: str = "head") -> None:
     command.upgrade(alembic_config(url), revision)
 
 
+def downgrade(url: str, revision: str) -> None:
+    """Migrate the database at ``url`` back to ``revision`` (``"base"``: an empty store)."""
+    command.downgrade(alembic_config(url), revision)
+
+
+def revisions() -> list[str]:
+    """Every revision this code ships, oldest first."""
+    script = ScriptDirectory(str(MIGRATIONS_DIR))
+    return [r.revision for r in reversed(list(script.walk_revisions()))]
+
+
 def head_revision() -> str | None:
     """The newest revision this code ships."""
     return ScriptDirectory(str(MIGRATIONS_DIR)).get_current_head()
