@@ -10,7 +10,8 @@ in degrees; sensor readings in that sensor's frame (OpenCV camera axes).
 
 Every method raises :class:`backend.engine.errors.InputError` on a request the cell cannot
 carry out (unknown sensor or point: ``field="sensor"``/``"point"``; unreachable pose:
-``field="T_base_flange"``; nothing recorded for a step: the field of that request).
+``field="T_base_flange"``; nothing recorded for a step: the field of that request, e.g.
+``"joints_deg"`` for joint angles a recording lacks).
 """
 
 from __future__ import annotations
@@ -43,6 +44,11 @@ class StationDriver(Protocol):
 
     def read_flange_pose(self) -> FloatArray:
         """The flange pose ``T_base_flange`` (4, 4) as the robot controller reports it."""
+        ...
+
+    def read_joints(self) -> FloatArray:
+        """The joint angles ``(6,)``, degrees, as the robot controller reports them (the
+        commanded ones: what the robot calibration's forward kinematics is evaluated at)."""
         ...
 
     def capture_profile(self, sensor: str) -> FloatArray:

@@ -10,7 +10,8 @@ A recording is a folder of *steps*, one per robot position, in the order they we
         001/
           pose.txt          the flange pose the controller reported, KUKA "x y z a b c"
                             (mm, degrees, R = Rz(a) Ry(b) Rx(c)), one line
-          joints.txt        optional: the six joint angles, degrees, one line
+          joints.txt        optional: the six joint angles the controller reported,
+                            degrees, one line (needed by a robot calibration's scans)
           flex.csv          a laser profile from sensor "flex": header "x,y,z", one row
                             per point in the sensor frame (mm); empty cells = nothing seen
           flex.png          an image from sensor "flex"'s camera (8-bit grey or colour)
@@ -28,6 +29,7 @@ layout from any other driver (``hvi sim export`` uses it).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 from dataclasses import dataclass
@@ -197,6 +199,15 @@ class FileDriver:
             raise InputError(f"step {step.name} has no pose.txt", "T_base_flange")
         return step.T_base_flange.copy()
 
+    def read_joints(self) -> FloatArray:
+        step = self._step("joints_deg")
+        if step.joints_deg is None:
+            raise InputError(
+                f"step {step.name} has no joints.txt: no joint angles were recorded there",
+                "joints_deg",
+            )
+        return step.joints_deg.copy()
+
     def capture_profile(self, sensor: str) -> FloatArray:
         self._station.sensor(sensor)
         step = self._step("sensor")
@@ -233,8 +244,9 @@ class FileDriver:
 class FileRecorder:
     """A driver that passes every call to ``driver`` and records it in the file layout.
 
-    A move starts a new step (``001``, ``002``, ...) holding the reported pose and joints;
-    captures and readings before the first move go to step ``000``.
+    A move starts a new step (``001``, ``002``, ...) holding the reported pose and joints
+    (the driver's :meth:`read_joints`; the commanded ones if it has none); captures and
+    readings before the first move go to step ``000``.
     """
 
     def __init__(self, driver: StationDriver, directory: Path | str) -> None:
@@ -257,6 +269,9 @@ class FileRecorder:
         (self._folder / "pose.txt").write_text(
             " ".join(f"{v:.6f}" for v in pose) + "\n", encoding="utf-8"
         )
+        # A replay without recorded joints keeps the commanded ones, if any.
+        with contextlib.suppress(InputError):
+            joints_deg = self.driver.read_joints()
         if joints_deg is not None:
             (self._folder / "joints.txt").write_text(
                 " ".join(f"{v:.6f}" for v in joints_deg) + "\n", encoding="utf-8"
@@ -272,6 +287,9 @@ class FileRecorder:
 
     def read_flange_pose(self) -> FloatArray:
         return self.driver.read_flange_pose()
+
+    def read_joints(self) -> FloatArray:
+        return self.driver.read_joints()
 
     def capture_profile(self, sensor: str) -> FloatArray:
         profile = self.driver.capture_profile(sensor)

@@ -52,6 +52,9 @@ class SimDriver:
     def read_flange_pose(self) -> FloatArray:
         return self.cell.reported_flange_pose()
 
+    def read_joints(self) -> FloatArray:
+        return self.cell.robot.joints_deg
+
     def capture_profile(self, sensor: str) -> FloatArray:
         return self.cell.capture_profile(sensor)
 

@@ -176,3 +176,39 @@ def test_profile_csv_round_trip(tmp_path: Path) -> None:
     write_profile_csv(tmp_path / "p.csv", profile)
     assert (tmp_path / "p.csv").read_text().splitlines()[2] == ",,"
     np.testing.assert_array_equal(read_profile_csv(tmp_path / "p.csv"), profile)
+
+
+def test_joints_are_read_recorded_and_replayed(tmp_path: Path) -> None:
+    sim = SimDriver(STATION, 2, PARAMS)
+    q = np.array(STATION.robot.home_deg, dtype=float) + np.array([-8, 4, 3, 5, -6, 12])
+    sim.move_to_joints(q)
+    np.testing.assert_allclose(sim.read_joints(), q)
+    recorder = FileRecorder(sim, tmp_path)
+    pose = transform_from_xyzabc(STATION.spheres[0].scan_poses[0].pose_xyzabc)
+    recorder.move_to_pose(pose)  # a pose move records the joints the controller chose too
+    recorded = np.loadtxt(tmp_path / "steps" / "001" / "joints.txt")
+    np.testing.assert_allclose(recorded, sim.read_joints(), atol=1e-6)
+    # The nominal model of the recorded joints is the recorded pose.
+    replay = FileDriver(tmp_path, STATION)
+    replay.move_to_pose(pose)
+    np.testing.assert_allclose(replay.read_joints(), recorded, atol=1e-6)
+    replay.move_to_joints(recorded)
+    np.testing.assert_allclose(replay.read_flange_pose(), recorder.read_flange_pose(), atol=1e-5)
+
+
+def test_file_driver_without_recorded_joints_says_so(tmp_path: Path) -> None:
+    step = tmp_path / "steps" / "001"
+    step.mkdir(parents=True)
+    (step / "pose.txt").write_text("1000 0 1000 0 90 0\n")
+    driver = FileDriver(tmp_path, STATION)
+    with pytest.raises(InputError, match="before the first robot move") as info:
+        driver.read_joints()
+    assert info.value.field == "joints_deg"
+    driver.move_to_pose(transform_from_xyzabc([1000, 0, 1000, 0, 90, 0]))
+    with pytest.raises(InputError, match="no joint angles were recorded") as info:
+        driver.read_joints()
+    assert info.value.field == "joints_deg"
+    # Recording from such a replay keeps going without joints.
+    recorder = FileRecorder(driver, tmp_path / "again")
+    recorder.move_to_pose(transform_from_xyzabc([1000, 0, 1000, 0, 90, 0]))
+    assert not (tmp_path / "again" / "steps" / "001" / "joints.txt").exists()
