@@ -10,7 +10,7 @@ STAMP := $(VENV)/.install-stamp
 
 help:
 	@echo "make run    install, migrate data/hvi.db, start the station (Ctrl-C stops it)"
-	@echo "make test   install, install test tools (chromium, docker-compose), ruff, mypy, pytest"
+	@echo "make test   install, install test tools (chromium, docker-compose, curl, jq), ruff, mypy, pytest"
 	@echo "make bench  benchmarks (bench/), printed as tables"
 
 install: $(STAMP)
@@ -30,6 +30,8 @@ test-deps:
 	@missing=""; \
 	test -x /usr/bin/chromium || missing="$$missing chromium"; \
 	command -v docker-compose >/dev/null || missing="$$missing docker-compose"; \
+	command -v curl >/dev/null || missing="$$missing curl"; \
+	command -v jq >/dev/null || missing="$$missing jq"; \
 	if [ -n "$$missing" ]; then \
 		echo "installing with apt-get:$$missing"; \
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
