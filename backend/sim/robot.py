@@ -24,51 +24,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from backend.engine.errors import InputError
-from backend.engine.frames import (
-    FloatArray,
-    rotation_from_rotvec,
-    rotvec_from_rotation,
-    transform_from_rt,
-)
+from backend.engine.frames import FloatArray, rotation_from_rotvec, transform_from_rt
+from backend.engine.kinematics import SerialChain, chain_from_config
 from backend.station.config import RobotConfig
 
 
-def _rpy_rotation(rpy_deg: FloatArray) -> FloatArray:
-    """URDF roll-pitch-yaw: ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-    roll, pitch, yaw = np.radians(rpy_deg)
-    cr, sr, cp, sp, cy, sy = (
-        np.cos(roll),
-        np.sin(roll),
-        np.cos(pitch),
-        np.sin(pitch),
-        np.cos(yaw),
-        np.sin(yaw),
-    )
-    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return Rz @ Ry @ Rx
-
-
 @dataclass(frozen=True)
-class KinematicModel:
-    """A serial chain of six revolute joints.
+class KinematicModel(SerialChain):
+    """The engine's serial chain (:class:`backend.engine.kinematics.SerialChain`) with a real
+    arm's non-geometric error: joints that give way under gravity.
 
     Attributes
     ----------
-    T_parent_joint : ndarray, shape (6, 4, 4)
-        Fixed origin of each joint in its parent link's frame, mm.
-    axes : ndarray, shape (6, 3)
-        Unit rotation axis of each joint in its own origin frame.
-    zero_offsets_deg : ndarray, shape (6,)
-        Added to each joint angle before it turns the chain (the joint zero error).
-    T_link6_flange : ndarray, shape (4, 4)
-        Last link to the flange.
-    limits_deg : ndarray, shape (6, 2)
-        Lower and upper joint limits of the *commanded* angles.
     compliance_rad_per_nm : ndarray, shape (6,)
         Joint compliance: each joint gives way by this much per N m of gravity torque
         (zero in a controller's rigid model).
@@ -77,153 +46,61 @@ class KinematicModel:
         centre (forearm, wrist motors) and at the flange (sensor, rod, target).
     """
 
-    T_parent_joint: FloatArray
-    axes: FloatArray
-    zero_offsets_deg: FloatArray
-    T_link6_flange: FloatArray
-    limits_deg: FloatArray
     compliance_rad_per_nm: FloatArray = field(default_factory=lambda: np.zeros(6))
     masses_kg: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     @classmethod
     def from_config(cls, robot: RobotConfig) -> KinematicModel:
         """The nominal model of a station YAML's ``robot`` section."""
-        origins = np.stack(
-            [
-                transform_from_rt(_rpy_rotation(np.asarray(j.origin_rpy_deg)), j.origin_xyz_mm)
-                for j in robot.joints
-            ]
-        )
-        flange = transform_from_rt(
-            _rpy_rotation(np.asarray(robot.flange.origin_rpy_deg)), robot.flange.origin_xyz_mm
-        )
+        chain = chain_from_config(robot)
         return cls(
-            T_parent_joint=origins,
-            axes=np.array([j.axis for j in robot.joints], dtype=float),
-            zero_offsets_deg=np.zeros(6),
-            T_link6_flange=flange,
-            limits_deg=np.array([j.limits_deg for j in robot.joints], dtype=float),
+            T_parent_joint=chain.T_parent_joint,
+            axes=chain.axes,
+            zero_offsets_deg=chain.zero_offsets_deg,
+            T_link6_flange=chain.T_link6_flange,
+            limits_deg=chain.limits_deg,
         )
 
-    def _chain(self, q_rad: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Joint origins (6, 3) and axes (6, 3) in base, and the flange pose (4, 4)."""
-        origins, axes = np.zeros((6, 3)), np.zeros((6, 3))
-        T = np.eye(4)
-        for i in range(6):
-            T = T @ self.T_parent_joint[i]
-            origins[i], axes[i] = T[:3, 3], T[:3, :3] @ self.axes[i]
-            T = T @ transform_from_rt(rotation_from_rotvec(self.axes[i] * q_rad[i]), np.zeros(3))
-        return origins, axes, T @ self.T_link6_flange
+    def rigid(self) -> SerialChain:
+        """The geometric chain alone (no compliance)."""
+        return SerialChain(
+            self.T_parent_joint,
+            self.axes,
+            self.zero_offsets_deg,
+            self.T_link6_flange,
+            self.limits_deg,
+        )
+
+    def gravity_torques_batch_nm(self, q_rad: FloatArray) -> FloatArray:
+        """Gravity torque ``(N, 6)`` about each joint axis from :attr:`masses_kg`, N m."""
+        origins, axes, T = self.frames(q_rad)
+        # Mass points and the first joint not carrying each (A3 origin, wrist centre, flange).
+        points = ((origins[:, 2], 2), (origins[:, 3], 3), (T[:, :3, 3], 6))
+        weight = np.array([0.0, 0.0, -9.81])
+        torques = np.zeros((len(q_rad), 6))
+        for (p, carried_by), m in zip(points, self.masses_kg, strict=True):
+            for j in range(carried_by):
+                moment = np.cross((p - origins[:, j]) / 1000.0, m * weight)
+                torques[:, j] += np.einsum("nk,nk->n", axes[:, j], moment)
+        return torques
 
     def gravity_torques_nm(self, q_rad: FloatArray) -> FloatArray:
         """Gravity torque (6,) about each joint axis from :attr:`masses_kg`, N m."""
-        origins, axes, T = self._chain(q_rad)
-        # Mass points and the first joint not carrying each (A3 origin, wrist centre, flange).
-        points = ((origins[2], 2), (origins[3], 3), (T[:3, 3], 6))
-        weight = np.array([0.0, 0.0, -9.81])
-        torques = np.zeros(6)
-        for (p, carried_by), m in zip(points, self.masses_kg, strict=True):
-            for j in range(carried_by):
-                torques[j] += axes[j] @ np.cross((p - origins[j]) / 1000.0, m * weight)
-        return torques
+        return self.gravity_torques_batch_nm(np.asarray(q_rad, dtype=float)[None])[0]
 
-    def flange_pose(self, q_deg: FloatArray) -> FloatArray:
-        """Forward kinematics ``T_base_flange`` (4, 4) of joint angles ``q_deg`` (6,).
+    def flange_poses(self, Q_deg: FloatArray) -> FloatArray:
+        """Forward kinematics ``T_base_flange`` ``(N, 4, 4)`` of joint angles ``(N, 6)``, deg.
 
         With joint compliance, each joint first gives way under the gravity torque of the
         arm's pose (one fixed-point step: the deflection is tiny next to the angles).
         """
-        q = np.radians(np.asarray(q_deg, dtype=float) + self.zero_offsets_deg)
+        Q = np.asarray(Q_deg, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != 6:
+            raise InputError("joint angles must be an (N, 6) array of degrees", "joints_deg")
+        q = np.radians(Q + self.zero_offsets_deg)
         if np.any(self.compliance_rad_per_nm):
-            q = q + self.compliance_rad_per_nm * self.gravity_torques_nm(q)
-        return self._chain(q)[2]
-
-    def within_limits(self, q_deg: FloatArray, margin_deg: float = 0.0) -> bool:
-        """Whether every joint is inside its limits by at least ``margin_deg``."""
-        q = np.asarray(q_deg, dtype=float)
-        lower, upper = self.limits_deg[:, 0] + margin_deg, self.limits_deg[:, 1] - margin_deg
-        return bool(np.all(q >= lower) and np.all(q <= upper))
-
-    def wrist_seeds(self, T_base_flange: FloatArray) -> list[FloatArray]:
-        """Closed-form joint angles of a KUKA-layout arm for ``T_base_flange`` (seeds).
-
-        Assumes the KR16 layout of the chain's zero pose: A1 about -z, A2 and A3 about +y,
-        a spherical wrist A4/A6 about -x and A5 about +y, the flange along link 6's +x. It
-        ignores joint zero offsets and origin tilts, so on a model with errors it is a seed
-        for :meth:`inverse`, exact only on a nominal model. Returns the elbow-up solutions,
-        both wrist branches; an empty list when the wrist centre is out of reach.
-        """
-        d1 = self.T_parent_joint[0, 2, 3]
-        a1 = self.T_parent_joint[1, 0, 3]
-        upper = self.T_parent_joint[2, 0, 3]
-        fore_x, fore_z = self.T_parent_joint[3, 0, 3], self.T_parent_joint[3, 2, 3]
-        flange_length = self.T_link6_flange[0, 3]
-        R_flange_link6 = self.T_link6_flange[:3, :3].T
-        R_base_link6 = T_base_flange[:3, :3] @ R_flange_link6
-        wrist = T_base_flange[:3, 3] - flange_length * R_base_link6[:, 0]
-        q1 = -np.arctan2(wrist[1], wrist[0])
-        r = np.hypot(wrist[0], wrist[1]) - a1
-        h = wrist[2] - d1
-        fore = np.hypot(fore_x, fore_z)
-        e0 = np.arctan2(fore_z, fore_x)
-        cos_delta = (r * r + h * h - upper**2 - fore**2) / (2.0 * upper * fore)
-        if abs(cos_delta) > 1.0:
-            return []
-        delta = -np.arccos(cos_delta)
-        alpha2 = np.arctan2(h, r) - np.arctan2(fore * np.sin(delta), upper + fore * np.cos(delta))
-        q2, q3 = -alpha2, e0 - delta
-        c1, s1 = np.cos(-q1), np.sin(-q1)
-        R_z = np.array([[c1, -s1, 0.0], [s1, c1, 0.0], [0.0, 0.0, 1.0]])
-        c23, s23 = np.cos(q2 + q3), np.sin(q2 + q3)
-        R_y = np.array([[c23, 0.0, s23], [0.0, 1.0, 0.0], [-s23, 0.0, c23]])
-        M = (R_z @ R_y).T @ R_base_link6
-        b = np.arccos(np.clip(M[0, 0], -1.0, 1.0))
-        a = np.arctan2(M[1, 0], -M[2, 0])
-        c = np.arctan2(M[0, 1], M[0, 2])
-        seeds = []
-        for q4, q5, q6 in ((-a, b, -c), (-a + np.pi, -b, -c + np.pi)):
-            q = np.degrees([q1, q2, q3, q4, q5, q6])
-            seeds.append((q + 180.0) % 360.0 - 180.0)
-        return seeds
-
-    def inverse(self, T_base_flange: FloatArray, near_deg: FloatArray) -> FloatArray:
-        """Joint angles (6,) whose flange pose is ``T_base_flange``, inside the limits.
-
-        The closed-form elbow-up solutions (:meth:`wrist_seeds`), nearest to ``near_deg``
-        first, then ``near_deg`` itself, are refined by least squares on the pose error
-        (position in mm, orientation as a rotation vector scaled by 1000 mm/rad); the first
-        that reaches the pose to 1e-7 inside the joint limits is returned.
-
-        Parameters
-        ----------
-        T_base_flange : ndarray, shape (4, 4)
-        near_deg : ndarray, shape (6,)
-            Preferred configuration (the current joints).
-
-        Raises
-        ------
-        InputError
-            ``field="T_base_flange"`` when the pose is out of reach inside the limits.
-        """
-        near = np.asarray(near_deg, dtype=float)
-        R_goal, t_goal = T_base_flange[:3, :3], T_base_flange[:3, 3]
-
-        def residual(q: FloatArray) -> FloatArray:
-            T = self.flange_pose(q)
-            rot_error = rotvec_from_rotation(R_goal.T @ T[:3, :3])
-            return np.concatenate([T[:3, 3] - t_goal, 1000.0 * rot_error])
-
-        seeds = sorted(self.wrist_seeds(T_base_flange), key=lambda q: float(np.abs(q - near).sum()))
-        for seed in [*seeds, near]:
-            if np.max(np.abs(residual(seed))) < 1e-9:
-                q = seed
-            else:
-                q = least_squares(residual, seed, method="lm", xtol=1e-15, ftol=1e-15).x
-            if np.max(np.abs(residual(q))) < 1e-7 and self.within_limits(q):
-                return np.asarray(q, dtype=float)
-        raise InputError(
-            "the robot cannot reach this flange pose within its joint limits", "T_base_flange"
-        )
+            q = q + self.compliance_rad_per_nm * self.gravity_torques_batch_nm(q)
+        return self.chain_poses(q)
 
     def with_errors(
         self,

@@ -8,6 +8,9 @@
   the stationary sensor the back face.
 - :func:`capture_product`: one product's raw readings: every stationary point, and every
   flexible point from its taught pose with the reported flange pose.
+- :func:`capture_robot_scans`: the robot calibration's data (issue 9): the robot visits
+  the joints of a :class:`~backend.engine.robot_calibration.ScanPlan`, the flexible sensor
+  takes a profile at each, and the sphere centre is fitted in the sensor frame.
 
 Run on the simulated cell, a recording driver, or a replay, they give the same data.
 """
@@ -21,6 +24,8 @@ from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
+from backend.engine.robot_calibration import RobotScan, ScanPlan
+from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.station.driver import StationDriver
 
 
@@ -100,3 +105,45 @@ def capture_product(driver: StationDriver) -> list[PointCapture]:
         T = driver.read_flange_pose()
         readings[p.name] = PointCapture(p.name, p.sensor, driver.measure_point(p.name), T)
     return [readings[p.name] for p in station.points]
+
+
+def capture_robot_scans(
+    driver: StationDriver, plan: ScanPlan, skipped: list[int] | None = None
+) -> list[RobotScan]:
+    """Scan the spheres from a robot calibration plan's joints (issue 9).
+
+    At each planned joint set the robot moves (``move_to_joints``), the flexible sensor
+    takes a laser profile and the sphere centre is fitted to it in the sensor frame
+    (:func:`backend.engine.sphere_fit.sphere_centre_from_profile`, the sensor's laser plane,
+    the sphere's radius). The joints recorded are those the driver reads back
+    (``read_joints``) when it can, else the commanded ones. A scan whose stripe the fit
+    refuses (sphere not hit, stripe at the rim) is left out and its plan index appended to
+    ``skipped``; the identification then refuses too few scans by itself.
+    """
+    station = driver.station
+    flex = station.flexible_sensor
+    radius = {s.name: s.radius_mm for s in station.spheres}
+    for k, name in enumerate(plan.spheres):
+        if name not in radius:
+            raise InputError(
+                f"no sphere {name!r} in station {station.name!r}", f"plan.spheres[{k}]"
+            )
+    read_joints = getattr(driver, "read_joints", None)
+    scans = []
+    for k, (q, name) in enumerate(zip(plan.joints_deg, plan.spheres, strict=True)):
+        driver.move_to_joints(q)
+        joints = np.asarray(read_joints() if callable(read_joints) else q, dtype=float)
+        profile = driver.capture_profile(flex.name)
+        try:
+            fit = sphere_centre_from_profile(
+                profile,
+                radius[name],
+                laser_plane=flex.laser_plane.as_tuple(),
+                field=f"scans[{k}].profile_mm",
+            )
+        except InputError:
+            if skipped is not None:
+                skipped.append(k)
+            continue
+        scans.append(RobotScan(name, joints, fit.centre_mm))
+    return scans

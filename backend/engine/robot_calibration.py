@@ -1,0 +1,953 @@
+"""Robot calibration from sphere scans (beyond the paper; issue 9).
+
+The paper (section 4.3) leaves 2-4 mm of deviation after its global calibration, mostly the
+robot's absolute accuracy, and removes it with per-point CMM offsets (Eq. 24-25). Here the
+robot's own geometric errors are identified from data the cell already takes: the flexible
+sensor scans the two standard spheres from many poses, and every scan must put the sphere
+centre at the same place in the base frame. With the nominal chain
+(:class:`backend.engine.kinematics.SerialChain`) perturbed by the parameters ``theta``, the
+fixed-point residual of scan ``i`` (Eq. 6 with the robot's model made unknown) is::
+
+    r_i(theta) = T_base_flange(q_i; theta) @ T_flange_sensor(theta) @ c_i - C_{s(i)}(theta)
+
+with ``c_i`` the sphere centre fitted in the sensor frame (:mod:`backend.engine.sphere_fit`)
+and ``C_s`` the centre of sphere ``s`` in the base frame; the certified centre distance adds
+``w (|C_1 - C_2| - D)``.
+
+Parameters (scaled: 1 unit = 1 mm, 1 mrad, or about 1 mm of flange motion):
+
+- per joint ``A1..A6``: origin position ``.x .y .z`` (mm, parent frame) and orientation
+  ``.rx .ry .rz`` (rotation vector right-multiplied onto the origin), joint zero ``.zero``;
+- the flange ``flange.*`` (same six), the hand-eye ``sensor.*`` (``T_flange_sensor``);
+- each sphere centre ``<sphere>.x .y .z`` (base frame);
+- optionally joint compliance (``compliance=True``): ``k.Aj.mk``, the product of joint
+  ``j``'s compliance and lumped mass ``k`` (at A3, at the wrist centre, at the flange), in
+  urad per (N m per kg): the deflection ``dq_j = 1e-6 sum_k k_jk g_jk(q)`` with
+  ``g_jk`` the gravity torque about joint ``j`` of 1 kg at mass point ``k``. No mass needs
+  to be known: only products enter.
+
+Identifiability: the scaled identification Jacobian at the nominal is decomposed by SVD and
+only the combinations whose singular value exceeds ``rcond`` times the largest are kept;
+the others (base-frame motions absorbed by the sphere centres, flange against hand-eye,
+joint zero against the origin twist about the same axis, torques that gravity never
+produces...) are reported by name and held at zero. Levenberg-Marquardt
+(:func:`scipy.optimize.least_squares`) solves in the kept subspace, re-linearised once at
+the solution. Standard deviations are ``sigma^2 (J^T J)^+`` in the kept subspace.
+
+:func:`plan_scans` chooses the scans before any is taken: many random reachable poses that
+put each sphere in the sensor's view at its stand-off, the stripe cutting the sphere at
+``h/R`` in ``[0.3, 0.8]``, then a greedy choice that minimises the condition number of the
+identification Jacobian (D-optimal until it has full rank). It predicts the flange accuracy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.linalg import qr
+from scipy.optimize import least_squares
+
+from backend.engine.errors import InputError
+from backend.engine.frames import (
+    FloatArray,
+    as_nested_list,
+    invert,
+    rotation_from_rotvec,
+    transform_from_rt,
+)
+from backend.engine.kinematics import SerialChain
+
+#: Singular values below this fraction of the largest are dropped (scaled Jacobian).
+RCOND = 1e-3
+#: Standard deviation of the certified sphere-centre distance, mm (a CMM certificate).
+CERTIFIED_DISTANCE_SIGMA_MM = 0.002
+#: Fewest scans accepted, and fewest per sphere.
+MIN_SCANS = 12
+MIN_SCANS_PER_SPHERE = 4
+#: Lumped mass points of the compliance model: (name, first joint not carrying it).
+MASS_POINTS = (("m1", 2), ("m2", 3), ("m3", 6))
+#: Scale of a compliance parameter (urad per N m/kg): 100 moves a 1 m lever about 1 mm.
+COMPLIANCE_SCALE = 100.0
+#: Scale of an angle parameter, rad (1 mrad).
+ANGLE_SCALE = 1e-3
+#: Joint box (deg) the random evaluation poses are drawn from (elbow up, wrist not flipped).
+WORK_BOX_DEG = np.array(
+    [
+        [-120.0, 120.0],
+        [-130.0, -30.0],
+        [20.0, 150.0],
+        [-120.0, 120.0],
+        [15.0, 120.0],
+        [-150.0, 150.0],
+    ]
+)
+NDArrayInt = Any
+_XYZ = ("x", "y", "z")
+_RXYZ = ("rx", "ry", "rz")
+
+
+@dataclass(frozen=True)
+class RobotScan:
+    """One sphere scan: the sphere, the joints the robot stood at, the fitted centre.
+
+    Attributes
+    ----------
+    sphere : str
+    joints_deg : ndarray, shape (6,)
+    centre_sensor_mm : ndarray, shape (3,)
+        Sphere centre fitted to the stripe, flexible sensor frame.
+    """
+
+    sphere: str
+    joints_deg: FloatArray
+    centre_sensor_mm: FloatArray
+
+
+def _small_transform(T: FloatArray, dt: FloatArray, dr: FloatArray) -> FloatArray:
+    return transform_from_rt(T[:3, :3] @ rotation_from_rotvec(dr), T[:3, 3] + dt)
+
+
+def gravity_terms(chain: SerialChain, q_rad: FloatArray) -> FloatArray:
+    """Gravity torque ``(N, 6, 3)`` about each joint of 1 kg at each lumped mass point, N m.
+
+    Mass points: the A3 origin (upper arm), the wrist centre (forearm, wrist motors), the
+    flange (sensor and rod); a mass loads the joints before it. Base ``z`` is up.
+    """
+    origins, axes, T = chain.frames(q_rad)
+    points = (origins[:, 2], origins[:, 3], T[:, :3, 3])
+    weight = np.array([0.0, 0.0, -9.81])
+    g = np.zeros((len(q_rad), 6, 3))
+    for k, (p, (_, carried_by)) in enumerate(zip(points, MASS_POINTS, strict=True)):
+        for j in range(carried_by):
+            moment = np.cross((p - origins[:, j]) / 1000.0, weight)
+            g[:, j, k] = np.einsum("nk,nk->n", axes[:, j], moment)
+    return g
+
+
+def _compliance_mask() -> FloatArray:
+    mask = np.zeros((6, 3), dtype=bool)
+    for k, (_, carried_by) in enumerate(MASS_POINTS):
+        mask[:carried_by, k] = True
+    return mask
+
+
+class _Model:
+    """The parametrised chain + hand-eye + sphere centres (+ compliance)."""
+
+    def __init__(
+        self,
+        nominal: SerialChain,
+        T_flange_sensor0: FloatArray,
+        spheres: Sequence[str],
+        centres0: FloatArray,
+        compliance: bool,
+    ) -> None:
+        self.nominal = nominal
+        self.T_fs0 = T_flange_sensor0
+        self.spheres = list(spheres)
+        self.centres0 = centres0
+        self.compliance = compliance
+        names: list[str] = []
+        scales: list[float] = []
+        for i in range(6):
+            names += [f"A{i + 1}.{a}" for a in (*_XYZ, *_RXYZ)]
+            scales += [1.0] * 3 + [ANGLE_SCALE] * 3
+        names += [f"A{i + 1}.zero" for i in range(6)]
+        scales += [ANGLE_SCALE] * 6
+        for frame in ("flange", "sensor"):
+            names += [f"{frame}.{a}" for a in (*_XYZ, *_RXYZ)]
+            scales += [1.0] * 3 + [ANGLE_SCALE] * 3
+        for s in self.spheres:
+            names += [f"{s}.{a}" for a in _XYZ]
+            scales += [1.0] * 3
+        self.n_geometric = len(names)
+        self.mask = _compliance_mask()
+        if compliance:
+            for mass, carried_by in MASS_POINTS:
+                for j in range(carried_by):
+                    names.append(f"k.A{j + 1}.{mass}")
+                    scales.append(COMPLIANCE_SCALE)
+        self.names = names
+        self.scales = np.array(scales)
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def theta(self, u: FloatArray) -> FloatArray:
+        return np.asarray(u * self.scales)
+
+    def unpack(self, u: FloatArray) -> tuple[SerialChain, FloatArray, FloatArray, FloatArray]:
+        """Calibrated chain, ``T_flange_sensor``, sphere centres (S, 3), compliance (6, 3)."""
+        th = self.theta(u)
+        joints = th[:36].reshape(6, 6)
+        origins = np.stack(
+            [
+                _small_transform(self.nominal.T_parent_joint[i], joints[i, :3], joints[i, 3:])
+                for i in range(6)
+            ]
+        )
+        zeros = self.nominal.zero_offsets_deg + np.degrees(th[36:42])
+        flange = _small_transform(self.nominal.T_link6_flange, th[42:45], th[45:48])
+        T_fs = _small_transform(self.T_fs0, th[48:51], th[51:54])
+        n_s = len(self.spheres)
+        centres = self.centres0 + th[54 : 54 + 3 * n_s].reshape(n_s, 3)
+        kappa = np.zeros((6, 3))
+        if self.compliance:
+            kappa.T[self.mask.T] = th[self.n_geometric :]
+        chain = SerialChain(origins, self.nominal.axes, zeros, flange, self.nominal.limits_deg)
+        return chain, T_fs, centres, kappa
+
+
+def _deflected_poses(
+    chain: SerialChain, kappa: FloatArray, Q_deg: FloatArray, G: FloatArray | None
+) -> FloatArray:
+    """``T_base_flange`` (N, 4, 4) of the calibrated chain with the gravity deflection."""
+    q = np.radians(Q_deg + chain.zero_offsets_deg)
+    if G is not None and np.any(kappa):
+        q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
+    return chain.chain_poses(q)
+
+
+class _Problem:
+    """Residuals and Jacobians of one scan set (or of candidate poses)."""
+
+    def __init__(
+        self,
+        model: _Model,
+        Q_deg: FloatArray,
+        sphere_index: NDArrayInt,
+        centres_sensor: FloatArray,
+        distance: float | None,
+        distance_weight: float,
+    ) -> None:
+        self.model = model
+        self.Q = Q_deg
+        self.idx = sphere_index
+        self.c = centres_sensor
+        self.distance = distance
+        self.w = distance_weight
+        self.G = (
+            gravity_terms(model.nominal, np.radians(Q_deg + model.nominal.zero_offsets_deg))
+            if model.compliance
+            else None
+        )
+
+    def points(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Scan centres in base (N, 3) and the sphere centres (S, 3)."""
+        chain, T_fs, centres, kappa = self.model.unpack(u)
+        T = _deflected_poses(chain, kappa, self.Q, self.G) @ T_fs
+        p = np.einsum("nij,nj->ni", T[:, :3, :3], self.c) + T[:, :3, 3]
+        return p, centres
+
+    def residual(self, u: FloatArray) -> FloatArray:
+        p, centres = self.points(u)
+        r = (p - centres[self.idx]).ravel()
+        if self.distance is None:
+            return r
+        gap = float(np.linalg.norm(centres[0] - centres[1])) - self.distance
+        return np.append(r, self.w * gap)
+
+    def jacobian(
+        self, u: FloatArray, basis: FloatArray | None = None, step: float = 1e-6
+    ) -> FloatArray:
+        """Central-difference Jacobian of :meth:`residual`, along ``basis`` columns."""
+        B = np.eye(len(u)) if basis is None else basis
+        cols = []
+        for k in range(B.shape[1]):
+            du = step * B[:, k]
+            cols.append((self.residual(u + du) - self.residual(u - du)) / (2.0 * step))
+        return np.column_stack(cols)
+
+
+def _name_subspaces(V: FloatArray, rank: int, names: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Name the kept and dropped directions of the right singular vectors ``V`` (P, P).
+
+    The dropped space is put in reduced row-echelon form over the parameters chosen by a
+    column-pivoted QR, so each dropped direction reads as one redundant parameter and what
+    absorbs it (``"+1.00 A2.z -1.00 A1.z"``: moving A2's origin up is moving A1's). The
+    kept list names an identifiable subset: the parameters that are not pivots.
+    """
+    null = V[:, rank:]
+    if null.shape[1] == 0:
+        return list(names), []
+    _, _, piv = qr(null.T, pivoting=True)
+    pivots = piv[: null.shape[1]]
+    echelon = null @ np.linalg.inv(null[pivots, :])
+    dropped = []
+    for k, p in enumerate(pivots):
+        v = echelon[:, k]
+        others = [j for j in np.argsort(-np.abs(v)) if j != p and abs(v[j]) >= 0.05][:4]
+        terms = [f"+1.00 {names[p]}", *(f"{v[j]:+.2f} {names[j]}" for j in others)]
+        dropped.append(" ".join(terms))
+    pivot_set = {int(p) for p in pivots}
+    kept = [n for j, n in enumerate(names) if j not in pivot_set]
+    return kept, dropped
+
+
+def _subspace(J: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray, int]:
+    """Singular values, right singular vectors (P, P) and the number kept."""
+    _, s, Vt = np.linalg.svd(J, full_matrices=True)
+    s_full = np.zeros(J.shape[1])
+    s_full[: len(s)] = s
+    rank = int(np.sum(s_full > rcond * s_full[0]))
+    return s_full, Vt.T, rank
+
+
+def random_work_joints(chain: SerialChain, n: int, seed: int = 0) -> FloatArray:
+    """``n`` random joint sets (N, 6) in :data:`WORK_BOX_DEG` within the limits whose flange is
+    at least 200 mm above the base and 600 mm from A1 (the working region), deg."""
+    rng = np.random.default_rng([seed, 9])
+    box = np.column_stack(
+        [
+            np.maximum(WORK_BOX_DEG[:, 0], chain.limits_deg[:, 0]),
+            np.minimum(WORK_BOX_DEG[:, 1], chain.limits_deg[:, 1]),
+        ]
+    )
+    out: list[FloatArray] = []
+    while sum(len(o) for o in out) < n:
+        Q = rng.uniform(box[:, 0], box[:, 1], size=(4 * n, 6))
+        p = chain.flange_poses(Q)[:, :3, 3]
+        ok = (p[:, 2] > 200.0) & (np.hypot(p[:, 0], p[:, 1]) > 600.0)
+        out.append(Q[ok])
+    return np.concatenate(out)[:n]
+
+
+def _flange_std(
+    model: _Model,
+    u: FloatArray,
+    basis: FloatArray,
+    info_inv: FloatArray,
+    sigma: float,
+    Q_eval: FloatArray,
+    tool_sensor: FloatArray | None = None,
+) -> FloatArray:
+    """Position standard deviation (N,) of the flange (or a sensor-frame point) at
+    ``Q_eval``, for parameter covariance ``sigma^2 basis info_inv basis^T``."""
+    G = gravity_terms(model.nominal, np.radians(Q_eval)) if model.compliance else None
+
+    def position(uu: FloatArray) -> FloatArray:
+        chain, T_fs, _, kappa = model.unpack(uu)
+        T = _deflected_poses(chain, kappa, Q_eval, G)
+        if tool_sensor is None:
+            return T[:, :3, 3]
+        T = T @ T_fs
+        return np.asarray(np.einsum("nij,j->ni", T[:, :3, :3], tool_sensor) + T[:, :3, 3])
+
+    step = 1e-6
+    cols = [
+        (position(u + step * basis[:, k]) - position(u - step * basis[:, k])) / (2 * step)
+        for k in range(basis.shape[1])
+    ]
+    D = np.stack(cols, axis=-1)  # (N, 3, r)
+    cov = np.einsum("nir,rs,njs->nij", D, info_inv, D) * sigma**2
+    return np.asarray(np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0.0, None)))
+
+
+# --- identification ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotCalibration:
+    """The identified robot with its hand-eye (issue 9).
+
+    Attributes
+    ----------
+    nominal : SerialChain
+        The controller's model (reported poses are its forward kinematics).
+    chain : SerialChain
+        The calibrated geometric chain.
+    T_flange_sensor : ndarray, shape (4, 4)
+        The flexible sensor's hand-eye, identified jointly with ``chain`` (valid with it).
+    sphere_centres_base_mm : dict of str to ndarray (3,)
+    kept, dropped : list of str
+        The parameter combinations identified and those held at zero (SVD at the nominal),
+        each as its dominant parameters with their weights.
+    singular_values : ndarray, shape (K,)
+        Of the scaled identification Jacobian at the nominal.
+    condition_number : float
+        Largest over smallest kept singular value.
+    residuals_mm : ndarray, shape (N,)
+        Distance of each scan's centre from its sphere's centre, base frame.
+    residual_rms_mm : float
+    expected_flange_error_mm : float
+        Median over random work poses of the predicted flange position standard deviation.
+    expected_point_error_mm : float
+        The same for a point at the scans' mean sensor-frame centre (the working point).
+    parameters : dict of str to float
+        Identified deviations from the nominal (mm, deg; compliance in urad per N m/kg).
+    parameter_std : dict of str to float
+        Their standard deviations (zero for dropped directions).
+    compliance : ndarray, shape (6, 3)
+        Compliance-mass products ``k_jk`` (urad per N m/kg); zero without compliance.
+    warnings : list of str
+    """
+
+    nominal: SerialChain
+    chain: SerialChain
+    T_flange_sensor: FloatArray
+    sphere_centres_base_mm: dict[str, FloatArray]
+    kept: list[str]
+    dropped: list[str]
+    singular_values: FloatArray
+    condition_number: float
+    residuals_mm: FloatArray
+    residual_rms_mm: float
+    expected_flange_error_mm: float
+    expected_point_error_mm: float = 0.0
+    parameters: dict[str, float] = field(default_factory=dict)
+    parameter_std: dict[str, float] = field(default_factory=dict)
+    compliance: FloatArray = field(default_factory=lambda: np.zeros((6, 3)))
+    warnings: list[str] = field(default_factory=list)
+
+    def flange_poses_from_joints(self, Q_deg: FloatArray) -> FloatArray:
+        """Calibrated ``T_base_flange`` (N, 4, 4) of joint angles (N, 6), deg."""
+        Q = np.asarray(Q_deg, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != 6 or not np.all(np.isfinite(Q)):
+            raise InputError("joint angles must be a finite (N, 6) array", "joints_deg")
+        G = None
+        if np.any(self.compliance):
+            G = gravity_terms(self.nominal, np.radians(Q + self.nominal.zero_offsets_deg))
+        return _deflected_poses(self.chain, self.compliance, Q, G)
+
+    def corrected_flange_poses(
+        self, T_reported: FloatArray, near_deg: FloatArray | None = None
+    ) -> FloatArray:
+        """Where the flange really is (N, 4, 4) for the controller's reported poses.
+
+        The joints are recovered by the nominal inverse kinematics of each reported pose
+        (the wrist branch nearer ``near_deg``, by default ``A5 >= 0``), then the calibrated
+        chain's forward kinematics (with the gravity deflection) gives the flange pose.
+        """
+        T = np.asarray(T_reported, dtype=float)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or not np.all(np.isfinite(T)):
+            raise InputError("reported flange poses must be a finite (N, 4, 4) array", "T_reported")
+        Q = self.nominal.inverse_batch(T, near_deg)
+        return self.flange_poses_from_joints(Q)
+
+    def corrected_flange_pose(
+        self, T_reported: FloatArray, near_deg: FloatArray | None = None
+    ) -> FloatArray:
+        """:meth:`corrected_flange_poses` of one reported pose (4, 4)."""
+        T = np.asarray(T_reported, dtype=float)
+        if T.shape != (4, 4):
+            raise InputError("a reported flange pose is a 4x4 matrix", "T_reported")
+        return self.corrected_flange_poses(T[None], near_deg)[0]
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON-safe calibration (``result["robot"]`` of a ``kind="robot"`` calibration)."""
+        return {
+            "nominal": self.nominal.as_json(),
+            "chain": self.chain.as_json(),
+            "T_flange_sensor": as_nested_list(self.T_flange_sensor),
+            "sphere_centres_base_mm": {
+                k: [float(c) for c in v] for k, v in self.sphere_centres_base_mm.items()
+            },
+            "kept": list(self.kept),
+            "dropped": list(self.dropped),
+            "singular_values": [float(v) for v in self.singular_values],
+            "condition_number": float(self.condition_number),
+            "residuals_mm": [float(v) for v in self.residuals_mm],
+            "residual_rms_mm": float(self.residual_rms_mm),
+            "expected_flange_error_mm": float(self.expected_flange_error_mm),
+            "expected_point_error_mm": float(self.expected_point_error_mm),
+            "parameters": {k: float(v) for k, v in self.parameters.items()},
+            "parameter_std": {k: float(v) for k, v in self.parameter_std.items()},
+            "compliance": [[float(v) for v in row] for row in self.compliance],
+            "warnings": list(self.warnings),
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> RobotCalibration:
+        """The calibration of :meth:`as_json`; :class:`InputError` naming a bad field."""
+        try:
+            T_fs = np.asarray(data["T_flange_sensor"], dtype=float)
+            if T_fs.shape != (4, 4) or not np.all(np.isfinite(T_fs)):
+                raise InputError("T_flange_sensor must be a finite 4x4 matrix", "T_flange_sensor")
+            compliance = np.asarray(data.get("compliance", np.zeros((6, 3))), dtype=float)
+            if compliance.shape != (6, 3):
+                raise InputError("compliance must be 6x3 numbers", "compliance")
+            return cls(
+                nominal=SerialChain.from_json(data["nominal"]),
+                chain=SerialChain.from_json(data["chain"]),
+                T_flange_sensor=T_fs,
+                sphere_centres_base_mm={
+                    k: np.asarray(v, dtype=float) for k, v in data["sphere_centres_base_mm"].items()
+                },
+                kept=[str(v) for v in data["kept"]],
+                dropped=[str(v) for v in data["dropped"]],
+                singular_values=np.asarray(data["singular_values"], dtype=float),
+                condition_number=float(data["condition_number"]),
+                residuals_mm=np.asarray(data["residuals_mm"], dtype=float),
+                residual_rms_mm=float(data["residual_rms_mm"]),
+                expected_flange_error_mm=float(data["expected_flange_error_mm"]),
+                expected_point_error_mm=float(data.get("expected_point_error_mm", 0.0)),
+                parameters={k: float(v) for k, v in data.get("parameters", {}).items()},
+                parameter_std={k: float(v) for k, v in data.get("parameter_std", {}).items()},
+                compliance=compliance,
+                warnings=[str(v) for v in data.get("warnings", [])],
+            )
+        except KeyError as exc:
+            raise InputError(f"robot calibration lacks {exc.args[0]}", str(exc.args[0])) from exc
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(f"malformed robot calibration: {exc}", "robot") from exc
+
+
+def _check_pose(T: Any, name: str) -> FloatArray:
+    try:
+        A = np.asarray(T, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a 4x4 matrix", name) from exc
+    if A.shape != (4, 4) or not np.all(np.isfinite(A)):
+        raise InputError(f"{name} must be a finite 4x4 matrix", name)
+    R = A[:3, :3]
+    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+        raise InputError(f"{name} must be a rigid transform (rotation part orthonormal)", name)
+    return A
+
+
+def _check_scans(
+    scans: Sequence[RobotScan], sphere_pair: tuple[str, str]
+) -> tuple[FloatArray, NDArrayInt, FloatArray]:
+    if len(scans) < MIN_SCANS:
+        raise InputError(
+            f"{len(scans)} scans given, at least {MIN_SCANS} needed to identify the robot",
+            "scans",
+        )
+    if len(sphere_pair) != 2 or sphere_pair[0] == sphere_pair[1]:
+        raise InputError("sphere_pair must name two different spheres", "sphere_pair")
+    Q, idx, c = [], [], []
+    for i, scan in enumerate(scans):
+        if scan.sphere not in sphere_pair:
+            raise InputError(
+                f"scan {i} is of sphere {scan.sphere!r}, not one of {list(sphere_pair)}",
+                f"scans[{i}].sphere",
+            )
+        q = np.asarray(scan.joints_deg, dtype=float)
+        if q.shape != (6,):
+            raise InputError(f"scan {i}: joints_deg must be 6 angles", f"scans[{i}].joints_deg")
+        if not np.all(np.isfinite(q)):
+            raise InputError(f"scan {i}: joints_deg is not finite", f"scans[{i}].joints_deg")
+        x = np.asarray(scan.centre_sensor_mm, dtype=float)
+        if x.shape != (3,):
+            raise InputError(
+                f"scan {i}: centre_sensor_mm must be 3 numbers", f"scans[{i}].centre_sensor_mm"
+            )
+        if not np.all(np.isfinite(x)):
+            raise InputError(
+                f"scan {i}: centre_sensor_mm is not finite", f"scans[{i}].centre_sensor_mm"
+            )
+        Q.append(q)
+        idx.append(sphere_pair.index(scan.sphere))
+        c.append(x)
+    counts = np.bincount(np.array(idx), minlength=2)
+    for k, name in enumerate(sphere_pair):
+        if counts[k] < MIN_SCANS_PER_SPHERE:
+            raise InputError(
+                f"sphere {name} has {counts[k]} scans; both spheres need at least "
+                f"{MIN_SCANS_PER_SPHERE} (one sphere alone leaves the scale and the base "
+                "frame undetermined)",
+                "scans",
+            )
+    return np.array(Q), np.array(idx), np.array(c)
+
+
+def _solve(problem: _Problem, u0: FloatArray, basis: FloatArray) -> FloatArray:
+    def fun(z: FloatArray) -> FloatArray:
+        return problem.residual(u0 + basis @ z)
+
+    def jac(z: FloatArray) -> FloatArray:
+        return problem.jacobian(u0 + basis @ z, basis)
+
+    z0 = np.zeros(basis.shape[1])
+    result = least_squares(fun, z0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return np.asarray(u0 + basis @ result.x)
+
+
+def identify_robot(
+    nominal: SerialChain,
+    scans: Sequence[RobotScan],
+    T_flange_sensor0: FloatArray,
+    certified_distance_mm: float | None = None,
+    *,
+    sphere_pair: tuple[str, str] = ("sphere1", "sphere2"),
+    noise_mm: float = 0.01,
+    compliance: bool = True,
+    rcond: float = RCOND,
+) -> RobotCalibration:
+    """Identify the robot's geometric errors jointly with the hand-eye and sphere centres.
+
+    Parameters
+    ----------
+    nominal : SerialChain
+        The controller's model.
+    scans : sequence of RobotScan
+        Scans of both spheres of ``sphere_pair`` (at least :data:`MIN_SCANS`, each sphere
+        :data:`MIN_SCANS_PER_SPHERE`).
+    T_flange_sensor0 : ndarray, shape (4, 4)
+        Starting hand-eye (the paper's flow's, or the design mount).
+    certified_distance_mm : float, optional
+        The certified distance between the two sphere centres; without it the scale of the
+        arm rests on the sensor alone (a warning says so).
+    sphere_pair : (str, str)
+    noise_mm : float
+        Expected standard deviation of a fitted centre (per axis), mm: the weight of the
+        distance constraint and the floor of the noise estimate.
+    compliance : bool
+        Identify the joint compliance-mass products too (gravity deflection).
+    rcond : float
+        Singular values below ``rcond`` times the largest are dropped.
+
+    Raises
+    ------
+    InputError
+        Too few scans or one sphere only (``scans``), a scan of another sphere
+        (``scans[i].sphere``), a malformed or non-finite value (``scans[i].joints_deg``,
+        ``scans[i].centre_sensor_mm``, ``T_flange_sensor0``, ``certified_distance_mm``,
+        ``noise_mm``).
+    """
+    T_fs0 = _check_pose(T_flange_sensor0, "T_flange_sensor0")
+    Q, idx, c = _check_scans(scans, sphere_pair)
+    if certified_distance_mm is not None and (
+        not np.isfinite(certified_distance_mm) or certified_distance_mm <= 0
+    ):
+        raise InputError(
+            "the certified distance must be a positive number of mm", "certified_distance_mm"
+        )
+    if not np.isfinite(noise_mm) or noise_mm <= 0:
+        raise InputError("noise_mm must be a positive number of mm", "noise_mm")
+    warnings: list[str] = []
+    if certified_distance_mm is None:
+        warnings.append(
+            "no certified sphere distance: the arm's scale rests on the sensor's own scale"
+        )
+    T_nominal = nominal.flange_poses(Q) @ T_fs0
+    p0 = np.einsum("nij,nj->ni", T_nominal[:, :3, :3], c) + T_nominal[:, :3, 3]
+    centres0 = np.array([p0[idx == k].mean(axis=0) for k in range(2)])
+    model = _Model(nominal, T_fs0, sphere_pair, centres0, compliance)
+    weight = noise_mm / CERTIFIED_DISTANCE_SIGMA_MM
+    problem = _Problem(
+        model,
+        Q,
+        idx,
+        c,
+        None if certified_distance_mm is None else float(certified_distance_mm),
+        weight,
+    )
+    u = np.zeros(model.size)
+    J0 = problem.jacobian(u)
+    s0, V0, rank = _subspace(J0, rcond)
+    kept, dropped = _name_subspaces(V0, rank, model.names)
+    u = _solve(problem, u, V0[:, :rank])
+    # Re-linearise at the solution (the gauge directions turn with the parameters).
+    J1 = problem.jacobian(u)
+    _, _, Vt1 = np.linalg.svd(J1, full_matrices=False)
+    basis = Vt1[:rank].T
+    u = _solve(problem, u, basis)
+    Jr = problem.jacobian(u, basis)
+    _, sr, Vtr = np.linalg.svd(Jr, full_matrices=False)
+    info_inv = (Vtr.T / sr**2) @ Vtr
+    r = problem.residual(u)
+    n_obs = len(r)
+    ssr = float(r @ r)
+    sigma = max(np.sqrt(ssr / max(n_obs - rank, 1)), 0.0)
+    sigma_prop = max(sigma, 1e-12)
+    cov_theta = (basis * model.scales[:, None]) @ info_inv @ (basis * model.scales[:, None]).T
+    std = np.sqrt(np.clip(np.diag(cov_theta), 0.0, None)) * sigma_prop
+    chain, T_fs, centres, kappa = model.unpack(u)
+    p, C = problem.points(u)
+    residuals = np.linalg.norm(p - C[idx], axis=1)
+    Q_eval = random_work_joints(nominal, 200)
+    flange_std = _flange_std(model, u, basis, info_inv, sigma_prop, Q_eval)
+    point_std = _flange_std(model, u, basis, info_inv, sigma_prop, Q_eval, c.mean(axis=0))
+    theta = model.theta(u)
+    display = np.where(model.scales == ANGLE_SCALE, np.degrees(theta), theta)
+    display_std = np.where(model.scales == ANGLE_SCALE, np.degrees(std), std)
+    rms = float(np.sqrt(np.mean(residuals**2)))
+    if rms > 10 * noise_mm:
+        warnings.append(
+            f"scan residual RMS {rms:.3f} mm is over ten times the expected {noise_mm:g} mm: "
+            "wrong sphere labels, a moved sphere, or an arm the model cannot describe"
+        )
+    return RobotCalibration(
+        nominal=nominal,
+        chain=chain,
+        T_flange_sensor=T_fs,
+        sphere_centres_base_mm={name: centres[k] for k, name in enumerate(sphere_pair)},
+        kept=kept,
+        dropped=dropped,
+        singular_values=s0,
+        condition_number=float(s0[0] / s0[rank - 1]),
+        residuals_mm=residuals,
+        residual_rms_mm=rms,
+        expected_flange_error_mm=float(np.median(flange_std)),
+        expected_point_error_mm=float(np.median(point_std)),
+        parameters=dict(zip(model.names, (float(v) for v in display), strict=True)),
+        parameter_std=dict(zip(model.names, (float(v) for v in display_std), strict=True)),
+        compliance=kappa,
+        warnings=warnings,
+    )
+
+
+# --- scan planning -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScanPlan:
+    """Planned sphere scans and the accuracy they promise.
+
+    Attributes
+    ----------
+    joints_deg : ndarray, shape (N, 6)
+    spheres : list of str
+        The sphere each scan looks at.
+    T_base_flange : ndarray, shape (N, 4, 4)
+        Nominal flange poses of the planned joints.
+    centre_sensor_mm : ndarray, shape (N, 3)
+        Where the sphere centre should appear in the sensor frame.
+    condition_number : float
+        Of the scaled identification Jacobian in its identifiable subspace.
+    noise_amplification : float
+        ``sigma_min^2 / sigma_max`` of the same (Nahvi and Hollerbach's O5; larger is better).
+    expected_flange_error_mm : float
+        Median predicted flange position standard deviation over random work poses, for
+        centres measured to ``noise_mm``.
+    candidates : int
+        Reachable candidate poses the plan was chosen from.
+    """
+
+    joints_deg: FloatArray
+    spheres: list[str]
+    T_base_flange: FloatArray
+    centre_sensor_mm: FloatArray
+    condition_number: float
+    noise_amplification: float
+    expected_flange_error_mm: float
+    candidates: int
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "joints_deg": [[float(v) for v in q] for q in self.joints_deg],
+            "spheres": list(self.spheres),
+            "T_base_flange": [as_nested_list(T) for T in self.T_base_flange],
+            "centre_sensor_mm": [[float(v) for v in x] for x in self.centre_sensor_mm],
+            "condition_number": float(self.condition_number),
+            "noise_amplification": float(self.noise_amplification),
+            "expected_flange_error_mm": float(self.expected_flange_error_mm),
+            "candidates": int(self.candidates),
+        }
+
+
+def _random_rotations(rng: np.random.Generator, n: int) -> FloatArray:
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def scan_candidates(
+    nominal: SerialChain,
+    T_flange_sensor: FloatArray,
+    centre_base_mm: FloatArray,
+    radius_mm: float,
+    laser_plane: tuple[FloatArray, float],
+    standoff_mm: float,
+    n: int,
+    rng: np.random.Generator,
+    margin_deg: float = 5.0,
+    h_range: tuple[float, float] = (0.3, 0.8),
+    max_tilt_deg: float = 75.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Random reachable scan poses of one sphere: joints (M, 6) and sensor centres (M, 3).
+
+    The sphere centre is put at the sensor's stand-off, shifted in the laser plane by up to
+    15 mm and off it by ``h`` with ``h/R`` in ``h_range`` (on the side the sphere fit takes,
+    beyond the plane); the sensor looks down within ``max_tilt_deg`` of vertical. Both wrist
+    branches of the nominal inverse kinematics are candidates; joints stay ``margin_deg``
+    inside the limits and ``|A5| > 5`` deg (wrist singularity).
+    """
+    normal = np.asarray(laser_plane[0], dtype=float)
+    normal = normal / np.linalg.norm(normal)
+    d = float(laser_plane[1])
+    side = 1.0 if d >= 0 else -1.0
+    view = np.array([0.0, 0.0, standoff_mm])
+    p0 = view - (normal @ view - d) * normal
+    e1 = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    m = 6 * n
+    R = _random_rotations(rng, m)
+    down = -R[:, 2, 2]  # sensor z axis against base z
+    keep = down > np.cos(np.radians(max_tilt_deg))
+    R = R[keep]
+    m = len(R)
+    h = rng.uniform(*h_range, m) * radius_mm * side
+    c = (
+        p0
+        + rng.uniform(-15, 15, (m, 1)) * e1
+        + rng.uniform(-15, 15, (m, 1)) * e2
+        + h[:, None] * normal
+    )
+    T_bs = np.zeros((m, 4, 4))
+    T_bs[:, :3, :3] = R
+    T_bs[:, :3, 3] = centre_base_mm - np.einsum("nij,nj->ni", R, c)
+    T_bs[:, 3, 3] = 1.0
+    T_bf = T_bs @ invert(T_flange_sensor)
+    first, second = nominal.wrist_seeds_batch(T_bf)
+    Q = np.concatenate([first, second])
+    C = np.concatenate([c, c])
+    T_all = np.concatenate([T_bf, T_bf])
+    ok = np.all(np.isfinite(Q), axis=1)
+    Q, C, T_all = Q[ok], C[ok], T_all[ok]
+    lo, hi = nominal.limits_deg[:, 0] + margin_deg, nominal.limits_deg[:, 1] - margin_deg
+    ok = np.all((lo <= Q) & (hi >= Q), axis=1) & (np.abs(Q[:, 4]) > 5.0)
+    Q, C, T_all = Q[ok], C[ok], T_all[ok]
+    back = nominal.flange_poses(Q)
+    exact = np.max(np.abs(back - T_all), axis=(1, 2)) < 1e-6
+    return Q[exact][:n], C[exact][:n]
+
+
+def plan_scans(
+    nominal: SerialChain,
+    T_flange_sensor: FloatArray,
+    spheres: Sequence[tuple[str, FloatArray, float]],
+    laser_plane: tuple[FloatArray, float],
+    standoff_mm: float,
+    n_scans: int = 60,
+    seed: int = 0,
+    *,
+    n_candidates: int = 600,
+    noise_mm: float = 0.01,
+    compliance: bool = True,
+    rcond: float = RCOND,
+    greedy: bool = True,
+) -> ScanPlan:
+    """A scan plan of both spheres that maximises the identification's observability.
+
+    ``n_candidates`` random reachable poses per sphere (:func:`scan_candidates`), then a
+    greedy choice: D-optimal (log-determinant) until the information matrix of the
+    identifiable subspace has full rank, then the pose that lowers the condition number
+    most, each step over up to 300 candidates. ``greedy=False`` takes a random choice of
+    the same candidates (the baseline a plan should beat).
+
+    Parameters
+    ----------
+    nominal : SerialChain
+    T_flange_sensor : ndarray, shape (4, 4)
+        Current hand-eye estimate (the design mount or the paper's flow's).
+    spheres : sequence of (name, centre_base_mm (3,), radius_mm)
+        Both standard spheres, design or measured centres.
+    laser_plane : (ndarray (3,), float)
+        The flexible sensor's laser plane (sensor frame).
+    standoff_mm : float
+    n_scans : int
+    seed : int
+
+    Raises
+    ------
+    InputError
+        Fewer than two spheres (``spheres``), ``n_scans`` below :data:`MIN_SCANS`
+        (``n_scans``), or no reachable scan pose of a sphere (``spheres[i]``).
+    """
+    T_fs = _check_pose(T_flange_sensor, "T_flange_sensor")
+    if len(spheres) != 2:
+        raise InputError("a robot scan plan needs exactly the two standard spheres", "spheres")
+    if n_scans < MIN_SCANS:
+        raise InputError(f"a plan needs at least {MIN_SCANS} scans", "n_scans")
+    rng = np.random.default_rng([seed, 17])
+    Qs, Cs, idxs = [], [], []
+    for k, (name, centre, radius) in enumerate(spheres):
+        Q, C = scan_candidates(
+            nominal,
+            T_fs,
+            np.asarray(centre, dtype=float),
+            radius,
+            laser_plane,
+            standoff_mm,
+            n_candidates,
+            rng,
+        )
+        if len(Q) < MIN_SCANS_PER_SPHERE:
+            raise InputError(
+                f"sphere {name}: only {len(Q)} reachable scan poses found", f"spheres[{k}]"
+            )
+        Qs.append(Q)
+        Cs.append(C)
+        idxs.append(np.full(len(Q), k))
+    Q_all, C_all, idx_all = np.concatenate(Qs), np.concatenate(Cs), np.concatenate(idxs)
+    names = [s[0] for s in spheres]
+    centres0 = np.array([np.asarray(s[1], dtype=float) for s in spheres])
+    model = _Model(nominal, T_fs, names, centres0, compliance)
+    distance = float(np.linalg.norm(centres0[0] - centres0[1]))
+    problem = _Problem(
+        model, Q_all, idx_all, C_all, distance, noise_mm / CERTIFIED_DISTANCE_SIGMA_MM
+    )
+    u = np.zeros(model.size)
+    J = problem.jacobian(u)  # (3M + 1, P)
+    _, _, rank = _subspace(J, rcond)
+    _, _, V = np.linalg.svd(J, full_matrices=False)
+    basis = V[:rank].T
+    Jr = J @ basis
+    blocks = Jr[:-1].reshape(len(Q_all), 3, rank)
+    info = np.outer(Jr[-1], Jr[-1])
+    chosen: list[int] = []
+    available = np.ones(len(Q_all), dtype=bool)
+    ridge = 1e-9 * float(np.trace(np.einsum("nir,nis->rs", blocks, blocks))) / len(Q_all)
+    if greedy:
+        for _ in range(n_scans):
+            pool = np.flatnonzero(available)
+            if len(pool) > 300:
+                pool = rng.choice(pool, 300, replace=False)
+            trial = info[None] + np.einsum("nir,nis->nrs", blocks[pool], blocks[pool])
+            lam = np.linalg.eigvalsh(trial + ridge * np.eye(rank))
+            full = np.linalg.eigvalsh(info + ridge * np.eye(rank))[0] > 1e3 * ridge
+            score = -lam[:, -1] / lam[:, 0] if full else np.sum(np.log(lam), axis=1)
+            best = int(pool[int(np.argmax(score))])
+            chosen.append(best)
+            available[best] = False
+            info = info + blocks[best].T @ blocks[best]
+    else:
+        chosen = [int(v) for v in rng.choice(len(Q_all), n_scans, replace=False)]
+        info = info + np.einsum("nir,nis->rs", blocks[chosen], blocks[chosen])
+    sel = np.array(chosen)
+    lam = np.linalg.eigvalsh(info)
+    sv = np.sqrt(np.clip(lam, 0.0, None))
+    condition = float(sv[-1] / sv[0]) if sv[0] > 0 else float("inf")
+    amplification = float(sv[0] ** 2 / sv[-1])
+    info_inv = np.linalg.pinv(info)
+    Q_eval = random_work_joints(nominal, 200, seed)
+    flange_std = _flange_std(model, u, basis, info_inv, noise_mm, Q_eval)
+    return ScanPlan(
+        joints_deg=Q_all[sel],
+        spheres=[names[int(k)] for k in idx_all[sel]],
+        T_base_flange=nominal.flange_poses(Q_all[sel]),
+        centre_sensor_mm=C_all[sel],
+        condition_number=condition,
+        noise_amplification=amplification,
+        expected_flange_error_mm=float(np.median(flange_std)),
+        candidates=len(Q_all),
+    )
+
+
+__all__ = [
+    "RobotCalibration",
+    "RobotScan",
+    "ScanPlan",
+    "gravity_terms",
+    "identify_robot",
+    "plan_scans",
+    "random_work_joints",
+    "scan_candidates",
+]
