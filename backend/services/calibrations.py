@@ -4,6 +4,13 @@ A calibration gives its sensor one pose: ``T_flange_sensor`` for the flexible se
 hand-eye, paper section 3.1, Eq. 9-14), ``T_base_sensor`` for a stationary one (section
 3.2, Eq. 23). Activation only moves the sensor's pointer in ``active_calibrations`` and
 writes an audit event; the calibration rows themselves are never changed.
+
+A *robot* calibration (``kind="robot"``, beyond the paper) is a calibration of the
+flexible sensor too: its ``T`` is the ``T_flange_sensor`` identified jointly with the
+robot's kinematic errors, and ``result["robot"]`` holds the whole
+:class:`~backend.engine.robot_calibration.RobotCalibration` (:func:`robot_calibration_of`),
+whose corrected flange poses go with that hand-eye: the two are in force together or not
+at all.
 """
 
 from __future__ import annotations
@@ -17,16 +24,24 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import (
+    FloatArray,
     as_nested_list,
     invert,
     parse_pose,
     rotation_angle_deg,
 )
+from backend.engine.robot_calibration import RobotCalibration
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
 from db.models import ActivationEvent, ActiveCalibration, Calibration, Sensor
 
-#: Which pose a calibration of each sensor kind gives.
-POSE_OF_KIND = {"flexible": "T_flange_sensor", "stationary": "T_base_sensor"}
+#: Which pose a calibration of each kind gives.
+POSE_OF_KIND = {
+    "flexible": "T_flange_sensor",
+    "stationary": "T_base_sensor",
+    "robot": "T_flange_sensor",
+}
+#: The calibration kinds each sensor kind takes (its own kind first, the default).
+KINDS_OF_SENSOR = {"flexible": ("flexible", "robot"), "stationary": ("stationary",)}
 
 
 def record_calibration(
@@ -41,14 +56,21 @@ def record_calibration(
     warnings: Sequence[str],
     who: str,
     session_id: int | None = None,
+    kind: str | None = None,
 ) -> Calibration:
-    """Store one solve's outcome for ``sensor`` (not active until :func:`activate`)."""
-    pose = parse_pose(T, POSE_OF_KIND[sensor.kind])
+    """Store one solve's outcome for ``sensor`` (not active until :func:`activate`).
+
+    ``kind`` defaults to the sensor's kind; the flexible sensor also takes ``"robot"``.
+    """
+    kind = kind or sensor.kind
+    if kind not in KINDS_OF_SENSOR[sensor.kind]:
+        raise InvalidError(f"a {sensor.kind} sensor takes no {kind} calibration", "kind")
+    pose = parse_pose(T, POSE_OF_KIND[kind])
     calibration = Calibration(
         station_id=sensor.station_id,
         sensor_id=sensor.id,
         session_id=session_id,
-        kind=sensor.kind,
+        kind=kind,
         T=as_nested_list(pose),
         inputs=dict(inputs),
         result=dict(result),
@@ -67,6 +89,13 @@ def get_calibration(session: Session, calibration_id: int) -> Calibration:
     if calibration is None:
         raise NotFoundError(f"no calibration {calibration_id}", "calibration_id")
     return calibration
+
+
+def robot_calibration_of(calibration: Calibration) -> RobotCalibration | None:
+    """The robot calibration a calibration carries (``kind="robot"``), else ``None``."""
+    if calibration.kind != "robot":
+        return None
+    return RobotCalibration.from_json(calibration.result["robot"])
 
 
 def active_calibration_id(session: Session, sensor_id: int) -> int | None:
@@ -157,7 +186,9 @@ class CalibrationDifference:
     """How far calibration ``b`` moves its sensor from calibration ``a``.
 
     ``T_a_b = T_a^-1 T_b`` is the pose of the sensor frame of ``b`` in the sensor frame of
-    ``a``; ``translation_mm`` is ``t_b - t_a`` in the parent frame (flange or base).
+    ``a``; ``translation_mm`` is ``t_b - t_a`` in the parent frame (flange or base). When
+    either is a robot calibration, ``flange`` says how far the flange positions of the two
+    robot models differ over the poses of the robot scans (:func:`flange_difference`).
     """
 
     a: int
@@ -167,6 +198,42 @@ class CalibrationDifference:
     translation_norm_mm: float
     rotation_deg: float
     T_a_b: list[list[float]]
+    flange: dict[str, Any] | None = None
+
+
+def flange_difference(
+    a: RobotCalibration | None, b: RobotCalibration | None, joints_deg: FloatArray
+) -> dict[str, Any]:
+    """How far the flange positions of two robot models differ over ``joints_deg`` (N, 6).
+
+    ``a`` or ``b`` ``None`` stands for the nominal model (a calibration without a robot
+    part leaves the controller's own kinematics in force); a robot model's flange is its
+    calibrated chain with its gravity deflection; mm, over each joint set.
+    """
+    robot = a if a is not None else b
+    assert robot is not None
+
+    def positions(model: RobotCalibration | None) -> FloatArray:
+        poses = (
+            robot.nominal.flange_poses(joints_deg)
+            if model is None
+            else model.flange_poses_from_joints(joints_deg)
+        )
+        return np.asarray(poses[:, :3, 3])
+
+    d = np.linalg.norm(positions(b) - positions(a), axis=1)
+    return {
+        "poses": len(d),
+        "median_mm": float(np.median(d)),
+        "rms_mm": float(np.sqrt(np.mean(d**2))),
+        "max_mm": float(np.max(d)),
+    }
+
+
+def _scan_joints(calibration: Calibration) -> FloatArray | None:
+    scans = calibration.inputs.get("scans") or []
+    joints = [s["joints_deg"] for s in scans if isinstance(s, dict) and "joints_deg" in s]
+    return np.asarray(joints, dtype=float).reshape(-1, 6) if joints else None
 
 
 def difference(session: Session, a_id: int, b_id: int) -> CalibrationDifference:
@@ -177,6 +244,14 @@ def difference(session: Session, a_id: int, b_id: int) -> CalibrationDifference:
     T_a, T_b = np.asarray(a.T, dtype=float), np.asarray(b.T, dtype=float)
     dt = T_b[:3, 3] - T_a[:3, 3]
     T_a_b = invert(T_a) @ T_b
+    flange = None
+    robot_a, robot_b = robot_calibration_of(a), robot_calibration_of(b)
+    if robot_a is not None or robot_b is not None:
+        # Over the poses b's robot scans were taken at (else a's).
+        joints = _scan_joints(b) if robot_b is not None else None
+        joints = joints if joints is not None else _scan_joints(a)
+        if joints is not None:
+            flange = flange_difference(robot_a, robot_b, joints)
     return CalibrationDifference(
         a=a.id,
         b=b.id,
@@ -185,4 +260,5 @@ def difference(session: Session, a_id: int, b_id: int) -> CalibrationDifference:
         translation_norm_mm=float(np.linalg.norm(dt)),
         rotation_deg=rotation_angle_deg(T_a_b[:3, :3]),
         T_a_b=as_nested_list(T_a_b),
+        flange=flange,
     )

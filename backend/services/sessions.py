@@ -9,25 +9,54 @@ Eq. 23) with the flexible sensor's active hand-eye. Both solves go through the s
 contract (:func:`backend.engine.contract.solve`), so the stored inputs are exactly what a
 ``hvi solve`` run would take. A solve makes new, inactive calibrations; the session and
 its inputs are kept for review.
+
+A ``robot`` session (beyond the paper, issue 9) calibrates the robot itself jointly with
+the hand-eye: it takes a scan plan (:func:`plan_robot_scans`, the engine's
+:func:`~backend.engine.robot_calibration.plan_scans`: joint sets over both standard
+spheres, with the condition number and the flange accuracy to expect), robot scans
+(joint angles, sphere, and the sphere centre in the sensor frame or the stripe it is
+fitted from), and solves with the certified distance of the two sphere centres
+(:func:`~backend.engine.robot_calibration.identify_robot`): a calibration of the flexible
+sensor of kind ``"robot"``. While one is in force, the stationary solve (Eq. 23) takes
+the flange pose at each calibration pose from the calibrated robot model.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.contract import solve
 from backend.engine.errors import InputError
+from backend.engine.frames import FloatArray, as_nested_list, parse_pose
+from backend.engine.kinematics import SerialChain, chain_from_config
+from backend.engine.robot_calibration import (
+    RobotCalibration,
+    RobotScan,
+    identify_robot,
+    plan_scans,
+)
+from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
 from backend.services.stations import get_sensor, get_station, sensors_of
+from backend.station.config import StationConfig, station_from_dict
 from db.models import Calibration, CalibrationSession, SessionInput, Station
 
-KINDS = ("flexible", "stationary")
-INPUT_OF_KIND = {"flexible": "sphere_scan", "stationary": "target_capture"}
+KINDS = ("flexible", "stationary", "robot")
+#: The inputs each kind of session takes.
+INPUTS_OF_KIND = {
+    "flexible": ("sphere_scan",),
+    "stationary": ("target_capture",),
+    "robot": ("robot_plan", "robot_scan"),
+}
+#: Scans a robot scan plan may ask for.
+MIN_PLAN_SCANS, MAX_PLAN_SCANS = 12, 200
 
 
 def create_session(
@@ -55,8 +84,9 @@ def add_input(
 ) -> SessionInput:
     """Add a sphere scan or a target capture (``sensor``: the stationary sensor it is for)."""
     run = get_session(session, session_id)
-    if INPUT_OF_KIND[run.kind] != kind:
-        raise ConflictError(f"a {run.kind} session takes {INPUT_OF_KIND[run.kind]}s", "kind")
+    if kind not in INPUTS_OF_KIND[run.kind]:
+        takes = " and ".join(f"{k}s" for k in INPUTS_OF_KIND[run.kind])
+        raise ConflictError(f"a {run.kind} session takes {takes}", "kind")
     sensor_id = None
     if sensor is not None:
         row = get_sensor(session, run.station_id, sensor)
@@ -69,14 +99,12 @@ def add_input(
     return item
 
 
-def inputs_of(session: Session, session_id: int) -> list[SessionInput]:
-    return list(
-        session.scalars(
-            select(SessionInput)
-            .where(SessionInput.session_id == session_id)
-            .order_by(SessionInput.id)
-        )
-    )
+def inputs_of(session: Session, session_id: int, kind: str | None = None) -> list[SessionInput]:
+    """A session's inputs in the order added (only those of ``kind`` if given)."""
+    query = select(SessionInput).where(SessionInput.session_id == session_id)
+    if kind is not None:
+        query = query.where(SessionInput.kind == kind)
+    return list(session.scalars(query.order_by(SessionInput.id)))
 
 
 def calibrations_of(session: Session, session_id: int) -> list[Calibration]:
@@ -94,7 +122,7 @@ def _prefixed(exc: InputError, prefix: str) -> InputError:
 def _solve_flexible(
     session: Session, run: CalibrationSession, station: Station, who: str
 ) -> list[Calibration]:
-    scans = [item.body for item in inputs_of(session, run.id)]
+    scans = [item.body for item in inputs_of(session, run.id, "sphere_scan")]
     if not scans:
         raise ConflictError("add sphere scans before solving", "scans")
     radius = run.params.get("sphere_radius_mm")
@@ -144,15 +172,18 @@ def _solve_stationary(
             "the flexible sensor has no active hand-eye calibration: solve and activate it first",
             "flexible",
         )
-    T_flange_flex = calibrations.get_calibration(session, hand_eye_id).T
+    hand_eye = calibrations.get_calibration(session, hand_eye_id)
+    T_flange_flex = hand_eye.T
+    robot = calibrations.robot_calibration_of(hand_eye)
     target = station.config.get("target") or {}
     latest = {capture.sensor_id: (k, capture) for k, capture in enumerate(captures)}
     made = []
     for sensor_id, (k, capture) in sorted(latest.items(), key=lambda item: item[1][0]):
         assert sensor_id is not None  # captures always name their sensor
         sensor = sensors[sensor_id]
+        T_base_flange, correction = _flange_pose_at(robot, capture.body, f"captures[{k}]")
         body: dict[str, Any] = {
-            "T_base_flange": capture.body["T_base_flange"],
+            "T_base_flange": T_base_flange,
             "T_flange_flex": T_flange_flex,
             "target": {
                 "holes_front_mm": target.get("holes_front_mm"),
@@ -173,7 +204,7 @@ def _solve_stationary(
                 session,
                 sensor,
                 answer["T_base_sensor"],
-                inputs={**body, "hand_eye_calibration_id": hand_eye_id},
+                inputs={**body, "hand_eye_calibration_id": hand_eye_id, **correction},
                 result=answer,
                 residuals=answer["reprojection_rms_px"],
                 residual_rms=None,
@@ -185,11 +216,276 @@ def _solve_stationary(
     return made
 
 
-def solve_session(session: Session, session_id: int, who: str) -> list[Calibration]:
-    """Solve a session's inputs; the new calibrations are stored, not activated."""
+def _flange_pose_at(
+    robot: RobotCalibration | None, capture: Mapping[str, Any], field: str
+) -> tuple[Any, dict[str, Any]]:
+    """The flange pose a target capture was taken at, for Eq. 23.
+
+    Without a robot calibration in force: the pose the controller reported. With one: the
+    calibrated robot model's forward kinematics of the joints the capture recorded, else
+    of the joints the nominal inverse kinematics puts at the reported pose
+    (:meth:`~backend.engine.robot_calibration.RobotCalibration.corrected_flange_pose`).
+    Also answers what the stored inputs keep of the correction.
+    """
+    reported = capture["T_base_flange"]
+    if robot is None:
+        return reported, {}
+    T_reported = parse_pose(reported, f"{field}.T_base_flange")
+    joints = capture.get("joints_deg")
+    if joints is not None:
+        T = robot.flange_poses_from_joints(np.asarray(joints, dtype=float)[None])[0]
+        source = "recorded joints"
+    else:
+        try:
+            T = robot.corrected_flange_pose(T_reported)
+        except InputError as exc:
+            raise _prefixed(exc, field) from exc
+        source = "nominal inverse kinematics of the reported pose"
+    return as_nested_list(T), {
+        "T_base_flange_reported": as_nested_list(T_reported),
+        "flange_correction": source,
+    }
+
+
+# --- robot sessions -----------------------------------------------------------------
+
+
+def station_config(station: Station) -> StationConfig:
+    """The station's configuration as imported (the parsed station YAML)."""
+    return station_from_dict(station.config)
+
+
+def nominal_chain(station: Station) -> SerialChain:
+    """The controller's nominal kinematic chain of the station's robot."""
+    return chain_from_config(station_config(station).robot)
+
+
+def _flexible_sensor(session: Session, station: Station) -> Any:
+    return next(s for s in sensors_of(session, station.id) if s.kind == "flexible")
+
+
+def _start_hand_eye(
+    session: Session, station: Station, calibration_id: int | None
+) -> tuple[FloatArray, int | None]:
+    """The hand-eye a robot identification starts from: calibration ``calibration_id``
+    (one of the flexible sensor's), else the one in force, else the design pose."""
+    flexible = _flexible_sensor(session, station)
+    if calibration_id is None:
+        calibration_id = calibrations.active_calibration_id(session, flexible.id)
+    if calibration_id is None:
+        design = station_config(station).flexible_sensor.design_pose()
+        return np.asarray(design, dtype=float), None
+    calibration = session.get(Calibration, calibration_id)
+    if calibration is None or calibration.sensor_id != flexible.id:
+        raise InvalidError(
+            f"calibration {calibration_id} is not one of the flexible sensor's",
+            "calibration_id",
+        )
+    return np.asarray(calibration.T, dtype=float), calibration.id
+
+
+def _robot_run(session: Session, session_id: int) -> tuple[CalibrationSession, Station]:
+    run = get_session(session, session_id)
+    if run.kind != "robot":
+        raise ConflictError(f"a {run.kind} session takes no robot scans or plans", "kind")
+    station = session.get(Station, run.station_id)
+    assert station is not None
+    return run, station
+
+
+def plan_robot_scans(
+    session: Session,
+    session_id: int,
+    n_scans: int = 60,
+    seed: int = 0,
+    calibration_id: int | None = None,
+) -> SessionInput:
+    """Plan a robot session's scans and keep the plan with the session.
+
+    The engine's :func:`~backend.engine.robot_calibration.plan_scans` chooses ``n_scans``
+    joint sets over the station's spheres within the robot's reach and the flexible
+    sensor's working distance, maximising the observability of the identification; the
+    plan says the condition number and the flange accuracy to expect before any scan.
+    It starts from the hand-eye of ``calibration_id``, else the one in force, else the
+    design pose.
+    """
+    run, station = _robot_run(session, session_id)
+    if not MIN_PLAN_SCANS <= n_scans <= MAX_PLAN_SCANS:
+        raise InvalidError(f"a plan has {MIN_PLAN_SCANS} to {MAX_PLAN_SCANS} scans", "n_scans")
+    config = station_config(station)
+    T_flange_sensor0, hand_eye_id = _start_hand_eye(session, station, calibration_id)
+    flexible = config.flexible_sensor
+    plan = plan_scans(
+        chain_from_config(config.robot),
+        T_flange_sensor0,
+        [(s.name, np.asarray(s.centre_base_mm, dtype=float), s.radius_mm) for s in config.spheres],
+        flexible.laser_plane.as_tuple(),
+        flexible.standoff_mm,
+        n_scans=n_scans,
+        seed=seed,
+    )
+    body = {
+        "n_scans": n_scans,
+        "seed": seed,
+        "hand_eye_calibration_id": hand_eye_id,
+        "T_flange_sensor0": as_nested_list(T_flange_sensor0),
+        "plan": plan.as_json(),
+    }
+    return add_input(session, run.id, "robot_plan", body, None)
+
+
+def add_robot_scan(session: Session, session_id: int, body: Mapping[str, Any]) -> SessionInput:
+    """Add one robot scan: ``sphere``, ``joints_deg`` (6, deg) and the sphere centre in the
+    sensor frame (``centre_mm``) or the stripe (``profile_mm``), which is fitted here
+    (:func:`backend.engine.sphere_fit.sphere_centre_from_profile` with the flexible
+    sensor's laser plane) and kept with its fit."""
+    run, station = _robot_run(session, session_id)
+    config = station_config(station)
+    spheres = {s.name: s for s in config.spheres}
+    name = body.get("sphere")
+    if name not in spheres:
+        raise InvalidError(
+            f"no sphere {name!r} in station {station.name!r}; it has {sorted(spheres)}", "sphere"
+        )
+    joints = np.asarray(body["joints_deg"], dtype=float)
+    limits = np.array([j.limits_deg for j in config.robot.joints], dtype=float)
+    outside = np.flatnonzero((joints < limits[:, 0]) | (joints > limits[:, 1]))
+    if len(outside):
+        i = int(outside[0])
+        raise InvalidError(
+            f"joint {i + 1} at {joints[i]:.3f} deg is outside the robot's limits "
+            f"{limits[i].tolist()}",
+            f"joints_deg[{i}]",
+        )
+    document = dict(body)
+    if body.get("profile_mm") is not None:
+        fit = sphere_centre_from_profile(
+            np.array(
+                [[np.nan] * 3 if p is None else p for p in body["profile_mm"]], dtype=float
+            ).reshape(-1, 3),
+            spheres[str(name)].radius_mm,
+            laser_plane=config.flexible_sensor.laser_plane.as_tuple(),
+            field="profile_mm",
+        )
+        document["fit"] = {
+            "centre_mm": [float(v) for v in fit.centre_mm],
+            "fit_rms_mm": float(fit.fit_rms_mm),
+            "n_points_used": int(fit.n_points_used),
+        }
+    return add_input(session, run.id, "robot_scan", document, None)
+
+
+def _scan_centre(body: Mapping[str, Any]) -> list[float]:
+    centre = body["centre_mm"] if body.get("centre_mm") is not None else body["fit"]["centre_mm"]
+    return [float(v) for v in centre]
+
+
+def _solve_robot(
+    session: Session,
+    run: CalibrationSession,
+    station: Station,
+    who: str,
+    certified_distance_mm: float,
+) -> list[Calibration]:
+    items = inputs_of(session, run.id, "robot_scan")
+    if not items:
+        raise ConflictError("add robot scans before solving", "scans")
+    config = station_config(station)
+    if len(config.spheres) < 2:
+        raise InvalidError("a robot calibration scans two spheres; the station has one", "sphere")
+    plans = inputs_of(session, run.id, "robot_plan")
+    if plans:
+        start = plans[-1].body
+        T_flange_sensor0 = np.asarray(start["T_flange_sensor0"], dtype=float)
+        hand_eye_id = start["hand_eye_calibration_id"]
+    else:
+        T_flange_sensor0, hand_eye_id = _start_hand_eye(session, station, None)
+    scans = [
+        {
+            "sphere": item.body["sphere"],
+            "joints_deg": [float(v) for v in item.body["joints_deg"]],
+            "centre_sensor_mm": _scan_centre(item.body),
+        }
+        for item in items
+    ]
+    pair = (config.spheres[0].name, config.spheres[1].name)
+    robot = identify_robot(
+        chain_from_config(config.robot),
+        [
+            RobotScan(s["sphere"], np.asarray(s["joints_deg"]), np.asarray(s["centre_sensor_mm"]))
+            for s in scans
+        ],
+        T_flange_sensor0,
+        certified_distance_mm,
+        sphere_pair=pair,
+    )
+    inputs = {
+        "scans": scans,
+        "certified_distance_mm": certified_distance_mm,
+        "sphere_pair": list(pair),
+        "T_flange_sensor0": as_nested_list(T_flange_sensor0),
+        "hand_eye_calibration_id": hand_eye_id,
+        "plan_input_id": plans[-1].id if plans else None,
+    }
+    residuals = [float(v) for v in robot.residuals_mm]
+    result = {
+        "T_flange_sensor": as_nested_list(robot.T_flange_sensor),
+        "residuals_mm": residuals,
+        "residual_rms_mm": float(robot.residual_rms_mm),
+        "kept": list(robot.kept),
+        "dropped": list(robot.dropped),
+        "condition_number": float(robot.condition_number),
+        "singular_values": [float(v) for v in robot.singular_values],
+        "expected_flange_error_mm": float(robot.expected_flange_error_mm),
+        "sphere_centres_base_mm": {
+            k: [float(x) for x in v] for k, v in robot.sphere_centres_base_mm.items()
+        },
+        "warnings": list(robot.warnings),
+        "robot": robot.as_json(),
+    }
+    return [
+        calibrations.record_calibration(
+            session,
+            _flexible_sensor(session, station),
+            robot.T_flange_sensor,
+            inputs=inputs,
+            result=result,
+            residuals=residuals,
+            residual_rms=float(robot.residual_rms_mm),
+            warnings=list(robot.warnings),
+            who=who,
+            session_id=run.id,
+            kind="robot",
+        )
+    ]
+
+
+def solve_session(
+    session: Session, session_id: int, who: str, certified_distance_mm: float | None = None
+) -> list[Calibration]:
+    """Solve a session's inputs; the new calibrations are stored, not activated.
+
+    A robot session needs ``certified_distance_mm``, the certified distance of the two
+    sphere centres (mm, > 0); the other kinds take none.
+    """
     run = get_session(session, session_id)
     station = session.get(Station, run.station_id)
     assert station is not None
-    if run.kind == "flexible":
-        return _solve_flexible(session, run, station, who)
-    return _solve_stationary(session, run, station, who)
+    if run.kind != "robot":
+        if certified_distance_mm is not None:
+            raise InvalidError(
+                f"a {run.kind} session takes no certified_distance_mm", "certified_distance_mm"
+            )
+        if run.kind == "flexible":
+            return _solve_flexible(session, run, station, who)
+        return _solve_stationary(session, run, station, who)
+    if certified_distance_mm is None:
+        raise InvalidError(
+            "a robot calibration needs the certified distance of the two sphere centres (mm)",
+            "certified_distance_mm",
+        )
+    if not (math.isfinite(certified_distance_mm) and certified_distance_mm > 0):
+        raise InvalidError(
+            "the certified distance is a positive number of mm", "certified_distance_mm"
+        )
+    return _solve_robot(session, run, station, who, float(certified_distance_mm))

@@ -1,7 +1,9 @@
 """Calibration sessions: create, add sphere scans or target captures, solve, review.
 
 The technician's wizard drives these; each solve answers the new calibrations (inactive),
-which are then activated through ``/calibrations/{id}/activate``.
+which are then activated through ``/calibrations/{id}/activate``. A ``robot`` session
+(issue 9) takes a scan plan (``/robot-plan``), robot scans (``/robot-scans``) and is
+solved with the spheres' certified centre distance.
 """
 
 from __future__ import annotations
@@ -27,10 +29,11 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 
 Pixel = tuple[FiniteFloat, FiniteFloat]
 Row3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+Joints = tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
 
 
 class SessionCreate(Strict):
-    kind: Literal["flexible", "stationary"]
+    kind: Literal["flexible", "stationary", "robot"]
     method: Literal["paper", "default"] | None = None
     sphere_radius_mm: Annotated[float, Field(gt=0, le=1000)] | None = None
     centre_side: Vec3 | None = None
@@ -67,10 +70,46 @@ class CameraView(Strict):
 
 
 class TargetCaptureCreate(Strict):
+    """One target capture; ``joints_deg``: the robot's joints there, if the cell reports
+    them (with a robot calibration in force, Eq. 23 takes the flange pose from them)."""
+
     sensor: Name
     T_base_flange: Pose
+    joints_deg: Joints | None = None
     flex: CameraView
     stationary: CameraView
+
+
+class RobotPlanRequest(Strict):
+    """What to plan: how many scans, the plan's seed, the hand-eye to start from (default:
+    the one in force, else the design pose)."""
+
+    n_scans: Annotated[int, Field(ge=sessions.MIN_PLAN_SCANS, le=sessions.MAX_PLAN_SCANS)] = 60
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    calibration_id: Annotated[int, Field(ge=1, le=2**31 - 1)] | None = None
+
+
+class RobotScanCreate(Strict):
+    """One robot scan: the joints, the sphere, and either the stripe or the sphere centre
+    (sensor frame, mm); ``T_base_flange``: the pose the controller reported, kept for review."""
+
+    sphere: Name
+    joints_deg: Joints
+    T_base_flange: Pose | None = None
+    profile_mm: list[Row3 | None] | None = Field(default=None, max_length=100_000)
+    centre_mm: Vec3 | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> RobotScanCreate:
+        if (self.profile_mm is None) == (self.centre_mm is None):
+            raise ValueError("give exactly one of profile_mm and centre_mm")
+        return self
+
+
+class SolveRequest(Strict):
+    """A robot session's solve: the certified distance of the two sphere centres, mm."""
+
+    certified_distance_mm: Annotated[float, Field(gt=0, le=100_000)] | None = None
 
 
 class InputPublic(BaseModel):
@@ -79,6 +118,19 @@ class InputPublic(BaseModel):
     sensor_id: int | None
     created_at: datetime
     body: dict[str, Any]
+
+
+class RobotPlanPublic(BaseModel):
+    """A robot scan plan: per scan the joints, the sphere and the nominal flange pose;
+    the identification Jacobian's condition number and noise amplification, and the
+    flange position error to expect (mm) after the identification."""
+
+    input_id: int
+    n_scans: int
+    seed: int
+    hand_eye_calibration_id: int | None
+    T_flange_sensor0: list[list[float]]
+    plan: dict[str, Any]
 
 
 class SessionPublic(BaseModel):
@@ -127,7 +179,8 @@ def _session_public(session: Any, session_id: int) -> SessionPublic:
 def create(
     station: Name, body: SessionCreate, session: SessionDep, caller: TechnicianCaller
 ) -> SessionPublic:
-    """Start a hand-eye (``flexible``) or a stationary-sensor (``stationary``) session."""
+    """Start a hand-eye (``flexible``), a stationary-sensor (``stationary``) or a robot
+    (``robot``: the robot's kinematic errors with the hand-eye) session."""
     params = body.model_dump(exclude={"kind"}, exclude_none=True)
     run = sessions.create_session(session, station, body.kind, params, caller.name)
     answer = _session_public(session, run.id)
@@ -171,16 +224,60 @@ def add_capture(
 
 
 @router.post(
+    "/calibration-sessions/{session_id}/robot-plan",
+    status_code=status.HTTP_201_CREATED,
+    response_model=RobotPlanPublic,
+    responses=ERRORS,
+)
+def robot_plan(
+    session_id: RowId, body: RobotPlanRequest, session: SessionDep, _caller: TechnicianCaller
+) -> RobotPlanPublic:
+    """Plan a ``robot`` session's scans (kept with the session): joints per scan over both
+    spheres, the condition number and the expected flange accuracy, before any scan."""
+    item = sessions.plan_robot_scans(
+        session, session_id, body.n_scans, body.seed, body.calibration_id
+    )
+    answer = RobotPlanPublic(input_id=item.id, **item.body)
+    session.commit()
+    return answer
+
+
+@router.post(
+    "/calibration-sessions/{session_id}/robot-scans",
+    status_code=status.HTTP_201_CREATED,
+    response_model=InputPublic,
+    responses=ERRORS,
+)
+def add_robot_scan(
+    session_id: RowId, body: RobotScanCreate, session: SessionDep, _caller: TechnicianCaller
+) -> InputPublic:
+    """Add one robot scan to a ``robot`` session (a stripe is fitted here: 422 naming
+    ``profile_mm`` if it gives no sphere centre)."""
+    item = sessions.add_robot_scan(
+        session, session_id, body.model_dump(mode="json", exclude_none=True)
+    )
+    answer = _input(item)
+    session.commit()
+    return answer
+
+
+@router.post(
     "/calibration-sessions/{session_id}/solve",
     status_code=status.HTTP_201_CREATED,
     response_model=list[CalibrationPublic],
     responses=ERRORS,
 )
 def solve(
-    session_id: RowId, session: SessionDep, caller: TechnicianCaller
+    session_id: RowId,
+    session: SessionDep,
+    caller: TechnicianCaller,
+    body: SolveRequest | None = None,
 ) -> list[CalibrationPublic]:
-    """Solve the session: new calibrations (not active until activated)."""
-    made = sessions.solve_session(session, session_id, caller.name)
+    """Solve the session: new calibrations (not active until activated). A ``robot``
+    session needs ``{"certified_distance_mm"}``; it makes a ``robot`` calibration of the
+    flexible sensor (the jointly identified hand-eye with the robot's kinematic errors)."""
+    distance = None if body is None else body.certified_distance_mm
+    made = sessions.solve_session(session, session_id, caller.name, distance)
     answer = [calibration_public(c, None) for c in made]
     session.commit()
     return answer

@@ -59,6 +59,15 @@ class Reason(Strict):
     why: Text
 
 
+class FlangeDifference(BaseModel):
+    """How far two robot models put the flange apart over the robot scans' joints, mm."""
+
+    poses: int
+    median_mm: float
+    rms_mm: float
+    max_mm: float
+
+
 class DifferencePublic(BaseModel):
     a: int
     b: int
@@ -67,6 +76,7 @@ class DifferencePublic(BaseModel):
     translation_norm_mm: float
     rotation_deg: float
     T_a_b: list[list[float]]
+    flange: FlangeDifference | None = None
 
 
 def calibration_public(calibration: Calibration, active_id: int | None) -> CalibrationPublic:
@@ -115,7 +125,8 @@ def difference(
     a: int = Query(ge=1, le=2**31 - 1),
     b: int = Query(ge=1, le=2**31 - 1),
 ) -> DifferencePublic:
-    """How far calibration ``b`` moves the sensor from ``a``: mm and degrees."""
+    """How far calibration ``b`` moves the sensor from ``a``: mm and degrees; with a robot
+    calibration, also how far the two robot models move the flange (``flange``)."""
     d = service.difference(session, a, b)
     return DifferencePublic(**d.__dict__)
 
