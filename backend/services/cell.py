@@ -17,7 +17,11 @@ technician's wizard reaches the robot and the sensors only through this service 
   reprojection error, section 3.2);
 - :meth:`CellService.scan_plan` (the sphere's taught scans: the paper's 4 translation-only
   and 6 pose-changing scans, plus shifted repeats when more are asked for) and
-  :meth:`CellService.target_plan` (one taught target-holding pose per stationary sensor).
+  :meth:`CellService.target_plan` (one taught target-holding pose per stationary sensor);
+- :meth:`CellService.start_robot_scans`: a robot calibration's scan plan (joint sets and
+  spheres, from a ``robot`` calibration session's plan) run in the background, one move
+  and one fitted stripe per scan, its progress read with :meth:`CellService.robot_scans`.
+  While it runs the robot takes no other move (409).
 
 Nothing here writes to the store except :meth:`CellService.ensure_station`, which imports
 the cell's station through :mod:`backend.services.stations` when the store lacks it.
@@ -31,7 +35,9 @@ import contextlib
 import io
 import tempfile
 import threading
+import time
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -53,6 +59,7 @@ from backend.engine.holes import hole_centres_from_image
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.engine.stationary import target_pose_from_image_points
 from backend.services import stations
+from backend.services.errors import ConflictError, NotFoundError
 from backend.sim.cell import SimParams
 from backend.sim.robot import KinematicModel
 from backend.station.config import StationConfig, load_station
@@ -80,6 +87,46 @@ MIN_STRIPE_POINTS = 30
 MAX_REACH_MM = 10_000.0
 #: Largest uploaded recording, bytes, once unpacked.
 MAX_RECORDING_BYTES = 512 * 1024 * 1024
+#: Most scans one robot scan run takes.
+MAX_ROBOT_SCANS = 200
+
+
+@dataclass
+class RobotScanRun:
+    """A robot scan plan running on the cell: progress and the scans taken so far.
+
+    Each scan: ``index``, ``sphere``, ``joints_deg`` (as the controller reports them),
+    ``T_base_flange`` (reported), ``profile_mm`` and the sphere fit of
+    :meth:`CellService.capture_profile` (``fit``, ``bad``, ``problem``).
+    """
+
+    id: int
+    joints_deg: FloatArray
+    spheres: list[str]
+    scans: list[dict[str, Any]] = field(default_factory=list)
+    error: dict[str, str] | None = None
+    finished: bool = False
+    started_s: float = field(default_factory=time.monotonic)
+    elapsed_s: float = 0.0
+
+    @property
+    def total(self) -> int:
+        return len(self.spheres)
+
+    def as_json(self, since: int = 0) -> dict[str, Any]:
+        """Progress, and the scans from index ``since`` on (the caller has the others)."""
+        scans = self.scans[since:]
+        return {
+            "run": self.id,
+            "total": self.total,
+            "done": len(self.scans),
+            "bad": sum(1 for s in self.scans if s["bad"]),
+            "finished": self.finished,
+            "error": self.error,
+            "elapsed_s": self.elapsed_s if self.finished else time.monotonic() - self.started_s,
+            "since": since,
+            "scans": scans,
+        }
 
 
 def _vector(values: Any) -> list[float]:
@@ -127,6 +174,8 @@ class CellService:
     def __init__(self, driver: StationDriver, mode: str = "simulated") -> None:
         self._lock = threading.RLock()
         self._recording_dir: tempfile.TemporaryDirectory[str] | None = None
+        self._runs: dict[int, RobotScanRun] = {}
+        self._running: RobotScanRun | None = None
         self._set_driver(driver, mode)
 
     @classmethod
@@ -155,6 +204,7 @@ class CellService:
         self, seed: int = 0, station: StationConfig | None = None, params: SimParams | None = None
     ) -> None:
         """Switch to a simulated cell (the station's configuration unless ``station``)."""
+        self._refuse_while_running()
         with self._lock:
             self._set_driver(SimDriver(station or self.station, seed, params), "simulated")
             self._drop_recording()
@@ -171,6 +221,11 @@ class CellService:
             station = None if (root / "station.yaml").exists() else self.station
             driver = FileDriver(root, station)
         except BaseException:
+            folder.cleanup()
+            raise
+        try:
+            self._refuse_while_running()
+        except ConflictError:
             folder.cleanup()
             raise
         with self._lock:
@@ -209,6 +264,7 @@ class CellService:
                 "along an axis",
                 "T_base_flange",
             )
+        self._refuse_while_running()
         with self._lock:
             self.driver.move_to_pose(T_base_flange)
             reported = self.driver.read_flange_pose()
@@ -229,6 +285,78 @@ class CellService:
             )
         frames.append(T @ self._nominal.T_link6_flange)
         return frames
+
+    def _reported_joints(self) -> list[float] | None:
+        """The joints the controller reports, ``None`` where a recording has none."""
+        try:
+            return _vector(self.driver.read_joints())
+        except InputError:
+            return None
+
+    # --- robot scan runs -------------------------------------------------------------
+    def _refuse_while_running(self) -> None:
+        run = self._running
+        if run is not None and not run.finished:
+            raise ConflictError(
+                f"the robot is running scan plan run {run.id} "
+                f"({len(run.scans)} of {run.total} scans): wait for it to finish",
+                "cell",
+            )
+
+    def start_robot_scans(self, joints_deg: Any, spheres: list[str]) -> RobotScanRun:
+        """Start running a robot scan plan in the background: for each scan, move to its
+        joints (``(N, 6)`` deg), take a stripe with the flexible sensor and fit it to
+        sphere ``spheres[i]`` (as :meth:`capture_profile`). Read it with
+        :meth:`robot_scans`."""
+        q = np.asarray(joints_deg, dtype=float)
+        if q.ndim != 2 or q.shape[1:] != (6,) or not 1 <= len(q) <= MAX_ROBOT_SCANS:
+            raise InputError(f"1 to {MAX_ROBOT_SCANS} joint sets of 6 angles", "joints_deg")
+        if not np.all(np.isfinite(q)):
+            raise InputError("joint angles are finite numbers of degrees", "joints_deg")
+        if len(spheres) != len(q):
+            raise InputError(f"one sphere per joint set ({len(q)})", "spheres")
+        for i, name in enumerate(spheres):
+            try:
+                self._sphere(name)
+            except InputError as exc:
+                raise InputError(exc.message, f"spheres[{i}]") from exc
+        for i, joints in enumerate(q):
+            if not self._nominal.within_limits(joints):
+                raise InputError("joint angles outside the robot's limits", f"joints_deg[{i}]")
+        with self._lock:
+            self._refuse_while_running()
+            run = RobotScanRun(max(self._runs, default=0) + 1, q, list(spheres))
+            self._runs = {run.id: run}  # the last run only: its scans are what matters
+            self._running = run
+        threading.Thread(target=self._run_robot_scans, args=(run,), daemon=True).start()
+        return run
+
+    def _run_robot_scans(self, run: RobotScanRun) -> None:
+        flexible = self.station.flexible_sensor.name
+        try:
+            for i, (joints, sphere) in enumerate(zip(run.joints_deg, run.spheres, strict=True)):
+                with self._lock:
+                    self.driver.move_to_joints(joints)
+                    reported = self.driver.read_flange_pose()
+                    self.moves += 1
+                    self._T_base_flange, self._joints = reported, joints.copy()
+                    answer = self.capture_profile(flexible, sphere)
+                    answer["joints_deg"] = self._reported_joints() or _vector(joints)
+                run.scans.append({"index": i, "sphere": sphere, **answer})
+        except InputError as exc:
+            run.error = exc.as_json()
+        except Exception as exc:  # the run's reader must hear of any failure
+            run.error = {"error": f"{type(exc).__name__}: {exc}", "field": ""}
+        finally:
+            run.elapsed_s = time.monotonic() - run.started_s
+            run.finished = True
+
+    def robot_scans(self, run_id: int) -> RobotScanRun:
+        """A robot scan run by its id (only the last one is kept)."""
+        run = self._runs.get(run_id)
+        if run is None:
+            raise NotFoundError(f"no robot scan run {run_id}", "run")
+        return run
 
     # --- captures --------------------------------------------------------------------
     def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:
@@ -285,6 +413,7 @@ class CellService:
             config = self.station.sensor(sensor)
             image = self.driver.capture_image(sensor)
             T_base_flange = self.driver.read_flange_pose()
+            joints = self._reported_joints()
         target = self.station.target
         holes = np.asarray(
             target.holes_front_mm if config.kind == "flexible" else target.holes_back_mm
@@ -295,6 +424,7 @@ class CellService:
             "sensor": sensor,
             "face": "front" if config.kind == "flexible" else "back",
             "T_base_flange": as_nested_list(T_base_flange),
+            "joints_deg": joints,
             "width": int(image.shape[1]),
             "height": int(image.shape[0]),
             "image_base64": base64.b64encode(png.tobytes()).decode("ascii"),

@@ -4,21 +4,26 @@ on a replayed recording of it, with every role and the bad inputs named by their
 from __future__ import annotations
 
 import io
+import time
 import zipfile
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from backend.engine.frames import as_nested_list, invert, transform_points
-from backend.services.cell import CellService
+from backend.engine.kinematics import chain_from_config
+from backend.services.cell import CellService, RobotScanRun
 from backend.sim.cell import SimParams
-from backend.station.captures import capture_sphere_scans
+from backend.station.captures import capture_robot_scans, capture_sphere_scans
 from backend.station.config import load_station
 from backend.station.file_driver import FileRecorder
 from backend.station.sim_driver import SimDriver
 from tests.api.conftest import auth
+from tests.services.test_sessions_robot import plan
 
 #: A quarter of the cameras' resolution: the same optics, fast renders.
 STATION = load_station().with_image_scale(0.25)
@@ -241,3 +246,86 @@ def test_offline_mode_replays_a_recording(
     assert back.status_code == 200 and back.json()["mode"] == "simulated"
     answer = client.post("/api/v1/cell/simulated", json={"seed": -1}, headers=tech)
     assert answer.status_code == 422 and answer.json()["field"] == "seed"
+
+
+def _wait(client: TestClient, run: int, tech: dict[str, str]) -> dict[str, Any]:
+    for _ in range(600):
+        answer: dict[str, Any] = client.get(f"/api/v1/cell/robot-scans/{run}", headers=tech).json()
+        if answer["finished"]:
+            return answer
+        time.sleep(0.05)
+    raise AssertionError("the robot scan run did not finish")
+
+
+def test_robot_scan_run_takes_the_plan_with_progress(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    full = plan()
+    subset = replace(full, joints_deg=full.joints_deg[:4], spheres=full.spheres[:4])
+    body = {"joints_deg": subset.joints_deg.tolist(), "spheres": subset.spheres}
+    started = client.post("/api/v1/cell/robot-scans", json=body, headers=tech)
+    assert started.status_code == 202, started.text
+    assert started.json()["total"] == 4
+    answer = _wait(client, started.json()["run"], tech)
+    assert (answer["done"], answer["bad"], answer["error"]) == (4, 0, None)
+    assert [s["index"] for s in answer["scans"]] == [0, 1, 2, 3]
+    assert cell.moves == 4
+    # The joints the controller reports are those commanded; the stripe is fitted to the
+    # sphere named, and the reported flange pose is the nominal model of the joints.
+    nominal = chain_from_config(STATION.robot)
+    for scan, q, sphere in zip(answer["scans"], subset.joints_deg, subset.spheres, strict=True):
+        assert scan["sphere"] == sphere and not scan["bad"]
+        assert np.allclose(scan["joints_deg"], q)
+        assert np.allclose(scan["T_base_flange"], nominal.flange_pose(q), atol=1e-6)
+        assert scan["fit"]["fit_rms_mm"] < 0.05
+    # The same centres as the engine's capture procedure on an identical cell.
+    same = capture_robot_scans(SimDriver(STATION, 3, PARAMS), subset)
+    for scan, reference in zip(answer["scans"], same, strict=True):
+        assert np.allclose(scan["fit"]["centre_mm"], reference.centre_sensor_mm, atol=1e-9)
+    later = client.get(f"/api/v1/cell/robot-scans/{answer['run']}?since=3", headers=tech).json()
+    assert [s["index"] for s in later["scans"]] == [3] and later["since"] == 3
+    image = client.post("/api/v1/cell/capture/image", json={"sensor": "flex"}, headers=tech)
+    assert np.allclose(image.json()["joints_deg"], subset.joints_deg[-1])
+
+
+def test_robot_scan_run_refusals(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    q = plan().joints_deg[:2].tolist()
+    url = "/api/v1/cell/robot-scans"
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"joints_deg": q, "spheres": ["sphere1"]}, "spheres"),
+        ({"joints_deg": q, "spheres": ["sphere1", "sphere9"]}, "spheres[1]"),
+        ({"joints_deg": [[0, 0, 500, 0, 0, 0]], "spheres": ["sphere1"]}, "joints_deg[0]"),
+        ({"joints_deg": [[0, 0, 0, 0, 0]], "spheres": ["sphere1"]}, "joints_deg[0][5]"),
+        ({"joints_deg": [], "spheres": []}, "joints_deg"),
+        ({"spheres": ["sphere1"]}, "joints_deg"),
+    ]
+    for body, field in cases:
+        response = client.post(url, json=body, headers=tech)
+        assert (response.status_code, response.json()["field"]) == (422, field), body
+    response = client.post(
+        url,
+        content=b'{"joints_deg": [[0, 0, NaN, 0, 0, 0]], "spheres": ["sphere1"]}',
+        headers={**tech, "Content-Type": "application/json"},
+    )
+    assert (response.status_code, response.json()["field"]) == (422, "joints_deg[0][2]")
+    body = {"joints_deg": q, "spheres": ["sphere1", "sphere2"]}
+    for role in ("quality", "plc"):
+        assert client.post(url, json=body, headers=auth(keys[role])).status_code == 403
+        assert client.get(f"{url}/1", headers=auth(keys[role])).status_code == 403
+    assert client.post(url, json=body).status_code == 401
+    assert client.get(f"{url}/1").status_code == 401
+    response = client.get(f"{url}/7", headers=tech)
+    assert (response.status_code, response.json()["field"]) == (404, "run")
+    # While a run goes on the robot takes no other move, and no second run.
+    cell._running = RobotScanRun(41, np.asarray(q), ["sphere1", "sphere2"])
+    pose = {"T_base_flange": as_nested_list(cell.driver.read_flange_pose())}
+    for path, payload in [("/api/v1/cell/move", pose), (url, body)]:
+        response = client.post(path, json=payload, headers=tech)
+        assert (response.status_code, response.json()["field"]) == (409, "cell"), path
+    assert "run 41" in response.json()["error"]
+    cell._running = None
+    assert client.post("/api/v1/cell/move", json=pose, headers=tech).status_code == 200

@@ -14,17 +14,23 @@ import threading
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Security
+from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
 from backend.api.deps import READERS, SessionDep, TechnicianCaller, caller
-from backend.api.schemas.common import Message, Name, Pose, Strict
+from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict
 from backend.engine.frames import as_nested_list, parse_pose
-from backend.services.cell import MAX_EXTRA_SCANS, CellService
+from backend.services.cell import MAX_EXTRA_SCANS, MAX_ROBOT_SCANS, CellService
 
 router = APIRouter(prefix="/cell", tags=["cell"])
-ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": Message}, 422: {"model": Message}}
+ERRORS: dict[int | str, dict[str, Any]] = {
+    404: {"model": Message},
+    409: {"model": Message},
+    422: {"model": Message},
+}
+Joints = tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
 
 _cell_lock = threading.Lock()
 _optional_key = APIKeyHeader(name="X-API-Key", auto_error=False, scheme_name="ApiKey")
@@ -75,6 +81,19 @@ class CaptureRequest(Strict):
 
 class SimulatedRequest(Strict):
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+
+
+class RobotScansRequest(Strict):
+    """A robot scan plan to run: per scan the joints (deg) and the sphere it looks at
+    (``plan.joints_deg`` and ``plan.spheres`` of a robot session's ``/robot-plan``)."""
+
+    joints_deg: list[Joints] = Field(min_length=1, max_length=MAX_ROBOT_SCANS)
+    spheres: list[Name] = Field(min_length=1, max_length=MAX_ROBOT_SCANS)
+
+
+class RobotScansStarted(BaseModel):
+    run: int
+    total: int
 
 
 class Mode(BaseModel):
@@ -145,6 +164,30 @@ def scan_plan(
 def target_plan(request: Request, _caller: TechnicianCaller) -> dict[str, Any]:
     """Per stationary sensor, the flange pose that holds the target in its view."""
     return cell_of(request).target_plan()
+
+
+@router.post("/robot-scans", status_code=202, response_model=RobotScansStarted, responses=ERRORS)
+def start_robot_scans(
+    request: Request, body: RobotScansRequest, _caller: TechnicianCaller
+) -> RobotScansStarted:
+    """Run a robot scan plan on the cell in the background (one move to each joint set,
+    one stripe fitted to its sphere); read the progress at ``/cell/robot-scans/{run}``.
+    409 while a run is going on (the robot takes no other move meanwhile)."""
+    run = cell_of(request).start_robot_scans(body.joints_deg, body.spheres)
+    return RobotScansStarted(run=run.id, total=run.total)
+
+
+@router.get("/robot-scans/{run}", responses=ERRORS)
+def robot_scans(
+    request: Request,
+    run: Annotated[int, PathParam(ge=1, le=2**31 - 1)],
+    _caller: TechnicianCaller,
+    since: Annotated[int, Query(ge=0, le=MAX_ROBOT_SCANS)] = 0,
+) -> dict[str, Any]:
+    """A robot scan run's progress (``done`` of ``total``, ``bad``, ``finished``,
+    ``error``) and its scans from index ``since`` on: sphere, reported joints and flange
+    pose, stripe, sphere fit (``fit.centre_mm`` in the sensor frame), ``bad``/``problem``."""
+    return cell_of(request).robot_scans(run).as_json(since)
 
 
 @router.post("/offline", response_model=Mode, responses={**ERRORS, 413: {"model": Message}})
