@@ -2,7 +2,8 @@
 
 :class:`StationApi` wraps the routes the recalibration uses — the cell
 (``/cell/...``: state, moves, captures, plans, offline mode), calibration sessions
-(create, add sphere scans and target captures, solve), calibrations (read, difference,
+(create, add sphere scans and target captures, solve; a robot session's scan plan and
+robot scans, and the cell's background run of that plan), calibrations (read, difference,
 activate, history, rollback) and the stateless solver (``/solve/stationary``, for the
 preview before anything is stored). Every failure becomes an :class:`ApiError` carrying
 the API's own message and field, which the wizard shows as a notification.
@@ -112,6 +113,22 @@ class StationApi:
         answer: dict[str, Any] = self._call("GET", "/cell/target-plan")
         return answer
 
+    def start_robot_scans(
+        self, joints_deg: list[list[float]], spheres: list[str]
+    ) -> dict[str, Any]:
+        """Run a robot scan plan on the cell in the background (``/cell/robot-scans``)."""
+        answer: dict[str, Any] = self._call(
+            "POST", "/cell/robot-scans", json={"joints_deg": joints_deg, "spheres": spheres}
+        )
+        return answer
+
+    def robot_scans(self, run: int, since: int = 0) -> dict[str, Any]:
+        """A robot scan run's progress and its scans from index ``since`` on."""
+        answer: dict[str, Any] = self._call(
+            "GET", f"/cell/robot-scans/{run}", params={"since": since}
+        )
+        return answer
+
     def use_recording(self, zipped: bytes) -> dict[str, Any]:
         answer: dict[str, Any] = self._call(
             "POST", "/cell/offline", content=zipped, headers={"Content-Type": "application/zip"}
@@ -141,9 +158,32 @@ class StationApi:
         )
         return answer
 
-    def solve_session(self, session_id: int) -> list[dict[str, Any]]:
+    def robot_plan(
+        self, session_id: int, n_scans: int, calibration_id: int | None = None, seed: int = 0
+    ) -> dict[str, Any]:
+        body: dict[str, Any] = {"n_scans": n_scans, "seed": seed}
+        if calibration_id is not None:
+            body["calibration_id"] = calibration_id
+        answer: dict[str, Any] = self._call(
+            "POST", f"/calibration-sessions/{session_id}/robot-plan", json=body
+        )
+        return answer
+
+    def add_robot_scan(self, session_id: int, scan: dict[str, Any]) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(
+            "POST", f"/calibration-sessions/{session_id}/robot-scans", json=scan
+        )
+        return answer
+
+    def solve_session(
+        self, session_id: int, certified_distance_mm: float | None = None
+    ) -> list[dict[str, Any]]:
+        """Solve a session; a robot session with the spheres' certified centre distance."""
+        kwargs: dict[str, Any] = {}
+        if certified_distance_mm is not None:
+            kwargs["json"] = {"certified_distance_mm": certified_distance_mm}
         answer: list[dict[str, Any]] = self._call(
-            "POST", f"/calibration-sessions/{session_id}/solve"
+            "POST", f"/calibration-sessions/{session_id}/solve", **kwargs
         )
         return answer
 

@@ -18,10 +18,20 @@ A technician who replaced a sensor recalibrates the cell alone (paper section 3.
 4. **Review and activate**: every sensor's active against new pose, both frames in 3D;
    activation asks for a reason and a confirmation, then stores and activates (audited).
 5. **Done**: what was activated and how long the recalibration took.
+6. **Robot calibration** (beyond the paper, reached from steps 1 and 2): the station
+   plans about 60 scans of both standard spheres (joint sets chosen for the
+   identifiability of the robot's kinematic errors) and shows the condition number and
+   the flange accuracy to expect, with the planned poses in 3D; the cell runs the plan
+   (progress per scan); the solve with the spheres' certified centre distance gives a
+   ``robot`` calibration of the flexible sensor (its jointly identified hand-eye) with
+   its residuals and the parameter combinations kept and dropped. The technician either
+   activates it alone, or takes it on to the target step, which then solves the
+   stationary sensors with the corrected flange poses (Eq. 23).
 
 Nothing is written to the store before a step's end: scans and captures live in this
 wizard until they are solved or activated, so a browser closed mid-way leaves at most a
-solved, inactive hand-eye calibration (complete, never half). The calls run in the
+solved, inactive hand-eye calibration (complete, never half); the robot step keeps its
+plan in a ``robot`` session from the start, and its scans once they are solved. The calls run in the
 wizard's server process, so an activation started finishes even if the browser closes;
 if any of its calls fails, what it already activated is rolled back (audited).
 """
@@ -41,14 +51,26 @@ import viser
 
 from backend.engine.frames import (
     FloatArray,
+    as_nested_list,
     invert,
     rotation_angle_deg,
     xyzabc_from_transform,
 )
+from backend.engine.robot_calibration import RobotCalibration
 from frontend.wizard.api import ApiError, StationApi
 from frontend.wizard.scene import CellScene
 
-STEPS = ("Start", "Sphere scans", "Hand-eye", "Target", "Review and activate", "Done")
+STEPS = (
+    "Start",
+    "Sphere scans",
+    "Hand-eye",
+    "Target",
+    "Review and activate",
+    "Done",
+    "Robot calibration",
+)
+#: The step off the linear path: robot calibration, entered from steps 1 and 2.
+ROBOT_STEP = 6
 INSTRUCTIONS = {
     0: "Enter the station's API URL and your **technician key**, then press **Connect**. "
     "Without a key the cell is shown read-only.",
@@ -64,7 +86,15 @@ INSTRUCTIONS = {
     4: "Compare every sensor's calibration in force with the new one (new frames in green "
     "in 3D). Give a reason and press **Activate**; you will be asked to confirm.",
     5: "The new calibrations are in force. Remove the target from the rod.",
+    6: "Calibrate the robot itself with the hand-eye (beyond the paper). Keep the workspace "
+    "clear: the robot visits about 60 poses over both spheres. Press **Plan robot scans** "
+    "and check the expected accuracy, then **Run robot scans**. Enter the **certified "
+    "distance** of the two sphere centres from their certificate and press **Solve robot "
+    "calibration**. Then activate it, or take it on to the target step to recalibrate "
+    "the stationary sensors with the corrected robot.",
 }
+#: How often the wizard reads a running robot scan plan's progress, s.
+ROBOT_POLL_S = 0.5
 #: Thumbnail width of the images shown in the GUI, px.
 THUMB_W = 360
 
@@ -81,12 +111,28 @@ class Scan:
 
 @dataclass
 class Capture:
-    """One stationary sensor's target capture: the flange pose and both images."""
+    """One stationary sensor's target capture: the flange pose, both images and the
+    joints the controller reported (``None`` where a recording has none)."""
 
     sensor: str
     T_base_flange: list[list[float]]
     flex: dict[str, Any]
     stationary: dict[str, Any]
+    joints_deg: list[float] | None = None
+
+
+@dataclass
+class RobotStep:
+    """The robot calibration step: its session, plan, scans taken, and the result."""
+
+    session_id: int | None = None
+    plan: dict[str, Any] | None = None
+    run: int | None = None
+    scans: list[dict[str, Any]] = field(default_factory=list)
+    finished: bool = False
+    calibration: dict[str, Any] | None = None
+    diff: dict[str, Any] | None = None
+    back_to: int = 1
 
 
 @dataclass
@@ -108,6 +154,7 @@ class WizardState:
     activated: dict[str, int] = field(default_factory=dict)
     started_at: float | None = None
     elapsed_s: float | None = None
+    robot: RobotStep = field(default_factory=RobotStep)
 
 
 def fmt_pose(T: Any) -> str:
@@ -306,6 +353,7 @@ class Wizard:
                 *(f"/base/S{i:02d}" for i in range(1, 11)),
                 "/base/stripes",
                 "/base/new",
+                "/base/plan",
             ):
                 box = g.add_checkbox(node, initial_value=True)
                 box.on_update(self._toggler(node, box))
@@ -330,9 +378,13 @@ class Wizard:
             self.scans_md = g.add_markdown("")
             self.solve_he_btn = g.add_button("Solve hand-eye")
             self.solve_he_btn.on_click(lambda _: self._action("Solving", self.solve_hand_eye))
+            self.robot_btn_1 = g.add_button("Robot calibration (60 scans)")
+            self.robot_btn_1.on_click(lambda _: self.go(ROBOT_STEP))
         with g.add_folder("Hand-eye result") as folder:
             self.folders[2] = folder
             self.hand_eye_md = g.add_markdown("")
+            self.robot_btn_2 = g.add_button("Calibrate the robot too (60 scans)")
+            self.robot_btn_2.on_click(lambda _: self.go(ROBOT_STEP))
         with g.add_folder("Target") as folder:
             self.folders[3] = folder
             self.mounted_in = g.add_checkbox("Target mounted", initial_value=False)
@@ -363,8 +415,28 @@ class Wizard:
             self.done_md = g.add_markdown("")
             self.again_btn = g.add_button("Start a new recalibration")
             self.again_btn.on_click(lambda _: self._action("Restarting", self.restart))
+        with g.add_folder("Robot calibration") as folder:
+            self.folders[ROBOT_STEP] = folder
+            self.robot_n_in = g.add_number("Scans", initial_value=60, min=12, max=200, step=1)
+            self.robot_plan_btn = g.add_button("Plan robot scans")
+            self.robot_plan_btn.on_click(lambda _: self._action("Planning", self.plan_robot))
+            self.robot_plan_md = g.add_markdown("")
+            self.robot_run_btn = g.add_button("Run robot scans")
+            self.robot_run_btn.on_click(lambda _: self._action("Scanning", self.run_robot_scans))
+            self.robot_scans_md = g.add_markdown("")
+            self.distance_in = g.add_number(
+                "Certified distance mm", initial_value=0.0, min=0.0, max=100_000.0, step=0.001
+            )
+            self.robot_solve_btn = g.add_button("Solve robot calibration")
+            self.robot_solve_btn.on_click(lambda _: self._action("Solving", self.solve_robot))
+            self.robot_result_md = g.add_markdown("")
+            self.robot_reason_in = g.add_text("Reason", initial_value="")
+            self.robot_activate_btn = g.add_button("Activate robot calibration")
+            self.robot_activate_btn.on_click(lambda _: self.ask_robot_activation())
+            self.robot_target_btn = g.add_button("Recalibrate the stationary sensors with it")
+            self.robot_target_btn.on_click(lambda _: self.robot_to_targets())
         self.back_btn = g.add_button("Back")
-        self.back_btn.on_click(lambda _: self.go(self.state.step - 1))
+        self.back_btn.on_click(lambda _: self.back())
         self.next_btn = g.add_button("Next")
         self.next_btn.on_click(lambda _: self.go(self.state.step + 1))
         self._render()
@@ -403,12 +475,21 @@ class Wizard:
             return 100.0 * len(s.captures) / len(s.targets) if s.targets else 0.0
         if s.step == 4:
             return 100.0 * len(s.activated) / max(1, len(s.previews) + 1)
+        if s.step == ROBOT_STEP:
+            if s.robot.calibration is not None:
+                return 100.0
+            total = len(s.robot.plan["plan"]["spheres"]) if s.robot.plan else 0
+            return 100.0 * len(s.robot.scans) / total if total else 0.0
         return 100.0 if s.step in (2, 5) or self.api is not None else 0.0
 
     def _render(self) -> None:
         """Show the current step: its title, instructions, progress, controls."""
         s = self.state
-        self.title.content = f"### Step {s.step} of 5: {STEPS[s.step]}"
+        self.title.content = (
+            f"### Step {s.step} of 5: {STEPS[s.step]}"
+            if s.step != ROBOT_STEP
+            else f"### {STEPS[s.step]} (beyond the paper)"
+        )
         self.instructions.content = INSTRUCTIONS[s.step]
         self.progress.value = round(self._progress(), 1)  # type: ignore[misc]
         for step, folder in self.folders.items():
@@ -432,6 +513,15 @@ class Wizard:
         self.recapture_btn.disabled = not mounted or not s.captures
         self.solve_st_btn.disabled = not s.captures
         self.activate_btn.disabled = s.hand_eye is None or not s.previews or bool(s.activated)
+        self.robot_btn_1.disabled = self.robot_btn_2.disabled = not connected
+        r = s.robot
+        self.robot_plan_btn.disabled = not connected
+        self.robot_run_btn.disabled = r.plan is None or r.calibration is not None
+        good = [scan for scan in r.scans if not scan["bad"]]
+        self.robot_solve_btn.disabled = not r.finished or not good
+        self.robot_activate_btn.disabled = r.calibration is None or bool(s.activated)
+        self.robot_target_btn.disabled = r.calibration is None or bool(s.activated)
+        self.robot_scans_md.content = self._robot_scans_text()
         self.scans_md.content = self._scans_table()
         self.targets_md.content = self._targets_table()
         if self._busy.locked():
@@ -455,13 +545,28 @@ class Wizard:
             self.solve_st_btn,
             self.activate_btn,
             self.again_btn,
+            self.robot_btn_1,
+            self.robot_btn_2,
+            self.robot_plan_btn,
+            self.robot_run_btn,
+            self.robot_solve_btn,
+            self.robot_activate_btn,
+            self.robot_target_btn,
             self.back_btn,
             self.next_btn,
         ]
 
     def go(self, step: int) -> None:
-        """Move to ``step`` (Back, Next): forward only when the current one is complete."""
+        """Move to ``step`` (Back, Next): forward only when the current one is complete;
+        the robot calibration step from steps 1 and 2 (connected)."""
         s = self.state
+        if step == ROBOT_STEP:
+            if s.step not in (1, 2) or self.api is None:
+                return
+            s.robot.back_to = s.step
+            s.step = step
+            self._render()
+            return
         if step < 0 or step > 5 or (step > s.step and not self.can_advance()):
             return
         s.step = step
@@ -471,6 +576,15 @@ class Wizard:
             self.review_md.content = self._review_table()
             self.cell.draw_new_frames(self.new_poses(), s.flexible)
         self._render()
+
+    def back(self) -> None:
+        """Back one step (from the robot calibration: to the step it was entered from)."""
+        s = self.state
+        if s.step == ROBOT_STEP:
+            s.step = s.robot.back_to
+            self._render()
+            return
+        self.go(s.step - 1)
 
     # --- step 0: start ---------------------------------------------------------------
     def connect(self) -> None:
@@ -522,6 +636,7 @@ class Wizard:
         self.state = WizardState(step=1, station=station, flexible=flexible, active=active)
         self.cell.clear_stripes()
         self.cell.clear_new_frames()
+        self.cell.clear_plan()
         self.mounted_in.value = False  # type: ignore[misc]
         self.mount_target(False)
         if self.api is not None:
@@ -684,7 +799,9 @@ class Wizard:
         self.refresh_scene(quiet=True)
         flex = api.capture_image(s.flexible)
         stationary = api.capture_image(sensor)
-        s.captures[sensor] = Capture(sensor, stationary["T_base_flange"], flex, stationary)
+        s.captures[sensor] = Capture(
+            sensor, stationary["T_base_flange"], flex, stationary, stationary.get("joints_deg")
+        )
         s.previews.pop(sensor, None)
         self.flex_img.image = holes_overlay(flex)
         self.stat_img.image = holes_overlay(stationary)
@@ -727,7 +844,7 @@ class Wizard:
 
         target = cell["target"]
         return {
-            "T_base_flange": capture.T_base_flange,
+            "T_base_flange": self._flange_pose_at(capture),
             "T_flange_flex": s.hand_eye["T"],
             "target": {
                 "holes_front_mm": target["holes_front_mm"],
@@ -737,6 +854,21 @@ class Wizard:
             "flex": camera(s.flexible, capture.flex),
             "stationary": camera(capture.sensor, capture.stationary),
         }
+
+    def _flange_pose_at(self, capture: Capture) -> list[list[float]]:
+        """The flange pose of a capture for the preview: as reported, or with a robot
+        calibration as the new hand-eye, its corrected pose (as the station's stationary
+        solve takes it: the calibrated model of the recorded joints, else of the nominal
+        inverse kinematics of the reported pose)."""
+        he = self.state.hand_eye
+        if he is None or he.get("kind") != "robot":
+            return capture.T_base_flange
+        robot = RobotCalibration.from_json(he["result"]["robot"])
+        if capture.joints_deg is not None:
+            T = robot.flange_poses_from_joints(np.asarray(capture.joints_deg, dtype=float)[None])[0]
+        else:
+            T = robot.corrected_flange_pose(np.asarray(capture.T_base_flange, dtype=float))
+        return as_nested_list(T)
 
     def solve_targets(self) -> None:
         """Preview each stationary sensor's pose with the new hand-eye (stores nothing)."""
@@ -843,15 +975,15 @@ class Wizard:
             s.activated[s.flexible] = s.hand_eye["id"]
             run = api.create_session(s.station, "stationary")
             for sensor, capture in s.captures.items():
-                api.add_capture(
-                    run["id"],
-                    {
-                        "sensor": sensor,
-                        "T_base_flange": capture.T_base_flange,
-                        "flex": {"image_base64": capture.flex["image_base64"]},
-                        "stationary": {"image_base64": capture.stationary["image_base64"]},
-                    },
-                )
+                body: dict[str, Any] = {
+                    "sensor": sensor,
+                    "T_base_flange": capture.T_base_flange,
+                    "flex": {"image_base64": capture.flex["image_base64"]},
+                    "stationary": {"image_base64": capture.stationary["image_base64"]},
+                }
+                if capture.joints_deg is not None:
+                    body["joints_deg"] = capture.joints_deg
+                api.add_capture(run["id"], body)
             made = self._by_sensor(api.solve_session(run["id"]))
             for sensor, calibration in made.items():
                 api.activate(calibration["id"], why)
@@ -898,12 +1030,241 @@ class Wizard:
             except ApiError as exc:
                 self._error(exc)
 
+    # --- step 6: robot calibration -----------------------------------------------------
+    def plan_robot(self) -> None:
+        """A new ``robot`` session and its scan plan (from the new hand-eye of step 2 if
+        there is one, else the one in force): its accuracy shown, its poses in 3D."""
+        api, s = self._api(), self.state
+        back_to = s.robot.back_to
+        run = api.create_session(s.station, "robot")
+        new = s.hand_eye
+        start = new["id"] if new is not None and new["kind"] != "robot" else None
+        plan = api.robot_plan(run["id"], int(self.robot_n_in.value), start)
+        s.robot = RobotStep(session_id=run["id"], plan=plan, back_to=back_to)
+        if s.started_at is None:
+            s.started_at = time.monotonic()
+        self.robot_plan_md.content = _plan_text(plan)
+        self.robot_result_md.content = ""
+        self.cell.clear_stripes()
+        self.cell.draw_plan(plan["plan"]["T_base_flange"], plan["plan"]["spheres"])
+
+    def run_robot_scans(self) -> None:
+        """Run the plan on the cell, showing each scan as it comes (progress bar, table,
+        stripes in 3D)."""
+        api, r = self._api(), self.state.robot
+        if r.plan is None:
+            raise ApiError("plan the robot scans first")
+        plan = r.plan["plan"]
+        started = api.start_robot_scans(plan["joints_deg"], plan["spheres"])
+        r.run, r.scans, r.finished = started["run"], [], False
+        while True:
+            answer = api.robot_scans(started["run"], since=len(r.scans))
+            for scan in answer["scans"]:
+                r.scans.append(scan)
+                self._draw_robot_scan(scan)
+            self.progress.value = round(self._progress(), 1)  # type: ignore[misc]
+            self.robot_scans_md.content = self._robot_scans_text()
+            if answer["finished"]:
+                break
+            time.sleep(ROBOT_POLL_S)
+        r.finished = True
+        self.refresh_scene(quiet=True)
+        if answer["error"]:
+            r.finished = False
+            error = answer["error"]
+            raise ApiError(f"the scan plan stopped: {error['error']}", 0, error.get("field", ""))
+
+    def _draw_robot_scan(self, scan: Mapping[str, Any]) -> None:
+        hand_eye = self.state.hand_eye
+        flexible = self.state.flexible
+        T_flange_sensor = (
+            np.asarray(hand_eye["T"], dtype=float)
+            if hand_eye is not None
+            else self._sensor_pose(flexible, self._design_pose(flexible))
+        )
+        T_base_sensor = np.asarray(scan["T_base_flange"], dtype=float) @ T_flange_sensor
+        self.cell.draw_stripe(
+            int(scan["index"]), T_base_sensor, scan["profile_mm"], scan["fit"], scan["bad"]
+        )
+
+    def _robot_scans_text(self) -> str:
+        r = self.state.robot
+        if r.plan is None:
+            return "No robot scan plan yet."
+        total = len(r.plan["plan"]["spheres"])
+        bad = [scan for scan in r.scans if scan["bad"]]
+        text = f"**Robot scans {len(r.scans)} / {total}**, {len(bad)} bad (left out of the solve)"
+        if bad:
+            text += "\n\n" + "; ".join(
+                f"scan {scan['index'] + 1}: {scan['problem']}" for scan in bad[:5]
+            )
+        return text
+
+    def solve_robot(self) -> None:
+        """Store the good scans in the robot session (stripes, fitted there) and solve with
+        the certified distance; show the result and the change from the one in force."""
+        api, s = self._api(), self.state
+        r = s.robot
+        if r.session_id is None or not r.finished:
+            raise ApiError("run the robot scans before solving")
+        distance = float(self.distance_in.value)
+        if not distance > 0:
+            raise ApiError(
+                "enter the certified distance of the sphere centres (mm, from the certificate)",
+                0,
+                "certified_distance_mm",
+            )
+        for scan in r.scans:
+            if scan["bad"] or scan.get("stored"):
+                continue
+            api.add_robot_scan(
+                r.session_id,
+                {
+                    "sphere": scan["sphere"],
+                    "joints_deg": scan["joints_deg"],
+                    "T_base_flange": scan["T_base_flange"],
+                    "profile_mm": scan["profile_mm"],
+                },
+            )
+            scan["stored"] = True
+        made = api.solve_session(r.session_id, distance)
+        r.calibration = made[0]
+        active = s.active.get(s.flexible)
+        r.diff = api.difference(active["id"], made[0]["id"]) if active else None
+        self.robot_result_md.content = _robot_text(r.calibration, r.diff)
+
+    def ask_robot_activation(self) -> None:
+        """Confirm, then put the robot calibration in force alone (audited)."""
+        why = str(self.robot_reason_in.value).strip()
+        if not why:
+            self.notify("A reason is needed", "say why the robot calibration goes in force", "red")
+            return
+        calibration = self.state.robot.calibration
+        if calibration is None:
+            return
+        with self.gui.add_modal("Activate the robot calibration?") as modal:
+            self.gui.add_markdown(
+                f"The flexible sensor gets robot calibration {calibration['id']} in force "
+                f"(hand-eye and robot model together), audited with the reason *{why}*. The "
+                "stationary sensors keep theirs: recalibrate them to take the corrected "
+                "robot into Eq. 23."
+            )
+            confirm = self.gui.add_button("Confirm activation", color="green")
+            cancel = self.gui.add_button("Cancel")
+
+        def on_confirm(_: Any) -> None:
+            modal.close()
+            self._action("Activating", lambda: self.activate_robot(why))
+
+        confirm.on_click(on_confirm)
+        cancel.on_click(lambda _: modal.close())
+
+    def activate_robot(self, why: str) -> None:
+        """Put the robot calibration in force for the flexible sensor."""
+        api, s = self._api(), self.state
+        calibration = s.robot.calibration
+        if calibration is None:
+            raise ApiError("solve the robot calibration first")
+        api.activate(calibration["id"], why)
+        s.activated = {s.flexible: calibration["id"]}
+        if s.started_at is not None:
+            s.elapsed_s = time.monotonic() - s.started_at
+        self._read_active(list(s.active) or [s.flexible])
+        self.cell.clear_plan()
+        self.refresh_scene()
+        self.done_md.content = self._done_text()
+        self.notify("Activated", f"robot calibration {calibration['id']} in force", "green")
+        s.step = 5
+
+    def robot_to_targets(self) -> None:
+        """Take the robot calibration on as the new hand-eye: the target step solves the
+        stationary sensors with it (corrected flange poses), the review activates all."""
+        s = self.state
+        if s.robot.calibration is None:
+            return
+        s.hand_eye = s.robot.calibration
+        s.hand_eye_diff = s.robot.diff
+        s.previews.clear()
+        self.cell.clear_plan()
+        s.step = 3
+        if not s.targets:
+            self._action("Planning", self._plan_targets)
+        self._render()
+
     def _done_text(self) -> str:
         s = self.state
         rows = ["| sensor | calibration in force |", "|---|---|"]
         rows += [f"| {sensor} | {cid} |" for sensor, cid in s.activated.items()]
         took = "" if s.elapsed_s is None else f"Recalibration took **{s.elapsed_s:.0f} s**."
         return "\n".join([took, "", *rows])
+
+
+# --- step 6: robot calibration (a method group of Wizard, kept apart for reading) ----------
+
+
+def _plan_text(plan: Mapping[str, Any]) -> str:
+    p = plan["plan"]
+    spheres = p["spheres"]
+    counts = ", ".join(f"{n} x {name}" for name, n in sorted(_count(spheres).items()))
+    start = plan["hand_eye_calibration_id"]
+    return "\n".join(
+        [
+            f"**Plan: {len(spheres)} scans** ({counts}), starting from "
+            + (f"hand-eye calibration {start}" if start is not None else "the design pose"),
+            "",
+            f"Condition number **{p['condition_number']:.1f}**, noise amplification "
+            f"{p['noise_amplification']:.3g}",
+            "",
+            f"Expected flange position error after calibration: "
+            f"**{p['expected_flange_error_mm']:.3f} mm** (median over random poses)",
+        ]
+    )
+
+
+def _count(names: list[str]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for name in names:
+        counts[name] = counts.get(name, 0) + 1
+    return counts
+
+
+def _robot_text(calibration: Mapping[str, Any], diff: Mapping[str, Any] | None) -> str:
+    r = calibration["result"]
+    residuals = np.asarray(r["residuals_mm"], dtype=float)
+    rows = [
+        f"**Robot calibration {calibration['id']}** (session {calibration['session_id']}, "
+        "not active yet)",
+        "",
+        f"T_flange_sensor x y z / a b c: `{fmt_pose(calibration['T'])}`",
+        "",
+        f"Residual RMS **{r['residual_rms_mm']:.4f} mm** over {len(residuals)} scans "
+        f"(max {np.max(residuals) if len(residuals) else 0.0:.4f} mm)",
+        "",
+        f"Condition number {r['condition_number']:.1f}; expected flange error "
+        f"**{r['expected_flange_error_mm']:.3f} mm**",
+        "",
+        f"Kept ({len(r['kept'])}): " + (", ".join(r["kept"]) or "none"),
+        "",
+        f"Dropped ({len(r['dropped'])}, not determined by these scans): "
+        + (", ".join(r["dropped"]) or "none"),
+        "",
+    ]
+    if diff:
+        rows += [
+            f"Hand-eye change from calibration {diff['a']} in force: "
+            f"**{diff['translation_norm_mm']:.3f} mm, {diff['rotation_deg']:.4f} deg**",
+            "",
+        ]
+        if diff.get("flange"):
+            f = diff["flange"]
+            rows += [
+                f"Flange moved by the robot model over the {f['poses']} scan poses: median "
+                f"**{f['median_mm']:.3f} mm**, max {f['max_mm']:.3f} mm",
+                "",
+            ]
+    warnings = calibration.get("warnings") or []
+    rows.append("Warnings: " + ("; ".join(warnings) if warnings else "none"))
+    return "\n".join(rows)
 
 
 def serve(host: str, port: int, api_url: str) -> viser.ViserServer:

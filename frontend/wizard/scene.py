@@ -12,6 +12,7 @@ exactly as the station does:
 - ``/base/S01`` ... each stationary sensor with its ``frustum``;
 - ``/base/sphere1`` ...; ``/base/work`` the panel with its feature ``points``;
 - ``/base/stripes/scan_01`` ... the stripes taken, each with its fitted ``circle``;
+- ``/base/plan/pose_01`` ... a robot calibration's planned flange poses (nominal model);
 - ``/base/new/...`` the frames a new calibration would give (review step).
 
 The scene is in metres (viser's default camera and grid), the station's millimetres
@@ -37,6 +38,7 @@ ROBOT_COLOR = (240, 140, 30)
 STATIONARY_COLOR = (40, 110, 220)
 FLEX_COLOR = (220, 40, 40)
 NEW_COLOR = (30, 170, 60)
+PLAN_COLOR = (150, 60, 200)
 
 
 def pose_kwargs(T: FloatArray | Sequence[Sequence[float]]) -> dict[str, Any]:
@@ -130,6 +132,7 @@ class CellScene:
         self._drawn_static = False
         self.target_mounted = False
         self.nodes: dict[str, Any] = {}
+        self.sphere_centres_mm: dict[str, FloatArray] = {}
         self._lock = threading.RLock()
 
     def _node(self, name: str, handle: Any) -> None:
@@ -161,10 +164,11 @@ class CellScene:
     def _draw_static(self, state: Mapping[str, Any]) -> None:
         s = self.scene
         self._node("/base", s.add_frame("/base", axes_length=0.25, axes_radius=0.008))
-        for group in ("/base/links", "/base/stripes", "/base/new"):
+        for group in ("/base/links", "/base/stripes", "/base/new", "/base/plan"):
             self._group(group)
         s.add_grid("/grid", width=4.0, height=4.0, position=(1.0, 0.0, 0.0))
         for sphere in state["spheres"]:
+            self.sphere_centres_mm[sphere["name"]] = np.asarray(sphere["centre_base_mm"])
             name = f"/base/{sphere['name']}"
             self._node(
                 name,
@@ -329,6 +333,42 @@ class CellScene:
         """Remove the stripes drawn (a new scan plan)."""
         self.scene.remove_by_name("/base/stripes")
         self._group("/base/stripes")
+
+    @_serialised
+    def draw_plan(self, T_base_flange: Sequence[FloatArray], spheres: Sequence[str]) -> None:
+        """A robot scan plan's flange poses (small frames, purple) and a line from each to
+        the sphere it scans, under ``/base/plan``."""
+        self.scene.remove_by_name("/base/plan")
+        self._group("/base/plan")
+        centres = {
+            name: np.asarray(self.sphere_centres_mm.get(name, (np.nan,) * 3), dtype=float)
+            for name in set(spheres)
+        }
+        segments = []
+        for i, (T, sphere) in enumerate(zip(T_base_flange, spheres, strict=True)):
+            M = np.asarray(T, dtype=float)
+            self.scene.add_frame(
+                f"/base/plan/pose_{i + 1:02d}",
+                axes_length=0.03,
+                axes_radius=0.002,
+                origin_color=PLAN_COLOR,
+                **pose_kwargs(M),
+            )
+            if np.all(np.isfinite(centres[sphere])):
+                segments.append([M[:3, 3] * MM, centres[sphere] * MM])
+        if segments:
+            self.scene.add_line_segments(
+                "/base/plan/rays",
+                points=np.asarray(segments, dtype=float),
+                colors=PLAN_COLOR,
+                thickness=0.001,
+            )
+
+    @_serialised
+    def clear_plan(self) -> None:
+        """Remove a robot scan plan's poses."""
+        self.scene.remove_by_name("/base/plan")
+        self._group("/base/plan")
 
     @_serialised
     def clear_new_frames(self) -> None:

@@ -1,0 +1,169 @@
+"""The wizard's robot calibration step (issue 9), its callbacks called directly against
+the station's live API over the simulated cell (no browser), as in
+``test_wizard_callbacks.py``.
+
+The step plans the scans (accuracy shown before scanning, the poses drawn in 3D), runs
+them on the cell with progress, solves with the certified sphere distance and shows the
+residuals and the parameter combinations kept and dropped; the technician then activates
+it, or takes it on to the target step, whose stationary solve (previewed and stored) uses
+the calibrated robot's flange poses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+import viser
+
+from frontend.wizard.app import ROBOT_STEP, Wizard
+from tests.frontend.conftest import free_port
+from tests.frontend.wizard.conftest import STATION, Station, running_station
+
+Notes = list[tuple[str, str, str]]
+N_SCANS = 24
+
+
+@pytest.fixture
+def station(tmp_path: Path) -> Iterator[Station]:
+    with running_station(tmp_path) as running:
+        yield running
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[viser.ViserServer]:
+    viewer = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield viewer
+    viewer.stop()
+
+
+def _connected(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
+    server.gui.reset()
+    server.scene.reset()
+    notes: Notes = []
+    wizard = Wizard(
+        server.gui, server.scene, lambda *note: notes.append(note), station.url, poll_s=3600.0
+    )
+    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.connect)
+    assert wizard.state.step == 1, notes
+    return wizard, notes
+
+
+def _history(station: Station, sensor: str) -> dict[str, Any]:
+    with httpx.Client(
+        base_url=f"{station.url}/api/v1", headers={"X-API-Key": station.keys["quality"]}
+    ) as api:
+        answer: dict[str, Any] = api.get(
+            f"/stations/{STATION.name}/sensors/{sensor}/calibrations"
+        ).json()
+    return answer
+
+
+def _certified_distance(station: Station) -> float:
+    spheres = station.cell.driver.cell.truth.sphere_centres_base_mm  # type: ignore[attr-defined]
+    return float(np.linalg.norm(spheres["sphere1"] - spheres["sphere2"]))
+
+
+def _scanned(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
+    """Connected, in the robot step, planned and scanned."""
+    wizard, notes = _connected(server, station)
+    wizard.go(ROBOT_STEP)
+    assert wizard.state.step == ROBOT_STEP
+    assert wizard.title.content == "### Robot calibration (beyond the paper)"
+    assert wizard.robot_run_btn.disabled and wizard.robot_solve_btn.disabled
+    wizard.robot_n_in.value = N_SCANS  # type: ignore[misc]
+    wizard._action("Planning", wizard.plan_robot)
+    plan = wizard.state.robot.plan
+    assert plan is not None, notes
+    # The expected accuracy and the condition number, before any scan; poses in 3D.
+    text = wizard.robot_plan_md.content
+    assert f"**Plan: {N_SCANS} scans**" in text
+    assert f"Condition number **{plan['plan']['condition_number']:.1f}**" in text
+    assert f"**{plan['plan']['expected_flange_error_mm']:.3f} mm**" in text
+    nodes = wizard.cell.scene._handle_from_node_name
+    assert f"/base/plan/pose_{N_SCANS:02d}" in nodes and "/base/plan/rays" in nodes
+    assert not wizard.robot_run_btn.disabled and wizard.robot_solve_btn.disabled
+    moves = station.cell.moves
+    wizard._action("Scanning", wizard.run_robot_scans)
+    r = wizard.state.robot
+    assert r.finished and len(r.scans) == N_SCANS, notes
+    assert station.cell.moves == moves + N_SCANS
+    assert f"**Robot scans {N_SCANS} / {N_SCANS}**" in wizard.robot_scans_md.content
+    assert wizard.progress.value == 100.0
+    assert f"/base/stripes/scan_{N_SCANS:02d}" in nodes
+    assert not wizard.robot_solve_btn.disabled
+    return wizard, notes
+
+
+def test_robot_step_plans_scans_solves_and_activates(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _scanned(server, station)
+    before = _history(station, "flex")
+    # No certified distance entered: the solve is refused, naming the field.
+    wizard._action("Solving", wizard.solve_robot)
+    assert notes[-1][0] == "The station refused"
+    assert "certified_distance_mm" in notes[-1][1] and wizard.state.robot.calibration is None
+    wizard.distance_in.value = _certified_distance(station)  # type: ignore[misc]
+    wizard._action("Solving", wizard.solve_robot)
+    calibration = wizard.state.robot.calibration
+    assert calibration is not None and calibration["kind"] == "robot", notes
+    result = calibration["result"]
+    text = wizard.robot_result_md.content
+    assert f"Residual RMS **{result['residual_rms_mm']:.4f} mm** over {N_SCANS} scans" in text
+    assert f"Kept ({len(result['kept'])}): " in text and result["kept"][0] in text
+    assert f"Dropped ({len(result['dropped'])}" in text and result["dropped"][0] in text
+    assert "Hand-eye change from calibration" in text and "Flange moved" in text
+    assert result["residual_rms_mm"] < 0.1
+    assert _history(station, "flex")["active_id"] == before["active_id"]  # not yet in force
+
+    wizard.robot_reason_in.value = ""  # type: ignore[misc]
+    wizard.ask_robot_activation()
+    assert notes[-1][0] == "A reason is needed"
+    wizard._action("Activating", lambda: wizard.activate_robot("robot calibrated"))
+    assert wizard.state.step == 5, notes
+    history = _history(station, "flex")
+    assert history["active_id"] == calibration["id"]
+    assert history["events"][-1]["why"] == "robot calibrated"
+    assert wizard.state.active["flex"]["kind"] == "robot"
+    assert "/base/plan/pose_01" not in wizard.cell.scene._handle_from_node_name
+
+
+def test_robot_calibration_goes_on_to_the_stationary_sensors(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = _scanned(server, station)
+    wizard.distance_in.value = _certified_distance(station)  # type: ignore[misc]
+    wizard._action("Solving", wizard.solve_robot)
+    robot = wizard.state.robot.calibration
+    assert robot is not None, notes
+    wizard.robot_to_targets()
+    assert wizard.state.step == 3 and wizard.state.hand_eye == robot
+    wizard.mounted_in.value = True  # type: ignore[misc]
+    wizard.mount_target(True)
+    wizard._action("Capturing", lambda: wizard.capture_target("S02"))
+    capture = wizard.state.captures["S02"]
+    assert capture.joints_deg is not None
+    # The preview takes the calibrated robot's flange pose, not the reported one.
+    corrected = np.asarray(wizard._flange_pose_at(capture))
+    moved = np.linalg.norm(corrected[:3, 3] - np.asarray(capture.T_base_flange)[:3, 3])
+    assert moved > 0.3
+    wizard._action("Solving", wizard.solve_targets)
+    preview = np.asarray(wizard.state.previews["S02"]["T_base_sensor"])
+    wizard.go(4)
+    wizard._action("Activating", lambda: wizard.activate("robot and S02"))
+    assert wizard.state.step == 5, notes
+    assert wizard.state.activated["flex"] == robot["id"]
+    stored = next(
+        c
+        for c in _history(station, "S02")["calibrations"]
+        if c["id"] == wizard.state.activated["S02"]
+    )
+    # The station's solve used the same corrected pose (from the capture's joints).
+    assert stored["inputs"]["flange_correction"] == "recorded joints"
+    assert np.asarray(stored["T"])[:3, 3] == pytest.approx(preview[:3, 3], abs=1e-3)
