@@ -329,3 +329,29 @@ def test_robot_scan_run_refusals(
     assert "run 41" in response.json()["error"]
     cell._running = None
     assert client.post("/api/v1/cell/move", json=pose, headers=tech).status_code == 200
+
+
+def test_robot_scan_run_replays_a_recording(
+    client: TestClient, cell: CellService, keys: dict[str, str], tmp_path: Path
+) -> None:
+    tech = auth(keys["technician"])
+    full = plan()
+    subset = replace(full, joints_deg=full.joints_deg[:3], spheres=full.spheres[:3])
+    recorded = capture_robot_scans(FileRecorder(SimDriver(STATION, 3, PARAMS), tmp_path), subset)
+    zipped = {**tech, "Content-Type": "application/zip"}
+    answer = client.post("/api/v1/cell/offline", content=_zip(tmp_path), headers=zipped)
+    assert answer.status_code == 200, answer.text
+    body = {"joints_deg": subset.joints_deg.tolist(), "spheres": subset.spheres}
+    started = client.post("/api/v1/cell/robot-scans", json=body, headers=tech)
+    assert started.status_code == 202, started.text
+    replayed = _wait(client, started.json()["run"], tech)
+    assert replayed["error"] is None and replayed["done"] == 3
+    for scan, original in zip(replayed["scans"], recorded, strict=True):
+        assert np.allclose(scan["joints_deg"], original.joints_deg, atol=1e-6)
+        assert np.allclose(scan["fit"]["centre_mm"], original.centre_sensor_mm, atol=1e-5)
+    # Joints the recording never reached: the run stops, naming the field.
+    body = {"joints_deg": (subset.joints_deg[:1] + 1.0).tolist(), "spheres": subset.spheres[:1]}
+    started = client.post("/api/v1/cell/robot-scans", json=body, headers=tech)
+    stopped = _wait(client, started.json()["run"], tech)
+    assert stopped["done"] == 0 and stopped["error"]["field"] == "joints_deg"
+    assert "no recorded step" in stopped["error"]["error"]
