@@ -61,12 +61,32 @@ def study(
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
     station: StationOption = None,
     image_scale: ScaleOption = 1.0,
+    robot: Annotated[
+        bool,
+        typer.Option(
+            "--robot/--no-robot",
+            help="Also calibrate the robot from sphere scans (issue 9) and report its bins "
+            "without CMM offsets.",
+        ),
+    ] = True,
+    robot_scans: Annotated[
+        int, typer.Option(min=12, help="Sphere scans of the robot calibration's plan.")
+    ] = 60,
 ) -> None:
-    """Calibrate the simulated cell, compensate, and print the accuracy before and after."""
-    from backend.sim.study import format_report, run_study
+    """Calibrate the simulated cell, compensate, and print the accuracy before and after
+    (paper's flow), and with the robot calibration and no CMM offsets."""
+    from backend.sim.study import METHODS, format_report, run_study
 
+    methods = (*METHODS, "robot") if robot else METHODS
     try:
-        report = run_study(seed, compensate, evaluate, station=_station(station, image_scale))
+        report = run_study(
+            seed,
+            compensate,
+            evaluate,
+            methods=methods,
+            station=_station(station, image_scale),
+            robot_scans=robot_scans,
+        )
     except InputError as exc:
         typer.echo(json.dumps(exc.as_json()), err=True)
         raise typer.Exit(2) from exc

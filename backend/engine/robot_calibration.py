@@ -31,8 +31,10 @@ only the combinations whose singular value exceeds ``rcond`` times the largest a
 the others (base-frame motions absorbed by the sphere centres, flange against hand-eye,
 joint zero against the origin twist about the same axis, torques that gravity never
 produces...) are reported by name and held at zero. Levenberg-Marquardt
-(:func:`scipy.optimize.least_squares`) solves in the kept subspace, re-linearised once at
-the solution. Standard deviations are ``sigma^2 (J^T J)^+`` in the kept subspace.
+(:func:`scipy.optimize.least_squares`) solves in the kept subspace (a fixed linear subspace:
+the curvature of the gauge directions costs the fit about ``|theta|^2 L``, 1e-3 mm for
+errors of 1 mrad on a 1 m arm, far below the scan noise). Standard deviations are
+``sigma^2 (J^T J)^+`` in the kept subspace.
 
 :func:`plan_scans` chooses the scans before any is taken: many random reachable poses that
 put each sphere in the sensor's view at its stand-off, the stripe cutting the sphere at
@@ -42,7 +44,7 @@ identification Jacobian (D-optimal until it has full rank). It predicts the flan
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -71,6 +73,8 @@ MIN_SCANS_PER_SPHERE = 4
 MASS_POINTS = (("m1", 2), ("m2", 3), ("m3", 6))
 #: Scale of a compliance parameter (urad per N m/kg): 100 moves a 1 m lever about 1 mm.
 COMPLIANCE_SCALE = 100.0
+#: Candidates scored at each greedy step of :func:`plan_scans`.
+POOL = 200
 #: Scale of an angle parameter, rad (1 mrad).
 ANGLE_SCALE = 1e-3
 #: Joint box (deg) the random evaluation poses are drawn from (elbow up, wrist not flipped).
@@ -289,8 +293,11 @@ def _name_subspaces(V: FloatArray, rank: int, names: Sequence[str]) -> tuple[lis
 
 
 def _subspace(J: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray, int]:
-    """Singular values, right singular vectors (P, P) and the number kept."""
-    _, s, Vt = np.linalg.svd(J, full_matrices=True)
+    """Singular values (P,), right singular vectors (P, P) and the number kept."""
+    if J.shape[0] >= J.shape[1]:
+        _, s, Vt = np.linalg.svd(J, full_matrices=False)
+    else:
+        _, s, Vt = np.linalg.svd(J, full_matrices=True)
     s_full = np.zeros(J.shape[1])
     s_full[: len(s)] = s
     rank = int(np.sum(s_full > rcond * s_full[0]))
@@ -579,6 +586,7 @@ def identify_robot(
     noise_mm: float = 0.01,
     compliance: bool = True,
     rcond: float = RCOND,
+    sphere_centres0: Mapping[str, FloatArray] | None = None,
 ) -> RobotCalibration:
     """Identify the robot's geometric errors jointly with the hand-eye and sphere centres.
 
@@ -602,6 +610,10 @@ def identify_robot(
         Identify the joint compliance-mass products too (gravity deflection).
     rcond : float
         Singular values below ``rcond`` times the largest are dropped.
+    sphere_centres0 : mapping of str to ndarray (3,), optional
+        Starting sphere centres (base frame); by default the mean of each sphere's scan
+        centres through the nominal model. The dropped (gauge) directions are held at this
+        start, so it fixes which of the equivalent solutions is returned.
 
     Raises
     ------
@@ -629,6 +641,14 @@ def identify_robot(
     T_nominal = nominal.flange_poses(Q) @ T_fs0
     p0 = np.einsum("nij,nj->ni", T_nominal[:, :3, :3], c) + T_nominal[:, :3, 3]
     centres0 = np.array([p0[idx == k].mean(axis=0) for k in range(2)])
+    if sphere_centres0 is not None:
+        for k, name in enumerate(sphere_pair):
+            if name not in sphere_centres0:
+                raise InputError(f"no starting centre for sphere {name}", "sphere_centres0")
+            centre = np.asarray(sphere_centres0[name], dtype=float)
+            if centre.shape != (3,) or not np.all(np.isfinite(centre)):
+                raise InputError(f"starting centre of {name} must be 3 numbers", "sphere_centres0")
+            centres0[k] = centre
     model = _Model(nominal, T_fs0, sphere_pair, centres0, compliance)
     weight = noise_mm / CERTIFIED_DISTANCE_SIGMA_MM
     problem = _Problem(
@@ -643,11 +663,7 @@ def identify_robot(
     J0 = problem.jacobian(u)
     s0, V0, rank = _subspace(J0, rcond)
     kept, dropped = _name_subspaces(V0, rank, model.names)
-    u = _solve(problem, u, V0[:, :rank])
-    # Re-linearise at the solution (the gauge directions turn with the parameters).
-    J1 = problem.jacobian(u)
-    _, _, Vt1 = np.linalg.svd(J1, full_matrices=False)
-    basis = Vt1[:rank].T
+    basis = V0[:, :rank]
     u = _solve(problem, u, basis)
     Jr = problem.jacobian(u, basis)
     _, sr, Vtr = np.linalg.svd(Jr, full_matrices=False)
@@ -839,8 +855,8 @@ def plan_scans(
     ``n_candidates`` random reachable poses per sphere (:func:`scan_candidates`), then a
     greedy choice: D-optimal (log-determinant) until the information matrix of the
     identifiable subspace has full rank, then the pose that lowers the condition number
-    most, each step over up to 300 candidates. ``greedy=False`` takes a random choice of
-    the same candidates (the baseline a plan should beat).
+    most, each step over up to :data:`POOL` random candidates. ``greedy=False`` takes a
+    random choice of the same candidates (the baseline a plan should beat).
 
     Parameters
     ----------
@@ -896,9 +912,8 @@ def plan_scans(
     )
     u = np.zeros(model.size)
     J = problem.jacobian(u)  # (3M + 1, P)
-    _, _, rank = _subspace(J, rcond)
-    _, _, V = np.linalg.svd(J, full_matrices=False)
-    basis = V[:rank].T
+    _, V, rank = _subspace(J, rcond)
+    basis = V[:, :rank]
     Jr = J @ basis
     blocks = Jr[:-1].reshape(len(Q_all), 3, rank)
     info = np.outer(Jr[-1], Jr[-1])
@@ -908,8 +923,8 @@ def plan_scans(
     if greedy:
         for _ in range(n_scans):
             pool = np.flatnonzero(available)
-            if len(pool) > 300:
-                pool = rng.choice(pool, 300, replace=False)
+            if len(pool) > POOL:
+                pool = rng.choice(pool, POOL, replace=False)
             trial = info[None] + np.einsum("nir,nis->nrs", blocks[pool], blocks[pool])
             lam = np.linalg.eigvalsh(trial + ridge * np.eye(rank))
             full = np.linalg.eigvalsh(info + ridge * np.eye(rank))[0] > 1e3 * ridge

@@ -52,6 +52,10 @@ DEPTH_OF_FIELD_MM = 60.0
 
 # Independent random streams of one cell seed (the second word of each generator's seed).
 _STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE, _STREAM_CMM = range(6)
+_STREAM_CERTIFICATE = 6
+
+#: Standard deviation of the sphere-distance certificate (a CMM's), mm.
+CERTIFICATE_SIGMA_MM = 0.002
 
 
 @dataclass(frozen=True)
@@ -368,6 +372,17 @@ class SimulatedCell:
             vignetting=p.image_vignetting,
             supersample=p.image_supersample,
         )
+
+    def certified_sphere_distance_mm(self, first: str, second: str) -> float:
+        """The certificate of the two standard spheres' centre distance, mm: the true
+        distance as a CMM measured it (``CERTIFICATE_SIGMA_MM``), the same for a seed."""
+        centres = self.truth.sphere_centres_base_mm
+        for name, field_name in ((first, "first"), (second, "second")):
+            if name not in centres:
+                raise InputError(f"no sphere {name!r} in this cell", field_name)
+        rng = np.random.default_rng([self.seed, _STREAM_CERTIFICATE])
+        distance = float(np.linalg.norm(centres[first] - centres[second]))
+        return distance + float(rng.normal(0.0, CERTIFICATE_SIGMA_MM))
 
     # --- products --------------------------------------------------------------------
     def shop_delta_k(self, day: float, rng: np.random.Generator) -> float:

@@ -240,3 +240,55 @@ class SimRobot:
         q = self.nominal.inverse(T_base_flange, self.home_deg)
         reached = self._true.flange_pose(q)
         return float(np.linalg.norm(reached[:3, 3] - T_base_flange[:3, 3]))
+
+
+@dataclass(frozen=True)
+class RobotAccuracy:
+    """Position errors (mm) of a model of the arm against the simulator's truth, over joint
+    sets, after the best rigid registration of the base frame (the one a laser tracker's
+    evaluation also makes; a base-frame motion is invisible to any measurement in the cell).
+
+    Attributes
+    ----------
+    point_mm : ndarray, shape (N,)
+        Of the flexible sensor's working point (its stand-off on the optical axis): the
+        point a flexible reading lands on, what Eq. 1 maps.
+    flange_mm : ndarray, shape (N,)
+        Of the flange, in the hand-eye's gauge: ``T_base_flange T_flange_sensor
+        T_flange_sensor_true^-1`` (flange and hand-eye are only determined together).
+    """
+
+    point_mm: FloatArray
+    flange_mm: FloatArray
+
+
+def _registered(reference: FloatArray, moved: FloatArray) -> FloatArray:
+    """``moved`` (N, 3) after the rigid motion that best fits it onto ``reference``."""
+    a, b = reference - reference.mean(axis=0), moved - moved.mean(axis=0)
+    U, _, Vt = np.linalg.svd(b.T @ a)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    R = (U @ D @ Vt).T
+    return np.asarray(b @ R.T + reference.mean(axis=0))
+
+
+def robot_accuracy(
+    true: KinematicModel,
+    T_flange_sensor_true: FloatArray,
+    T_base_flange_model: FloatArray,
+    T_flange_sensor_model: FloatArray,
+    Q_deg: FloatArray,
+    standoff_mm: float,
+) -> RobotAccuracy:
+    """Errors of a model's flange poses ``T_base_flange_model`` (N, 4, 4) at joints
+    ``Q_deg`` (N, 6), with its hand-eye, against the true arm (no joint noise)."""
+    T_true = true.flange_poses(Q_deg)
+    tool = np.array([0.0, 0.0, standoff_mm, 1.0])
+    p_true = (T_true @ T_flange_sensor_true @ tool)[:, :3]
+    p_model = (T_base_flange_model @ T_flange_sensor_model @ tool)[:, :3]
+    gauge = T_flange_sensor_model @ np.linalg.inv(T_flange_sensor_true)
+    f_true = T_true[:, :3, 3]
+    f_model = (T_base_flange_model @ gauge)[:, :3, 3]
+    return RobotAccuracy(
+        point_mm=np.linalg.norm(_registered(p_true, p_model) - p_true, axis=1),
+        flange_mm=np.linalg.norm(_registered(f_true, f_model) - f_true, axis=1),
+    )

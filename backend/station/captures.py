@@ -116,7 +116,7 @@ def capture_robot_scans(
     takes a laser profile and the sphere centre is fitted to it in the sensor frame
     (:func:`backend.engine.sphere_fit.sphere_centre_from_profile`, the sensor's laser plane,
     the sphere's radius). The joints recorded are those the driver reads back
-    (``read_joints``) when it can, else the commanded ones. A scan whose stripe the fit
+    (``read_joints``). A scan whose stripe the fit
     refuses (sphere not hit, stripe at the rim) is left out and its plan index appended to
     ``skipped``; the identification then refuses too few scans by itself.
     """
@@ -128,11 +128,10 @@ def capture_robot_scans(
             raise InputError(
                 f"no sphere {name!r} in station {station.name!r}", f"plan.spheres[{k}]"
             )
-    read_joints = getattr(driver, "read_joints", None)
     scans = []
     for k, (q, name) in enumerate(zip(plan.joints_deg, plan.spheres, strict=True)):
         driver.move_to_joints(q)
-        joints = np.asarray(read_joints() if callable(read_joints) else q, dtype=float)
+        joints = np.asarray(driver.read_joints(), dtype=float)
         profile = driver.capture_profile(flex.name)
         try:
             fit = sphere_centre_from_profile(

@@ -114,6 +114,7 @@ def test_study_cli_is_deterministic_for_a_seed(station_yaml: Path) -> None:
         str(station_yaml),
         "--image-scale",
         "0.2",
+        "--no-robot",
     ]
     first, second = CliRunner().invoke(app, argv), CliRunner().invoke(app, argv)
     assert first.exit_code == 0, first.output
@@ -128,3 +129,27 @@ def test_study_cli_is_deterministic_for_a_seed(station_yaml: Path) -> None:
     bad = CliRunner().invoke(app, ["sim", "study", "--station", "/nonexistent.yaml"])
     assert bad.exit_code == 2
     assert json.loads(bad.output)["field"] == "path"
+
+
+def test_study_with_the_robot_calibration_needs_no_cmm_offsets() -> None:
+    report = run_study(
+        5,
+        3,
+        6,
+        methods=("default", "robot"),
+        station=reduced().with_image_scale(0.2),
+        robot_scans=30,
+    )
+    robot, default = report["methods"]["robot"], report["methods"]["default"]
+    info = robot["robot"]
+    assert info["scans_used"] >= 28 and info["residual_rms_mm"] < 0.05
+    assert info["point_error_mm"]["identified"]["median"] < 0.1
+    assert info["point_error_mm"]["nominal"]["median"] > 0.7
+    before = np.abs([v["mean_deviation_mm"] for v in robot["before"]["per_vector"]])
+    paper_flow = np.abs([v["mean_deviation_mm"] for v in default["before"]["per_vector"]])
+    # Without any CMM offset, at the paper flow's compensated level (tenths), far below
+    # the paper flow's own uncompensated deviations.
+    assert np.mean(before <= 0.5) >= 0.95
+    assert np.median(before) < 0.5 * np.median(paper_flow)
+    text = format_report(report)
+    assert "robot calibration (issue 9), NO CMM offsets" in text and "robot no CMM" in text
