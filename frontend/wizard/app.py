@@ -430,7 +430,7 @@ class Wizard:
             self.robot_solve_btn = g.add_button("Solve robot calibration")
             self.robot_solve_btn.on_click(lambda _: self._action("Solving", self.solve_robot))
             self.robot_result_md = g.add_markdown("")
-            self.robot_reason_in = g.add_text("Reason", initial_value="")
+            self.robot_reason_in = g.add_text("Reason for the robot calibration", initial_value="")
             self.robot_activate_btn = g.add_button("Activate robot calibration")
             self.robot_activate_btn.on_click(lambda _: self.ask_robot_activation())
             self.robot_target_btn = g.add_button("Recalibrate the stationary sensors with it")
@@ -637,6 +637,7 @@ class Wizard:
         self.cell.clear_stripes()
         self.cell.clear_new_frames()
         self.cell.clear_plan()
+        self.robot_plan_md.content = self.robot_result_md.content = ""
         self.mounted_in.value = False  # type: ignore[misc]
         self.mount_target(False)
         if self.api is not None:

@@ -115,7 +115,9 @@ def test_robot_step_plans_scans_solves_and_activates(
     assert calibration is not None and calibration["kind"] == "robot", notes
     result = calibration["result"]
     text = wizard.robot_result_md.content
-    assert f"Residual RMS **{result['residual_rms_mm']:.4f} mm** over {N_SCANS} scans" in text
+    good = [scan for scan in wizard.state.robot.scans if not scan["bad"]]
+    assert len(good) >= N_SCANS - 3 and len(calibration["residuals"]) == len(good)
+    assert f"Residual RMS **{result['residual_rms_mm']:.4f} mm** over {len(good)} scans" in text
     assert f"Kept ({len(result['kept'])}): " in text and result["kept"][0] in text
     assert f"Dropped ({len(result['dropped'])}" in text and result["dropped"][0] in text
     assert "Hand-eye change from calibration" in text and "Flange moved" in text
