@@ -239,9 +239,10 @@ class SerialChain:
         """Joint angles ``(N, 6)`` of ``(N, 4, 4)`` flange poses (vectorised :meth:`inverse`).
 
         The closed-form seeds are exact on a nominal KUKA-layout chain; of the two wrist
-        branches the one nearer ``near_deg`` (6,) is taken, by default the branch with
-        ``A5 >= 0`` (the KUKA home's). Poses whose seed is not exact or not within the
-        limits fall back to :meth:`inverse`, near the chosen seed.
+        branches the one nearer ``near_deg`` ((6,) for all poses, or (N, 6) per pose) is
+        taken, by default the branch with ``A5 >= 0`` (the KUKA home's). Poses whose seed
+        is not exact or not within the limits fall back to :meth:`inverse`, near the
+        chosen seed.
         """
         T = np.asarray(T_base_flange, dtype=float)
         if T.ndim != 3 or T.shape[1:] != (4, 4) or not np.all(np.isfinite(T)):
@@ -251,6 +252,8 @@ class SerialChain:
             take_first = first[:, 4] >= 0.0
         else:
             near = np.asarray(near_deg, dtype=float)
+            if near.shape not in ((6,), (len(T), 6)) or not np.all(np.isfinite(near)):
+                raise InputError("near_deg must be 6 or (N, 6) finite angles", "near_deg")
             take_first = np.abs(first - near).sum(axis=1) <= np.abs(second - near).sum(axis=1)
         q = np.where(take_first[:, None], first, second)
         reached = np.all(np.isfinite(q), axis=1)

@@ -73,6 +73,9 @@ MIN_SCANS_PER_SPHERE = 4
 MASS_POINTS = (("m1", 2), ("m2", 3), ("m3", 6))
 #: Scale of a compliance parameter (urad per N m/kg): 100 moves a 1 m lever about 1 mm.
 COMPLIANCE_SCALE = 100.0
+#: Half-width (mm) of the region of the laser plane, about the stand-off, where a planned
+#: sphere centre may appear (spread in the sensor frame makes its orientation observable).
+SPREAD_MM = 30.0
 #: Candidates scored at each greedy step of :func:`plan_scans`.
 POOL = 200
 #: Scale of an angle parameter, rad (1 mrad).
@@ -426,8 +429,11 @@ class RobotCalibration:
         """Where the flange really is (N, 4, 4) for the controller's reported poses.
 
         The joints are recovered by the nominal inverse kinematics of each reported pose
-        (the wrist branch nearer ``near_deg``, by default ``A5 >= 0``), then the calibrated
-        chain's forward kinematics (with the gravity deflection) gives the flange pose.
+        (the wrist branch nearer ``near_deg``, (6,) or (N, 6) per pose; by default
+        ``A5 >= 0``), then the calibrated chain's forward kinematics (with the gravity
+        deflection) gives the flange pose. A pose does not tell its wrist branch (a KRC's
+        Status bits do): the wrong one costs about a millimetre, so pass the joints read
+        with the pose (or use :meth:`flange_poses_from_joints`) whenever they are known.
         """
         T = np.asarray(T_reported, dtype=float)
         if T.ndim != 3 or T.shape[1:] != (4, 4) or not np.all(np.isfinite(T)):
@@ -785,14 +791,16 @@ def scan_candidates(
     margin_deg: float = 5.0,
     h_range: tuple[float, float] = (0.3, 0.8),
     max_tilt_deg: float = 75.0,
+    spread_mm: float = SPREAD_MM,
 ) -> tuple[FloatArray, FloatArray]:
     """Random reachable scan poses of one sphere: joints (M, 6) and sensor centres (M, 3).
 
     The sphere centre is put at the sensor's stand-off, shifted in the laser plane by up to
-    15 mm and off it by ``h`` with ``h/R`` in ``h_range`` (on the side the sphere fit takes,
-    beyond the plane); the sensor looks down within ``max_tilt_deg`` of vertical. Both wrist
-    branches of the nominal inverse kinematics are candidates; joints stay ``margin_deg``
-    inside the limits and ``|A5| > 5`` deg (wrist singularity).
+    ``spread_mm`` along both of its axes and off it by ``h`` with ``h/R`` in ``h_range``
+    (on the side the sphere fit takes, beyond the plane); the sensor looks down within
+    ``max_tilt_deg`` of vertical. Both wrist branches of the nominal inverse kinematics are
+    candidates; joints stay ``margin_deg`` inside the limits and ``|A5| > 5`` deg (wrist
+    singularity).
     """
     normal = np.asarray(laser_plane[0], dtype=float)
     normal = normal / np.linalg.norm(normal)
@@ -812,8 +820,8 @@ def scan_candidates(
     h = rng.uniform(*h_range, m) * radius_mm * side
     c = (
         p0
-        + rng.uniform(-15, 15, (m, 1)) * e1
-        + rng.uniform(-15, 15, (m, 1)) * e2
+        + rng.uniform(-spread_mm, spread_mm, (m, 1)) * e1
+        + rng.uniform(-spread_mm, spread_mm, (m, 1)) * e2
         + h[:, None] * normal
     )
     T_bs = np.zeros((m, 4, 4))
