@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from backend.engine.errors import InputError
-from backend.engine.frames import FloatArray, rotvec_from_rotation, skew, transform_from_rt
+from backend.engine.frames import FloatArray, rotvec_from_rotation, transform_from_rt
 
 #: Weight of orientation against position in the inverse kinematics residual, mm per rad.
 ORIENTATION_WEIGHT_MM = 1000.0
@@ -52,12 +52,16 @@ def rpy_rotation(rpy_deg: FloatArray | Sequence[float]) -> FloatArray:
 
 
 def axis_rotations(axis: FloatArray, angles_rad: FloatArray) -> FloatArray:
-    """Rodrigues rotations ``(N, 4, 4)`` about the unit ``axis`` (3,) by ``angles_rad`` (N,)."""
-    K = skew(axis)
-    K2 = K @ K
+    """Rodrigues rotations ``(N, 4, 4)`` about the unit ``axis`` (3,) by ``angles_rad`` (N,):
+    ``R = cos q I + sin q [a]x + (1 - cos q) a a^T``."""
+    ax, ay, az = float(axis[0]), float(axis[1]), float(axis[2])
+    K = np.array([[0.0, -az, ay], [az, 0.0, -ax], [-ay, ax, 0.0]])
+    aa = np.outer(axis, axis)
     s, c = np.sin(angles_rad), np.cos(angles_rad)
     T = np.zeros((len(angles_rad), 4, 4))
-    T[:, :3, :3] = np.eye(3) + s[:, None, None] * K + (1.0 - c)[:, None, None] * K2
+    T[:, :3, :3] = (
+        c[:, None, None] * np.eye(3) + s[:, None, None] * K + (1.0 - c)[:, None, None] * aa
+    )
     T[:, 3, 3] = 1.0
     return T
 

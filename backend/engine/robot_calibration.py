@@ -259,14 +259,23 @@ class _Problem:
         return np.append(r, self.w * gap)
 
     def jacobian(
-        self, u: FloatArray, basis: FloatArray | None = None, step: float = 1e-6
+        self,
+        u: FloatArray,
+        basis: FloatArray | None = None,
+        step: float = 1e-6,
+        central: bool = True,
     ) -> FloatArray:
-        """Central-difference Jacobian of :meth:`residual`, along ``basis`` columns."""
+        """Finite-difference Jacobian of :meth:`residual` along ``basis`` columns (central,
+        or forward for the solver's iterations: half the evaluations)."""
         B = np.eye(len(u)) if basis is None else basis
         cols = []
+        r0 = None if central else self.residual(u)
         for k in range(B.shape[1]):
             du = step * B[:, k]
-            cols.append((self.residual(u + du) - self.residual(u - du)) / (2.0 * step))
+            if r0 is None:
+                cols.append((self.residual(u + du) - self.residual(u - du)) / (2.0 * step))
+            else:
+                cols.append((self.residual(u + du) - r0) / step)
         return np.column_stack(cols)
 
 
@@ -575,7 +584,7 @@ def _solve(problem: _Problem, u0: FloatArray, basis: FloatArray) -> FloatArray:
         return problem.residual(u0 + basis @ z)
 
     def jac(z: FloatArray) -> FloatArray:
-        return problem.jacobian(u0 + basis @ z, basis)
+        return problem.jacobian(u0 + basis @ z, basis, central=False)
 
     z0 = np.zeros(basis.shape[1])
     result = least_squares(fun, z0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
