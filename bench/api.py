@@ -1,10 +1,12 @@
 """The store and REST API under load, on SQLite and PostgreSQL, beside bare baselines.
 
 1. Ingest latency: one client posts 58-point products of the paper's cell one after
-   another to a real server (uvicorn, one process); p50/p99 of the round trip.
-2. Sustained rate: 8 concurrent clients; products per second. Baseline in the same run:
-   the same rows (one product and its 58 points per transaction) inserted straight
-   through the driver (sqlite3 / psycopg) by 8 threads.
+   another to a real server (uvicorn with 1 worker process, then with one per CPU, as
+   ``hvi serve --workers N`` runs it); p50/p99 of the round trip.
+2. Sustained rate: 8 concurrent clients; products per second, and the CPU the server's
+   processes and the bench's clients spent per product (the machine's cores are shared
+   by both). Baseline in the same run: the same rows (one product and its 58 points per
+   transaction) inserted straight through the driver (sqlite3 / psycopg) by 8 threads.
 3. Dashboards over one year of one cell: 100,000 products x 58 points (5.8 M point rows,
    one product in twenty with CMM results), each query timed (median of 3).
 
@@ -15,6 +17,7 @@ on SQLite; API rate >= half the baseline's; each dashboard query < 300 ms.
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import statistics
@@ -52,6 +55,8 @@ from db.session import make_engine, make_sessionmaker, transaction
 CLIENTS = 8
 LATENCY_POSTS = 300
 RATE_SECONDS = 10.0
+#: Server worker processes the ingest is measured with: one, and one per CPU.
+WORKERS = sorted({1, os.cpu_count() or 1})
 YEAR_PRODUCTS = 100_000
 CMM_EVERY = 20
 
@@ -143,17 +148,31 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _tree_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` and its live descendants (Linux)."""
+    total = 0.0
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for child in (task / "children").read_text().split():
+                total += _tree_cpu_s(int(child))
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        pass
+    return total
+
+
 @contextmanager
-def _server(url: str) -> Iterator[str]:
+def _server(url: str, workers: int) -> Iterator[tuple[str, int]]:
     port = _free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "backend.api.main:create_app", "--factory",
-         "--port", str(port), "--log-level", "warning"],
+         "--port", str(port), "--log-level", "warning", "--workers", str(workers)],
         env={**os.environ, "DATABASE_URL": url},
     )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90
         while True:
             try:
                 if httpx.get(f"{base}/api/v1/health", timeout=1).status_code == 200:
@@ -163,33 +182,40 @@ def _server(url: str) -> Iterator[str]:
             if time.monotonic() > deadline:
                 raise RuntimeError("server did not start")
             time.sleep(0.1)
-        yield base
+        yield base, process.pid
     finally:
         process.terminate()
         process.wait(timeout=10)
 
 
-def _ingest(url: str) -> dict[str, float]:
-    key, station = _seed(url)
+def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> dict[str, float]:
+    key, station = seeded or _seed(url)
     _, readings, _ = _cell_readings()
     counter = iter(range(10**9))
     lock = threading.Lock()
+
+    # Encoded once, as a PLC bridge sends what it has: the clients' CPU is not the API's.
+    payload = json.dumps({"station": station, "cycle": 1, "readings": readings}).encode()
 
     def post(client: httpx.Client, base: str) -> float:
         with lock:
             n = next(counter)
         start = time.perf_counter()
         response = client.post(
-            f"{base}/api/v1/products/B{n:07d}/measurements",
-            json={"station": station, "cycle": 1, "readings": readings},
-            headers={"X-API-Key": key, "Idempotency-Key": f"B{n:07d}"},
+            f"{base}/api/v1/products/B{workers}-{n:07d}/measurements",
+            content=payload,
+            headers={
+                "X-API-Key": key,
+                "Idempotency-Key": f"B{workers}-{n:07d}",
+                "Content-Type": "application/json",
+            },
         )
         elapsed = time.perf_counter() - start
-        if response.status_code != 201:
+        if response.status_code != 201 or "Idempotent-Replayed" in response.headers:
             raise RuntimeError(f"ingest failed: {response.status_code} {response.text[:200]}")
         return elapsed
 
-    with _server(url) as base:
+    with _server(url, workers) as (base, pid):
         with httpx.Client(timeout=30) as client:
             for _ in range(20):  # warm up
                 post(client, base)
@@ -204,16 +230,20 @@ def _ingest(url: str) -> dict[str, float]:
                     done[k] += 1
 
         threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
+        server_cpu, client_cpu = _tree_cpu_s(pid), time.process_time()
         start = time.perf_counter()
         for t in threads:
             t.start()
         for t in threads:
             t.join()
         rate = sum(done) / (time.perf_counter() - start)
+        server_cpu, client_cpu = _tree_cpu_s(pid) - server_cpu, time.process_time() - client_cpu
     return {
         "p50_ms": 1000 * latencies[len(latencies) // 2],
         "p99_ms": 1000 * latencies[int(len(latencies) * 0.99) - 1],
         "rate": rate,
+        "server_cpu_ms": 1000 * server_cpu / max(sum(done), 1),
+        "client_cpu_ms": 1000 * client_cpu / max(sum(done), 1),
     }
 
 
@@ -419,17 +449,27 @@ def main() -> None:
     kinds = ["sqlite"] + (["postgresql"] if _postgres_server() else [])
     if len(kinds) == 1:
         print("PostgreSQL skipped: set DATABASE_URL or CI=true to include it")
-    print(f"ingest: 58-point products of the paper cell, {CLIENTS} clients for the rate")
-    print(f"{'store':<11} {'p50 ms':>8} {'p99 ms':>8} {'API /s':>8} {'bare /s':>8} {'ratio':>6}")
+    print(
+        f"ingest: 58-point products of the paper cell, {CLIENTS} clients for the rate, "
+        f"{os.cpu_count()} CPUs; CPU ms per product of the server's processes and of the "
+        "bench's clients during the rate"
+    )
+    print(
+        f"{'store':<11} {'workers':>7} {'p50 ms':>8} {'p99 ms':>8} {'API /s':>8} "
+        f"{'bare /s':>8} {'ratio':>6} {'srv CPU':>8} {'cli CPU':>8}"
+    )
     for kind in kinds:
         with _database(kind) as url:
-            ingest = _ingest(url)
+            seeded = _seed(url)
+            runs = {workers: _ingest(url, workers, seeded) for workers in WORKERS}
             bare = _baseline(url, kind)
-        print(
-            f"{kind:<11} {ingest['p50_ms']:8.1f} {ingest['p99_ms']:8.1f} {ingest['rate']:8.1f} "
-            f"{bare:8.1f} {ingest['rate'] / bare:6.2f}",
-            flush=True,
-        )
+        for workers, ingest in runs.items():
+            print(
+                f"{kind:<11} {workers:7d} {ingest['p50_ms']:8.1f} {ingest['p99_ms']:8.1f} "
+                f"{ingest['rate']:8.1f} {bare:8.1f} {ingest['rate'] / bare:6.2f} "
+                f"{ingest['server_cpu_ms']:8.1f} {ingest['client_cpu_ms']:8.1f}",
+                flush=True,
+            )
     print(f"\ndashboards over {YEAR_PRODUCTS:,} products x 58 points (median of 3, ms)")
     for kind in kinds:
         with _database(kind) as url:

@@ -3,7 +3,8 @@
 ``SessionDep`` is the request's one unit of work: routes that write call
 ``session.commit()`` once, at the end, so a failure anywhere leaves nothing written (the
 session rolls back when it closes). ``Caller`` dependencies admit only the roles a route
-declares: no key is 401, a key of another role is 403.
+declares: no key is 401, a key of another role is 403. The key is looked up in the
+request's own session (FastAPI gives a request one ``SessionDep``), not a second one.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def caller(*roles: str) -> Callable[..., Principal]:
         request: Request,
         api_key: Annotated[str | None, Security(_api_key_header)],
         bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
+        session: Annotated[Session | None, Depends(get_session)] = None,
     ) -> Principal:
         key = api_key or (bearer.credentials if bearer is not None else None)
         if not key:
@@ -60,9 +62,12 @@ def caller(*roles: str) -> Callable[..., Principal]:
                 "an API key is required (X-API-Key header)",
                 headers={"WWW-Authenticate": "Bearer"},
             )
-        factory: sessionmaker[Session] = request.app.state.sessionmaker
-        with factory() as session:
+        if session is not None:
             principal = authenticate(session, key)
+        else:  # called directly, outside FastAPI's injection
+            factory: sessionmaker[Session] = request.app.state.sessionmaker
+            with factory() as own:
+                principal = authenticate(own, key)
         if principal is None:
             raise HTTPException(
                 status.HTTP_401_UNAUTHORIZED,

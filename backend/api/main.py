@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import gc
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
 from fastapi import APIRouter, FastAPI
 
 from backend import __version__
@@ -26,6 +30,23 @@ from db.session import make_engine, make_sessionmaker
 
 API_PREFIX = "/api/v1"
 
+_frozen = False
+
+
+@asynccontextmanager
+async def _lifespan(_app: FastAPI) -> AsyncIterator[None]:
+    """At a process's first start, move everything imported so far out of the garbage
+    collector's reach (``gc.freeze``): a full collection then walks only what requests
+    made, instead of the whole of numpy, scipy, SQLAlchemy and FastAPI (some 200 ms,
+    which was the ingest's p99). Once per process, so that test runs creating many apps
+    do not keep the earlier ones alive."""
+    global _frozen
+    if not _frozen:
+        _frozen = True
+        gc.collect()
+        gc.freeze()
+    yield
+
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The station's REST API for ``settings`` (default: from the environment)."""
@@ -38,9 +59,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "key (`X-API-Key` or `Authorization: Bearer`) of one of the roles it names.",
         openapi_url=f"{API_PREFIX}/openapi.json",
         docs_url=f"{API_PREFIX}/docs",
+        lifespan=_lifespan,
     )
     app.state.settings = settings
-    app.state.engine = make_engine(settings.database_url)
+    app.state.engine = make_engine(settings.database_url, checkpoint_in_background=True)
     app.state.sessionmaker = make_sessionmaker(app.state.engine)
     install_error_handlers(app)
     app.add_middleware(BodyGuard, max_bytes=settings.max_body_bytes)

@@ -40,11 +40,27 @@ class Process:
 def serve(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="TCP port.")] = 8000,
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help="API worker processes. More raise the ingest rate (about one per CPU); "
+            "the cell routes (/api/v1/cell, the wizard's robot) keep the cell in one "
+            "process, so a station whose wizard drives the cell runs 1.",
+        ),
+    ] = 1,
 ) -> None:
     """Start the REST API alone (the database must be migrated: ``hvi migrate``)."""
     import uvicorn
 
-    uvicorn.run("backend.api.main:create_app", factory=True, host=host, port=port, log_level="info")
+    uvicorn.run(
+        "backend.api.main:create_app",
+        factory=True,
+        host=host,
+        port=port,
+        workers=workers,
+        log_level="info",
+    )
 
 
 def migrate() -> None:

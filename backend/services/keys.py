@@ -11,7 +11,6 @@ import hashlib
 import secrets
 from dataclasses import dataclass
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.services.errors import InvalidError
@@ -46,9 +45,18 @@ def create_key(session: Session, role: str, name: str = "") -> tuple[ApiKey, str
     return row, key
 
 
+_LOOKUP = "SELECT id, role, name, revoked_at FROM api_keys WHERE key_hash = ?"
+
+
 def authenticate(session: Session, key: str) -> Principal | None:
-    """The principal of ``key``, or ``None`` when it is unknown or revoked."""
-    row = session.scalar(select(ApiKey).where(ApiKey.key_hash == digest(key)))
-    if row is None or row.revoked_at is not None:
+    """The principal of ``key``, or ``None`` when it is unknown or revoked.
+
+    One indexed lookup by digest, straight to the driver (every request makes it; a
+    revocation counts from the next request, so nothing is cached).
+    """
+    connection = session.connection()
+    lookup = _LOOKUP if connection.dialect.paramstyle == "qmark" else _LOOKUP.replace("?", "%s")
+    row = connection.exec_driver_sql(lookup, (digest(key),)).first()
+    if row is None or row[3] is not None:
         return None
-    return Principal(key_id=row.id, role=row.role, name=row.name)
+    return Principal(key_id=row[0], role=row[1], name=row[2])

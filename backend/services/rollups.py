@@ -1,6 +1,8 @@
 """Per point and UTC day sums kept beside the write-once rows, for the dashboards.
 
-``point_daily`` gets each ingested product's deviations (in the ingest's transaction);
+``point_daily`` gets each ingested product's deviations (in the ingest's transaction;
+ingest binds :func:`daily_upsert_sql` straight to the driver, the statement
+:func:`add_to_daily` builds through SQLAlchemy);
 ``cmm_daily`` gets each imported CMM result with its product's hybrid value. Both are
 upserts (add to the day's row), issued in point order so that concurrent writers on
 PostgreSQL lock rows in the same order and cannot deadlock.
@@ -67,6 +69,58 @@ def _upsert(
         return
     statement = _statement(session.get_bind().dialect.name, model, added, minima, maxima)
     session.execute(statement, sorted(rows, key=lambda row: (row["point_id"], row["day"])))
+
+
+#: ``point_daily``'s columns in the order :func:`daily_upsert_sql` binds them.
+DAILY_COLUMNS = (
+    "point_id",
+    "day",
+    "n",
+    "nok",
+    *(f"s_{a}" for a in AXES),
+    *(f"ss_{a}" for a in AXES),
+    *(f"min_{a}" for a in AXES),
+    *(f"max_{a}" for a in AXES),
+)
+
+
+def _daily_changes() -> str:
+    added = ["n", "nok", *(f"{k}_{a}" for k in ("s", "ss") for a in AXES)]
+    changes = [f"{c} = point_daily.{c} + excluded.{c}" for c in added]
+    for kind, op in (("min", "<"), ("max", ">")):
+        changes += [
+            f"{kind}_{a} = CASE WHEN excluded.{kind}_{a} {op} point_daily.{kind}_{a} "
+            f"THEN excluded.{kind}_{a} ELSE point_daily.{kind}_{a} END"
+            for a in AXES
+        ]
+    return f"ON CONFLICT (point_id, day) DO UPDATE SET {', '.join(changes)}"
+
+
+def daily_upsert_sql() -> str:
+    """The ``point_daily`` upsert for the driver (``?`` placeholders, :data:`DAILY_COLUMNS`),
+    the same statement as :func:`add_to_daily`'s, for ingest's ``executemany``.
+
+    ``INSERT ... ON CONFLICT (point_id, day) DO UPDATE`` is spelled the same by SQLite and
+    PostgreSQL; sums add, extremes keep the smaller/larger. Bind rows sorted by point id.
+    """
+    return (
+        f"INSERT INTO point_daily ({', '.join(DAILY_COLUMNS)}) "
+        f"VALUES ({', '.join('?' * len(DAILY_COLUMNS))}) {_daily_changes()}"
+    )
+
+
+def daily_upsert_unnest_sql() -> str:
+    """PostgreSQL: the same upsert of a whole product in one statement, its rows from
+    arrays (``%s`` placeholders: the day, then arrays of point ids, NOK counts and the
+    twelve ``s_*, ss_*, min_*, max_*`` columns; point ids ascending)."""
+    floats = DAILY_COLUMNS[4:]
+    arrays = ", ".join(["%s::integer[]", "%s::integer[]"] + ["%s::float8[]"] * len(floats))
+    return (
+        f"INSERT INTO point_daily ({', '.join(DAILY_COLUMNS)}) "
+        f"SELECT u.point_id, %s, 1, u.nok, {', '.join(f'u.{c}' for c in floats)} "
+        f"FROM unnest({arrays}) AS u(point_id, nok, {', '.join(floats)}) "
+        f"{_daily_changes()}"
+    )
 
 
 def add_to_daily(

@@ -218,3 +218,32 @@ def test_without_active_calibration_is_409(
     status, field = _refused(client, keys["plc"], body(truth()))
     assert status == 409
     assert field.startswith("readings[")
+
+
+def test_joints_go_with_flexible_readings_only(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    payload = body(cell)
+    flexible = next(k for k, r in enumerate(payload["readings"]) if "T_base_flange" in r)
+    stationary = next(k for k, r in enumerate(payload["readings"]) if "T_base_flange" not in r)
+    with_joints = {**payload, "readings": [dict(r) for r in payload["readings"]]}
+    with_joints["readings"][flexible]["joints_deg"] = [0.0, -90.0, 90.0, 0.0, 10.0, 0.0]
+    # No robot calibration in force: the joints are kept in the request, the pose used.
+    answer = post(client, keys["plc"], "SN1", with_joints)
+    assert answer.status_code == 201, answer.text
+    plain = post(client, keys["plc"], "SN2", payload).json()
+    assert [p["work_mm"] for p in answer.json()["points"]] == [
+        p["work_mm"] for p in plain["points"]
+    ]
+    short = {**with_joints, "readings": [dict(r) for r in with_joints["readings"]]}
+    short["readings"][flexible]["joints_deg"] = [0.0] * 5
+    assert _refused(client, keys["plc"], short, "SN3") == (
+        422,
+        f"readings[{flexible}].joints_deg[5]",
+    )
+    wrong = {**payload, "readings": [dict(r) for r in payload["readings"]]}
+    wrong["readings"][stationary]["joints_deg"] = [0.0] * 6
+    assert _refused(client, keys["plc"], wrong, "SN3") == (
+        422,
+        f"readings[{stationary}].joints_deg",
+    )

@@ -202,3 +202,44 @@ def test_demo_store_keeps_what_the_user_changed_and_renews_lost_keys(tmp_path: P
         assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
     finally:
         engine.dispose()
+
+
+def _children(pid: int) -> list[int]:
+    found: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+def test_serve_runs_the_workers_asked_for(tmp_path: Path) -> None:
+    database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
+    upgrade(database_url)
+    port = _free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "backend", "serve", "--port", str(port), "--workers", "2"],
+        env={**os.environ, "DATABASE_URL": database_url},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        health = _get_json(f"http://127.0.0.1:{port}/api/v1/health", time.monotonic() + 60)
+        assert health["status"] == "ok"
+        deadline = time.monotonic() + 30
+        while True:
+            workers = [
+                c
+                for c in _children(process.pid)
+                if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()
+            ]
+            if len(workers) == 2 or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        assert len(workers) == 2
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=30) == 0
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    refused = runner.invoke(app, ["serve", "--workers", "0"], env={"DATABASE_URL": database_url})
+    assert refused.exit_code == 2

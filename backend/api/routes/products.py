@@ -17,7 +17,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from backend.api.deps import PlcCaller, ReaderCaller, SessionDep
-from backend.api.schemas.common import Message, Name, Pose, Strict, Vec3
+from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict, Vec3
 from backend.services import inspection
 from backend.services.errors import NotFoundError
 from backend.services.stations import get_station
@@ -25,6 +25,7 @@ from db.models import Product
 
 router = APIRouter(prefix="/products", tags=["products"])
 
+Joints = tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
 Serial = Annotated[str, Path(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9._:-]+$")]
 IdempotencyKey = Annotated[
     str | None,
@@ -49,6 +50,12 @@ class PointReadingCreate(Strict):
     T_base_flange: Pose | None = Field(
         default=None,
         description="Flange pose at the reading (flexible-sensor points only): 4x4 or xyzabc.",
+    )
+    joints_deg: Joints | None = Field(
+        default=None,
+        description="The robot's joints A1-A6 at the reading (deg; flexible-sensor points, "
+        "optional): with a robot calibration in force the flange pose is computed from them "
+        "instead of from the nominal inverse kinematics of T_base_flange.",
     )
 
 
@@ -114,23 +121,28 @@ def post_measurements(
                 if isinstance(r.T_base_flange, BaseModel)
                 else r.T_base_flange
             ),
+            joints_deg=r.joints_deg,
         )
         for r in body.readings
     ]
     document = body.model_dump(mode="json")
+    for reading in document["readings"]:
+        if reading["joints_deg"] is None:
+            del reading["joints_deg"]  # a body without joints hashes as it did before them
     for attempt in range(2):
         try:
-            answer = inspection.ingest_product(
-                session,
-                body.station,
-                serial,
-                body.cycle,
-                body.measured_at,
-                readings,
-                document,
-                idempotency_key,
-            )
-            session.commit()
+            with inspection.writing(session):
+                answer = inspection.ingest_product(
+                    session,
+                    body.station,
+                    serial,
+                    body.cycle,
+                    body.measured_at,
+                    readings,
+                    document,
+                    idempotency_key,
+                )
+                session.commit()
             break
         except IntegrityError:
             # A concurrent retry stored the product first: answer from it.

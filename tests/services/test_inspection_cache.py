@@ -1,0 +1,251 @@
+"""Ingest's per-engine cache stays true: what another process activates is used at once,
+a row id reused after a rollback never answers with the old row, the 3-2-1 solve ingest
+uses equals the paper's Eq. 5, stored hashes of the old canonical form still replay, and
+the day rollups equal the sums of the point rows."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from sqlalchemy import case, func, select, update
+from sqlalchemy.orm import Session
+
+from backend.engine.frames import transform_from_xyzabc
+from backend.engine.workpiece import solve_321
+from backend.services import calibrations, inspection
+from backend.services.errors import ConflictError
+from backend.services.stations import get_sensor, get_station, import_station, spec_from_yaml
+from db.models import (
+    ActiveOffsetSet,
+    IdempotencyRecord,
+    OffsetSet,
+    OffsetValue,
+    PointDaily,
+    PointMeasurement,
+    Product,
+)
+from db.session import make_engine, make_sessionmaker, transaction
+from tests.services.station_builder import (
+    FLEXIBLE,
+    POINTS,
+    STATIONARY,
+    readings,
+    station_yaml,
+    truth,
+)
+
+DEVIATION = {"P01": (0.3, -0.2, 0.1), "P03": (-0.5, 0.25, 0.7)}
+
+
+def _seed(session: Session) -> None:
+    t = truth()
+    poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
+    station = import_station(session, spec_from_yaml(station_yaml()))
+    for name in (FLEXIBLE, *STATIONARY):
+        made = calibrations.record_calibration(
+            session, get_sensor(session, station.id, name), poses[name].tolist(),
+            inputs={}, result={}, residuals=[], residual_rms=None, warnings=[], who="t",
+        )  # fmt: skip
+        calibrations.activate(session, made.id, "t", "truth")
+
+
+@pytest.fixture
+def url(migrated_url: str) -> str:
+    engine = make_engine(migrated_url)
+    with transaction(make_sessionmaker(engine)) as session:
+        _seed(session)
+    engine.dispose()
+    return migrated_url
+
+
+@pytest.fixture
+def factories(url: str) -> Iterator[tuple[Any, Any]]:
+    """Two engines on one store: the API process and another process."""
+    first, second = make_engine(url), make_engine(url)
+    yield make_sessionmaker(first), make_sessionmaker(second)
+    first.dispose()
+    second.dispose()
+
+
+def _product(serial: str, deviation: Any = None) -> list[inspection.Reading]:
+    return [
+        inspection.Reading(
+            r["point"], tuple(r["p_sensor_mm"]), r.get("T_base_flange"), r.get("sensor")
+        )
+        for r in readings(truth(), DEVIATION if deviation is None else deviation)
+    ]
+
+
+def _ingest(factory: Any, serial: str, deviation: Any = None) -> dict[str, Any]:
+    with transaction(factory) as session:
+        answer = inspection.ingest_product(
+            session, "test_cell", serial, 1, None, _product(serial, deviation), {"s": serial}
+        )
+    return answer.body
+
+
+def _points(body: dict[str, Any]) -> dict[str, np.ndarray]:
+    return {p["point"]: np.array(p["work_mm"]) for p in body["points"]}
+
+
+def test_a_calibration_activated_by_another_process_is_used_by_the_next_product(
+    factories: tuple[Any, Any],
+) -> None:
+    api, other = factories
+    before = _ingest(api, "A")
+    assert _points(before)["P01"] == pytest.approx(truth().nominal["P01"] + [0.3, -0.2, 0.1])
+    shift = transform_from_xyzabc([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])  # 2 mm along the tool z
+    with transaction(other) as session:
+        station = get_station(session, "test_cell")
+        moved = calibrations.record_calibration(
+            session, get_sensor(session, station.id, FLEXIBLE),
+            (truth().T_flange_sensor @ shift).tolist(), inputs={}, result={}, residuals=[],
+            residual_rms=None, warnings=[], who="t",
+        )  # fmt: skip
+        calibrations.activate(session, moved.id, "t", "moved")
+    after = _ingest(api, "B")
+    assert after["calibration_ids"][FLEXIBLE] == moved.id != before["calibration_ids"][FLEXIBLE]
+    change = np.linalg.norm(_points(after)["P01"] - _points(before)["P01"])
+    assert change == pytest.approx(2.0, abs=1e-6)  # a rigid 2 mm move of the sensor frame
+    assert _points(after)["P03"] == pytest.approx(_points(before)["P03"], abs=1e-9)
+    # Rolled back by the other process: the first calibration is in force again.
+    with transaction(other) as session:
+        station = get_station(session, "test_cell")
+        calibrations.rollback(session, get_sensor(session, station.id, FLEXIBLE), "t", "undo")
+    again = _ingest(api, "C")
+    assert again["calibration_ids"] == before["calibration_ids"]
+    assert _points(again)["P01"] == pytest.approx(_points(before)["P01"], abs=1e-9)
+
+
+def test_an_offset_set_activated_by_another_process_is_used_by_the_next_product(
+    factories: tuple[Any, Any],
+) -> None:
+    api, other = factories
+    assert _ingest(api, "A")["offset_set_id"] is None
+    with transaction(other) as session:
+        station = get_station(session, "test_cell")
+        offsets = OffsetSet(station_id=station.id, product_ids=[], created_by="t")
+        session.add(offsets)
+        session.flush()
+        from backend.services.stations import points_of
+
+        for p in points_of(session, station.id):
+            session.add(OffsetValue(offset_set_id=offsets.id, point_id=p.id, dx=0.1, dy=0, dz=0))
+        session.add(ActiveOffsetSet(station_id=station.id, offset_set_id=offsets.id))
+        offset_set_id = offsets.id
+    body = _ingest(api, "B")
+    assert body["offset_set_id"] == offset_set_id
+    p01 = next(p for p in body["points"] if p["point"] == "P01")
+    assert p01["compensated_mm"][0] == pytest.approx(p01["work_mm"][0] + 0.1, abs=1e-9)
+
+
+def test_a_row_id_reused_after_a_rollback_is_not_answered_from_the_cache(url: str) -> None:
+    engine = make_engine(url)
+    factory = make_sessionmaker(engine)
+    shifts = []
+    for dz in (5.0, 9.0):
+        with factory() as session:  # made, used, then rolled back (never committed)
+            station = get_station(session, "test_cell")
+            made = calibrations.record_calibration(
+                session, get_sensor(session, station.id, FLEXIBLE),
+                (truth().T_flange_sensor @ transform_from_xyzabc([0, 0, dz, 0, 0, 0])).tolist(),
+                inputs={}, result={}, residuals=[], residual_rms=None, warnings=[], who="t",
+            )  # fmt: skip
+            calibrations.activate(session, made.id, "t", "try")
+            body = inspection.ingest_product(
+                session, "test_cell", f"R{dz}", 1, None, _product("R"), {}
+            ).body
+            shifts.append((made.id, _points(body)["P01"]))
+            session.rollback()
+    engine.dispose()
+    # On SQLite the second calibration takes the first one's id; its pose must be its own.
+    (first_id, first), (second_id, second) = shifts
+    if url.startswith("sqlite"):
+        assert first_id == second_id  # the case this test is about
+    assert np.linalg.norm(second - first) == pytest.approx(4.0, abs=1e-6)
+
+
+def test_the_ingest_frame_is_the_papers_eq5_penalty_solution(url: str) -> None:
+    engine = make_engine(url)
+    rng = np.random.default_rng(3)
+    deviation = {name: tuple(rng.normal(0, 0.3, 3)) for name, *_ in POINTS}
+    factory = make_sessionmaker(engine)
+    body = _ingest(factory, "N", deviation)  # the locating points are off too
+    with factory() as session:
+        rows = session.execute(
+            select(PointMeasurement.base_x, PointMeasurement.base_y, PointMeasurement.base_z)
+            .join(Product, Product.id == PointMeasurement.product_id)
+            .where(Product.serial == "N")
+            .order_by(PointMeasurement.point_id)
+        ).all()
+    engine.dispose()
+    base = {name: np.array(rows[k]) for k, (name, *_) in enumerate(POINTS)}
+    roles = {p[6]: p[0] for p in POINTS if p[6] is not None}
+    penalty = solve_321(
+        {role: truth().nominal[name] for role, name in roles.items()},
+        {role: base[name] for role, name in roles.items()},
+        method="penalty",
+    )
+    assert np.array(body["T_work_base"]) == pytest.approx(penalty.T_work_base, abs=1e-9)
+
+
+def test_a_product_stored_with_the_old_canonical_hash_replays(url: str) -> None:
+    engine = make_engine(url)
+    factory = make_sessionmaker(engine)
+    document = {"station": "test_cell", "note": "é", "x": 1e-7}
+    with transaction(factory) as session:
+        first = inspection.ingest_product(
+            session, "test_cell", "H", 1, None, _product("H"), document, "key-H"
+        )
+    legacy = inspection.legacy_request_hash("H", document)
+    assert legacy != inspection.request_hash("H", document)  # the forms differ here
+    with transaction(factory) as session:
+        session.execute(update(Product).values(request_hash=legacy))
+        session.execute(update(IdempotencyRecord).values(request_hash=legacy))
+    for key in ("key-H", None):
+        with transaction(factory) as session:
+            again = inspection.ingest_product(
+                session, "test_cell", "H", 1, None, _product("H"), document, key
+            )
+        assert again.replayed and again.body["product_id"] == first.body["product_id"]
+    with transaction(factory) as session, pytest.raises(ConflictError):
+        inspection.ingest_product(
+            session, "test_cell", "H", 1, None, _product("H"), {**document, "x": 2.0}, "key-H"
+        )
+    engine.dispose()
+
+
+def test_the_day_rollups_are_the_sums_of_the_point_rows(url: str) -> None:
+    engine = make_engine(url)
+    factory = make_sessionmaker(engine)
+    rng = np.random.default_rng(5)
+    for k in range(4):
+        extra = {"P01": tuple(rng.normal(0, 0.6, 3)), "P03": tuple(rng.normal(0, 0.6, 3))}
+        _ingest(factory, f"D{k}", extra)
+    pm = PointMeasurement
+    with factory() as session:
+        sums = {
+            row[0]: row[1:]
+            for row in session.execute(
+                select(
+                    pm.point_id, func.count(), func.sum(pm.dev_x), func.sum(pm.dev_y * pm.dev_y),
+                    func.min(pm.dev_z), func.max(pm.dev_x), func.sum(case((pm.ok, 0), else_=1)),
+                ).group_by(pm.point_id)
+            )
+        }  # fmt: skip
+        daily = session.execute(
+            select(
+                PointDaily.point_id, PointDaily.n, PointDaily.s_x, PointDaily.ss_y,
+                PointDaily.min_z, PointDaily.max_x, PointDaily.nok,
+            )
+        ).all()  # fmt: skip
+    engine.dispose()
+    assert len(daily) == len(POINTS)
+    for point_id, n, s_x, ss_y, min_z, max_x, nok in daily:
+        expected = sums[point_id]
+        assert n == expected[0] == 4
+        assert [s_x, ss_y, min_z, max_x] == pytest.approx(list(expected[1:5]), abs=1e-9)
+        assert nok == expected[5]
