@@ -10,7 +10,13 @@ locating points and 58 points x 30 products.
 The hand-eye is also measured on the simulated cell (``backend/sim``, the station's paper
 cell): its taught scan poses, the laser stripes rendered by the simulator and fitted by
 ``sphere_fit``, the hand-eye against the simulator's truth, with an ideal robot (joint noise
-only) and with the simulator's default kinematic errors (stripes only, no images).
+only) and with the simulator's default kinematic errors (stripes only, no images), on the
+bench's seeds 0-29 and, as a check the choice of ``handeye.PAPER_RISK`` did not tune, on
+further seeds 30-129.
+
+The default hand-eye returns either its joint refinement or the paper's solution
+(``HandEyeResult.solution``); the rows "joint refinement alone" show the refinement it
+chooses from, the notes how often the paper's solution was returned.
 """
 
 from __future__ import annotations
@@ -54,6 +60,8 @@ from tests.utils.synthetic import (
 )
 
 SEEDS = 30
+#: Further simulated-cell seeds (30 .. 30 + FURTHER_SEEDS - 1), reported beside the bench's.
+FURTHER_SEEDS = 100
 REPEATS = 15
 
 Row = tuple[str, str, tuple[float, float], str, str]
@@ -82,6 +90,27 @@ def naive_joint(d: SphereScans) -> np.ndarray:
     return transform_from_rt(R_F, T_F)
 
 
+def joint_alone(T: np.ndarray, x: np.ndarray, motions: list[str]) -> np.ndarray:
+    """The default's joint refinement, without its choice against the paper's solution."""
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    trans = [i for i, m in enumerate(motions) if m == "translation"]
+    R_F, T_F, *_ = handeye._default(R, t, x, trans)
+    return transform_from_rt(R_F, T_F)
+
+
+def comparison_note(errors: np.ndarray, paper: np.ndarray, chose_paper: int | None) -> str:
+    """Median change against the paper, seeds worse, worst ratio, paper's solution returned."""
+    ratio = errors / paper
+    change = 100 * (np.median(errors) / np.median(paper) - 1)
+    note = (
+        f"median {abs(change):.0f}% {'below' if change < 0 else 'above'} the paper's, worse on"
+        f" {int(np.sum(ratio > 1 + 1e-12))}/{len(paper)} seeds (worst x{ratio.max():.2f})"
+    )
+    if chose_paper is not None:
+        note += f", paper's solution returned on {chose_paper}/{len(paper)}"
+    return note
+
+
 def handeye_rows(name: str, **options: Any) -> list[Row]:
     data = [sphere_scans(seed, **options) for seed in range(SEEDS)]
     solvers: dict[str, Callable[[SphereScans], np.ndarray]] = {
@@ -91,8 +120,15 @@ def handeye_rows(name: str, **options: Any) -> list[Row]:
         "default": lambda d: (
             solve_flexible(d.T_base_flange, d.centres_sensor_mm, d.motions).T_flange_sensor
         ),
+        "joint refinement alone": lambda d: joint_alone(
+            d.T_base_flange, d.centres_sensor_mm, list(d.motions)
+        ),
         "naive joint LS": naive_joint,
     }
+    chose_paper = sum(
+        solve_flexible(d.T_base_flange, d.centres_sensor_mm, d.motions).solution == "paper"
+        for d in data
+    )
     errors = {
         label: np.array(
             [
@@ -111,13 +147,10 @@ def handeye_rows(name: str, **options: Any) -> list[Row]:
     for label, solver in solvers.items():
         e = errors[label]
         ms = median_ms(partial(solver, data[0]))
-        ratio = e[:, 0] / paper
-        change = 100 * (np.median(e[:, 0]) / np.median(paper) - 1)
         note = (
             ""
             if label.startswith("paper")
-            else f"median {abs(change):.0f}% {'below' if change < 0 else 'above'} the paper's,"
-            f" worse on {int(np.sum(ratio > 1))}/{SEEDS} seeds (worst x{ratio.max():.2f})"
+            else comparison_note(e[:, 0], paper, chose_paper if label == "default" else None)
         )
         rows.append(
             (
@@ -131,21 +164,18 @@ def handeye_rows(name: str, **options: Any) -> list[Row]:
     return rows
 
 
-def simulated_cell_rows(ideal: bool) -> tuple[list[Row], dict[str, float]]:
-    """Hand-eye on the simulated cell, paper against default, per seed.
-
-    Besides the seeds on which the default is worse, the note gives the largest excess of
-    its error over the paper's in units of its own reported standard deviation (norm of
-    ``std_translation_mm``): no estimator other than the paper's own can be better on
-    every seed, both being linear in the same noise.
-    """
+def simulated_cell_errors(ideal: bool, seeds: range) -> dict[str, Any]:
+    """Per seed of the simulated cell: translation / rotation errors of the paper's method,
+    the default and its joint refinement alone, what the default returned, and the
+    default's excess over the paper in units of its own reported std (norm of
+    ``std_translation_mm``)."""
     station = load_station()
     robot = RobotErrors(0.0, 0.0, 0.0, compliance_rad_per_nm=(0.0,) * 6) if ideal else None
     params = replace(SimParams(), robot=robot) if robot else SimParams()
-    errors: dict[str, list[list[float]]] = {"paper": [], "default": []}
-    excess = []
+    errors: dict[str, list[list[float]]] = {"paper": [], "default": [], "joint": []}
+    excess, chose_paper = [], 0
     first = None
-    for seed in range(SEEDS):
+    for seed in seeds:
         driver = SimDriver(station, seed=seed, params=params)
         scans = capture_sphere_scans(driver)
         centres = sphere_centres(station, scans)
@@ -154,37 +184,69 @@ def simulated_cell_rows(ideal: bool) -> tuple[list[Row], dict[str, float]]:
         if first is None:
             first = (T, centres, motions)
         truth = driver.cell.truth.T_flange_flex
-        results = {m: solve_flexible(T, centres, motions, m) for m in errors}
-        for m, r in results.items():
+        results = {m: solve_flexible(T, centres, motions, m) for m in ("paper", "default")}
+        found = {m: r.T_flange_sensor for m, r in results.items()}
+        found["joint"] = joint_alone(T, centres, motions)
+        for m, T_found in found.items():
             errors[m].append(
-                [
-                    translation_error_mm(r.T_flange_sensor, truth),
-                    rotation_error_deg(r.T_flange_sensor, truth),
-                ]
+                [translation_error_mm(T_found, truth), rotation_error_deg(T_found, truth)]
             )
+        chose_paper += results["default"].solution == "paper"
         std = float(np.linalg.norm(results["default"].std_translation_mm))
         excess.append((errors["default"][-1][0] - errors["paper"][-1][0]) / std)
-    paper, default = np.array(errors["paper"]), np.array(errors["default"])
-    ratio = default[:, 0] / paper[:, 0]
-    change = 100 * (np.median(default[:, 0]) / np.median(paper[:, 0]) - 1)
+    return {
+        "errors": {m: np.array(e) for m, e in errors.items()},
+        "excess": max(excess),
+        "chose_paper": chose_paper,
+        "first": first,
+    }
+
+
+def simulated_cell_rows(ideal: bool) -> tuple[list[Row], dict[str, float]]:
+    """Hand-eye on the simulated cell, paper against default, per seed (bench's seeds and
+    further seeds).
+
+    Besides the seeds on which the default is worse, the note gives the largest excess of
+    its error over the paper's in units of its own reported standard deviation.
+    """
     name = "ideal robot (joint noise only)" if ideal else "kinematic errors (simulator's default)"
-    rows = []
-    for m, e, note in (
-        ("paper", paper, ""),
-        (
-            "default",
-            default,
-            f"median {abs(change):.0f}% {'below' if change < 0 else 'above'} the paper's, worse"
-            f" on {int(np.sum(ratio > 1))}/{SEEDS} seeds (worst x{ratio.max():.2f}), by at most "
-            f"{max(excess):.2f} of its own std",
-        ),
+    rows: list[Row] = []
+    summary: dict[str, float] = {}
+    for seeds, tag in (
+        (range(SEEDS), ""),
+        (range(SEEDS, SEEDS + FURTHER_SEEDS), f", seeds {SEEDS}-{SEEDS + FURTHER_SEEDS - 1}"),
     ):
-        assert first is not None  # SEEDS > 0
-        ms = median_ms(partial(solve_flexible, *first, m))
-        label = "paper (Eq. 9-14)" if m == "paper" else "default"
-        error = f"{np.median(e[:, 0]):.3f} mm / {np.median(e[:, 1]):.3f} deg"
-        rows.append((f"hand-eye on the simulated cell, {name}", label, ms, error, note))
-    summary = {"change_pct": change, "worse": float(np.sum(ratio > 1)), "excess": max(excess)}
+        found = simulated_cell_errors(ideal, seeds)
+        e = found["errors"]
+        paper = e["paper"][:, 0]
+        for m, label in (
+            ("paper", "paper (Eq. 9-14)"),
+            ("default", "default"),
+            ("joint", "joint refinement alone"),
+        ):
+            if m == "paper":
+                note = ""
+            elif m == "default":
+                note = comparison_note(e[m][:, 0], paper, found["chose_paper"]) + (
+                    f", by at most {max(found['excess'], 0.0):.2f} of its own std"
+                )
+            else:
+                note = comparison_note(e[m][:, 0], paper, None)
+            T0, x0, motions0 = found["first"]
+            if tag:
+                ms = (float("nan"), float("nan"))
+            elif m == "joint":
+                ms = median_ms(partial(joint_alone, T0, x0, motions0))
+            else:
+                ms = median_ms(partial(solve_flexible, T0, x0, motions0, m))
+            error = f"{np.median(e[m][:, 0]):.3f} mm / {np.median(e[m][:, 1]):.3f} deg"
+            rows.append((f"hand-eye on the simulated cell, {name}{tag}", label, ms, error, note))
+        ratio = e["default"][:, 0] / paper
+        key = "further_" if tag else ""
+        summary[key + "change_pct"] = 100 * (np.median(e["default"][:, 0]) / np.median(paper) - 1)
+        summary[key + "worse"] = float(np.sum(ratio > 1 + 1e-12))
+        summary[key + "worst"] = float(ratio.max())
+        summary[key + "excess"] = float(found["excess"])
     return rows, summary
 
 
@@ -433,7 +495,7 @@ def main() -> None:
         f"{header[3]:<{widths[3]}}  {header[4]}"
     )
     for solve, method, (median, best), error, note in rows:
-        timing = f"{median:.2f} ({best:.2f})"
+        timing = f"{median:.2f} ({best:.2f})" if np.isfinite(median) else "-"
         print(
             f"{solve:<{widths[0]}}  {method:<{widths[1]}}  {timing:>{widths[2]}}  "
             f"{error:<{widths[3]}}  {note}"
@@ -448,23 +510,25 @@ def main() -> None:
         ("accuracy 58 x 30", 50.0, rows[-1][2]),
     ]
     for name, limit, (median, best) in targets:
-        verdict = "met" if median < limit else ("met when idle" if best < limit else "MISSED")
+        verdict = "MET" if median < limit else ("MET when idle" if best < limit else "MISSED")
         print(
             f"target {name} < {limit:g} ms: median {median:.2f} ms, best {best:.2f} ms: {verdict}"
         )
-    gain = -ideal["change_pct"]
-    print(
-        f"target simulated cell, ideal robot: default's median translation error >= 30% below "
-        f"the paper's: {gain:.0f}% below: {'met' if gain >= 30 else 'MISSED'}"
-    )
-    worse = int(ideal["worse"] + errors["worse"])
-    excess = max(ideal["excess"], errors["excess"])
-    print(
-        f"target simulated cell: default no worse than the paper on any seed: worse on "
-        f"{int(ideal['worse'])}/{SEEDS} (ideal) and {int(errors['worse'])}/{SEEDS} (kinematic "
-        f"errors) seeds: {'met' if worse == 0 else 'MISSED'}; never worse by more than its own "
-        f"std (at most {excess:.2f} std): {'met' if excess <= 1 else 'MISSED'}"
-    )
+    further = f"seeds {SEEDS}-{SEEDS + FURTHER_SEEDS - 1}"
+    for key, seeds in (("", f"seeds 0-{SEEDS - 1}"), ("further_", further)):
+        gain = -ideal[key + "change_pct"]
+        print(
+            f"target simulated cell, ideal robot, {seeds}: default's median translation error "
+            f">= 30% below the paper's: {gain:.0f}% below: {'MET' if gain >= 30 else 'MISSED'}"
+        )
+        worse = int(ideal[key + "worse"] + errors[key + "worse"])
+        n = SEEDS if not key else FURTHER_SEEDS
+        print(
+            f"target simulated cell, {seeds}: default no worse than the paper on any seed: "
+            f"worse on {int(ideal[key + 'worse'])}/{n} (ideal, worst x{ideal[key + 'worst']:.2f})"
+            f" and {int(errors[key + 'worse'])}/{n} (kinematic errors, worst "
+            f"x{errors[key + 'worst']:.2f}) seeds: {'MET' if worse == 0 else 'MISSED'}"
+        )
 
 
 if __name__ == "__main__":

@@ -21,18 +21,29 @@ kinematic errors the translation scans' differences keep their weight, as in the
 It starts from the paper's decomposition when there are translation scans and from the
 linear form of the fixed-point equations otherwise (every pose differs).
 
+Where the paper's method also applies, the default then compares the two solutions
+(``_versus_paper``) and returns the paper's when the scans do not show the joint one to be
+the nearer to the truth: when the robot's pose error dominates the noise (an F test of the
+joint fit's residuals against those of the translation set, where that error cancels), or
+when the probability that the joint solution is the farther, ``Phi(-|d|^2 / (2 sqrt(d^T
+S d)))`` with ``d`` the difference of the two T_F and ``S`` the joint solution's covariance
+of T_F, exceeds :data:`PAPER_RISK`.
+
 Standard deviations come from the (weighted) Jacobian at the solution:
 ``cov = s^2 (J^T W J)^-1`` with ``s^2`` the weighted residual variance.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
+from scipy.stats import f as f_distribution
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
@@ -74,6 +85,22 @@ ERROR_LENGTH_DEG = 30.0
 #: Outlier threshold, in robust standard deviations of the conditional residuals; beyond
 #: it a scan's weight falls as 1/u^2 (redescending, so one bad scan cannot pull the fit).
 OUTLIER_K = 3.5
+#: The default keeps its joint solution only when the probability (from its own covariance)
+#: that it is farther from the truth than the paper's is at most this; else the paper's.
+PAPER_RISK = 0.1
+#: The same where the robot's pose error dominates the noise: the joint solution's
+#: covariance then rests on the robot error model, so it must be shown nearer more firmly.
+PAPER_RISK_ROBOT_ERROR = 0.01
+#: Level of the F test "the robot's pose error dominates the noise": the joint fit's
+#: residual variance against the translation set's, where a smooth robot error cancels.
+#: Strict, because the test assumes noise alike in every direction and a laser-line
+#: sensor's is not (its centre's out-of-plane coordinate is the noisiest): on a set with
+#: stripe noise alone F reached 7.8, the 0.01 critical value being 7.6.
+ROBOT_ERROR_LEVEL = 0.001
+#: A scan whose robust weight is below this lies more than 11 robust standard deviations
+#: (3.5 / sqrt(0.1)) off the others: a bad scan, not the robot's pose error, and the
+#: paper's method (no guard against it) is not offered in place of the joint solution.
+GROSS_OUTLIER_WEIGHT = 0.1
 
 
 @dataclass(frozen=True)
@@ -95,6 +122,12 @@ class HandEyeResult:
         Standard deviation of ``R_F`` as a small rotation about the flange axes, deg.
     warnings : tuple of str
     method : str
+        The method asked for.
+    solution : str
+        What was returned: ``"paper"`` (Eq. 9-14; the paper's method, or the default's
+        choice), ``"joint"`` (the default's joint refinement).
+    solution_note : str
+        Why the default returned that solution (empty for ``method="paper"``).
     """
 
     T_flange_sensor: FloatArray
@@ -105,6 +138,8 @@ class HandEyeResult:
     std_rotation_deg: FloatArray
     warnings: tuple[str, ...]
     method: str
+    solution: str = "joint"
+    solution_note: str = ""
 
 
 def solve_flexible(
@@ -156,13 +191,23 @@ def solve_flexible(
     translation = [i for i, m in enumerate(motions) if m == "translation"]
     rotation = [i for i, m in enumerate(motions) if m == "rotation"]
     warnings += _rotation_checks(R, rotation if method == "paper" else range(n))
+    solution, note = "paper", ""
     try:
         if method == "paper":
             R_F, T_F, more = _paper(R, t, x, translation, rotation)
             C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
             weights = np.eye(3 * n)
         else:
-            R_F, T_F, C, weights, more = _default(R, t, x, translation)
+            R_F, T_F, C, weights, robust, more = _default(R, t, x, translation)
+            paper, note = _versus_paper(
+                R, t, x, translation, rotation, (R_F, T_F, C, weights), robust
+            )
+            solution = "joint"
+            if paper is not None:
+                # The paper's solution, its uncertainty still from the joint model's weights.
+                R_F, T_F, more = paper
+                C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
+                solution = "paper"
     except np.linalg.LinAlgError as exc:
         raise InputError(f"the scans are numerically degenerate ({exc})", "scans") from exc
     warnings += more
@@ -183,6 +228,8 @@ def solve_flexible(
         std_rotation_deg=std_r,
         warnings=tuple(warnings),
         method=method,
+        solution=solution,
+        solution_note=note,
     )
 
 
@@ -386,15 +433,16 @@ def _default(R, t, x, translation: list[int]):
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
-    return R_F, T_F, C, W, warnings
+    return R_F, T_F, C, W, robust, warnings
 
 
 def _jacobian(R, x, R_F):
     """d(residual)/d(omega, T_F, C), (3N, 9); R_F perturbed as Exp(omega) R_F."""
     n = len(x)
     y = x @ R_F.T
-    # [y_i]x, whose column k is y_i x e_k.
-    y_cross = np.cross(y[:, None, :], np.eye(3)[None], axis=2).transpose(0, 2, 1)
+    y_cross = np.zeros((n, 3, 3))  # [y_i]x, the cross-product matrix of y_i
+    y_cross[:, 0, 1], y_cross[:, 0, 2], y_cross[:, 1, 2] = -y[:, 2], y[:, 1], -y[:, 0]
+    y_cross -= y_cross.transpose(0, 2, 1)
     J = np.empty((n, 3, 9))
     J[:, :, :3] = -np.einsum("nij,njk->nik", R, y_cross)
     J[:, :, 3:6] = R
@@ -459,19 +507,119 @@ def _outlier_weights(R, t, x, R_F, T_F, C, corr) -> FloatArray:
     return np.where(u <= 1.0, 1.0, np.maximum(1.0 / np.maximum(u, 1e-12) ** 2, 1e-9))
 
 
-def _standard_deviations(R, t, x, R_F, T_F, C, W):
+def _covariance(R, t, x, R_F, T_F, C, W) -> FloatArray:
+    """``s^2 (J^T W J)^-1`` (9, 9) over (omega, T_F, C), ``s^2 = r^T W r / (3N - 9)``."""
     n = len(x)
     r = (_mapped(R, t, x, R_F, T_F) - C).reshape(-1)
     J = _jacobian(R, x, R_F)
-    info = J.T @ W @ J
-    dof = max(3 * n - 9, 1)
-    s2 = float(r @ W @ r) / dof
+    s2 = float(r @ W @ r) / max(3 * n - 9, 1)
     try:
-        cov = s2 * np.linalg.inv(info)
+        return np.asarray(s2 * np.linalg.inv(J.T @ W @ J), dtype=float)
     except np.linalg.LinAlgError:
-        cov = np.full((9, 9), np.inf)
-    var = np.clip(np.diag(cov), 0.0, None)
+        return np.full((9, 9), np.inf)
+
+
+def _standard_deviations(R, t, x, R_F, T_F, C, W):
+    var = np.clip(np.diag(_covariance(R, t, x, R_F, T_F, C, W)), 0.0, None)
     return np.sqrt(var[3:6]), np.degrees(np.sqrt(var[:3]))
+
+
+# --- the default against the paper's solution -----------------------------------------
+
+
+def probability_farther(T_F: FloatArray, cov_T_F: FloatArray, T_F_other: FloatArray) -> float:
+    """Probability that ``T_F`` is farther from the truth than ``T_F_other``.
+
+    With the truth distributed as ``N(T_F, cov_T_F)`` given the scans (the estimate being
+    the efficient one, its error is independent of ``d = T_F_other - T_F``), ``T_F`` is the
+    farther iff ``2 e . d < -|d|^2`` for its error ``e``, so the probability is
+    ``Phi(-|d|^2 / (2 sqrt(d^T cov d)))``: 1/2 when the two agree, falling as they part in
+    units of ``T_F``'s own uncertainty along their difference.
+    """
+    d = np.asarray(T_F_other, dtype=float) - np.asarray(T_F, dtype=float)
+    spread = float(d @ cov_T_F @ d)
+    if not np.isfinite(spread) or spread <= 0.0:
+        return 0.5
+    z = float(d @ d) / (2.0 * np.sqrt(spread))
+    return 0.5 * math.erfc(z / math.sqrt(2.0))  # Phi(-z)
+
+
+def robot_error_test(R, t, x, translation: list[int], R_F, T_F, C) -> tuple[float, float]:
+    """F statistic and its critical value for "the robot's pose error dominates the noise".
+
+    Within the translation set (one orientation, nearby positions) a smooth robot error
+    nearly cancels, so the least-squares residuals of those scans alone (Eq. 9 by
+    Procrustes, ``3 n_T - 6`` degrees of freedom) measure the sensor noise and the
+    repeatability; the equal-weight joint fit's residuals over all scans (``3N - 9``)
+    add the robot's pose error between orientations. The translation set's residual
+    space lies inside the joint fit's, so with noise alone
+    ``F = [(RSS_J - RSS_T) / (df_J - df_T)] / [RSS_T / df_T]`` is F-distributed;
+    the critical value is at :data:`ROBOT_ERROR_LEVEL`.
+    """
+    n, n_t = len(x), len(translation)
+    # From the default's solution two Gauss-Newton steps reach the equal-weight optimum.
+    R_J, T_J, C_J = _gauss_newton(R, t, x, R_F, T_F, C, np.eye(3 * n), iterations=2)
+    rss_joint = float(np.sum((_mapped(R, t, x, R_J, T_J) - C_J) ** 2))
+    R_0 = R[translation[0]]
+    R_T = translation_rotation(R_0, t[translation], x[translation])
+    mapped = x[translation] @ (R_0 @ R_T).T + t[translation]
+    rss_t = float(np.sum((mapped - mapped.mean(axis=0)) ** 2))
+    df_t, df_joint = 3 * n_t - 6, 3 * n - 9
+    critical = _f_critical(df_joint - df_t, df_t)
+    if rss_t <= 0.0:
+        return (np.inf if rss_joint > 1e-18 else 0.0), critical
+    return ((rss_joint - rss_t) / (df_joint - df_t)) / (rss_t / df_t), critical
+
+
+@lru_cache(maxsize=64)
+def _f_critical(df_1: int, df_2: int) -> float:
+    return float(f_distribution.ppf(1.0 - ROBOT_ERROR_LEVEL, df_1, df_2))
+
+
+def _versus_paper(R, t, x, translation, rotation, joint, robust):
+    """The paper's (R_F, T_F, warnings) when the default should return it, and why.
+
+    ``joint`` is the default's (R_F, T_F, C, W), ``robust`` its per-scan weights. ``None``
+    (keep the joint solution) when the paper's method does not apply to the scans, when a
+    scan was down-weighted as an outlier (the paper's method has no guard against it), or
+    when the joint solution is shown the nearer: no dominant robot error
+    (:func:`robot_error_test`) and a probability of being the farther
+    (:func:`probability_farther`) of at most :data:`PAPER_RISK`.
+    """
+    R_F, T_F, C, W = joint
+    try:
+        _rotation_checks(R, rotation)
+        paper = _paper(R, t, x, translation, rotation)
+    except InputError as exc:
+        return None, f"joint solution (the paper's method does not apply: {exc.message})"
+    outliers = np.flatnonzero(robust < GROSS_OUTLIER_WEIGHT)
+    if len(outliers):
+        return None, (
+            f"joint solution (scan(s) {', '.join(map(str, outliers))} far off the others: "
+            "the paper's method has no guard against them)"
+        )
+    n_t = len(translation)
+    f_stat, critical = (
+        robot_error_test(R, t, x, translation, R_F, T_F, C)
+        if 3 * n_t - 6 < 3 * len(x) - 9
+        else (0.0, np.inf)
+    )
+    cov = _covariance(R, t, x, R_F, T_F, C, W)[3:6, 3:6]
+    farther = probability_farther(T_F, cov, paper[1])
+    robot = f_stat > critical
+    risk = PAPER_RISK_ROBOT_ERROR if robot else PAPER_RISK
+    test = f"robot error test F = {f_stat:.3g} {'>' if robot else '<='} {critical:.3g}" + (
+        ": the robot's pose error dominates the noise" if robot else ""
+    )
+    if farther > risk:
+        return paper, (
+            f"the paper's solution (Eq. 9-14): the joint solution is not shown nearer the "
+            f"truth (probability {farther:.2g} > {risk:g} that it is the farther; {test})"
+        )
+    return None, (
+        f"joint solution (probability {farther:.2g} <= {risk:g} that it is farther from the "
+        f"truth than the paper's; {test})"
+    )
 
 
 # --- degeneracy checks --------------------------------------------------------------
@@ -518,7 +666,7 @@ def _rotation_checks(R, indices) -> list[str]:
     a, b = np.triu_indices(len(idx), k=1)
     # Relative rotations between every pair, so a set turned about one axis is seen
     # whichever scan is taken as reference.
-    pair = Rotation.from_matrix(np.einsum("nji,njk->nik", Rs[a], Rs[b])).as_rotvec()
+    pair = _rotvecs(np.einsum("nji,njk->nik", Rs[a], Rs[b]))
     largest = float(np.degrees(np.linalg.norm(pair[a == 0], axis=1).max()))
     if largest < NO_ROTATION_DEG:
         raise InputError(
@@ -541,15 +689,30 @@ def _rotation_checks(R, indices) -> list[str]:
     return []
 
 
+def _rotvecs(Rs: FloatArray) -> FloatArray:
+    """Axis-angle vectors (M, 3) of rotations (M, 3, 3): ``theta / sin(theta)`` times the
+    antisymmetric part, SciPy's quaternion route where that part vanishes (near 180 deg)."""
+    v = 0.5 * np.stack(
+        [Rs[:, 2, 1] - Rs[:, 1, 2], Rs[:, 0, 2] - Rs[:, 2, 0], Rs[:, 1, 0] - Rs[:, 0, 1]], axis=1
+    )
+    sin = np.linalg.norm(v, axis=1)
+    cos = 0.5 * (np.trace(Rs, axis1=1, axis2=2) - 1.0)
+    theta = np.arctan2(sin, cos)
+    out = v * np.where(sin > 1e-12, theta / np.maximum(sin, 1e-300), 1.0)[:, None]
+    near_pi = cos < -0.99
+    if np.any(near_pi):
+        out[near_pi] = Rotation.from_matrix(Rs[near_pi]).as_rotvec()
+    return np.asarray(out, dtype=float)
+
+
 def _duplicate_warnings(R, t, x) -> list[str]:
-    warnings = []
-    n = len(x)
-    for i in range(n):
-        for j in range(i + 1, n):
-            if (
-                np.linalg.norm(t[i] - t[j]) < DUPLICATE_MM
-                and np.linalg.norm(R[i] - R[j]) < np.radians(DUPLICATE_DEG)
-                and np.linalg.norm(x[i] - x[j]) < DUPLICATE_MM
-            ):
-                warnings.append(f"scans {i} and {j} are duplicates: they add no information")
-    return warnings
+    a, b = np.triu_indices(len(x), k=1)
+    same = (
+        (np.linalg.norm(t[a] - t[b], axis=1) < DUPLICATE_MM)
+        & (np.linalg.norm(R[a] - R[b], axis=(1, 2)) < np.radians(DUPLICATE_DEG))
+        & (np.linalg.norm(x[a] - x[b], axis=1) < DUPLICATE_MM)
+    )
+    return [
+        f"scans {i} and {j} are duplicates: they add no information"
+        for i, j in zip(a[same], b[same], strict=True)
+    ]

@@ -15,7 +15,14 @@ from backend.engine.frames import (
     transform_from_rt,
     transform_points,
 )
-from backend.engine.handeye import paper_rotation, paper_translation, solve_flexible
+from backend.engine.handeye import (
+    PAPER_RISK,
+    paper_rotation,
+    paper_translation,
+    probability_farther,
+    robot_error_test,
+    solve_flexible,
+)
 from tests.utils.synthetic import (
     random_rotation,
     rotation_error_deg,
@@ -75,12 +82,18 @@ def test_default_solves_sets_where_every_pose_differs() -> None:
 def test_noisy_scans_stay_within_bounds(method, bound_mm, bound_deg) -> None:
     # 0.03 mm centre noise, 0.02 mm repeatability, sensor 300 mm from the sphere: R_F's
     # error times that lever dominates T_F's. Worst of 5 seeds: paper 2.3 mm / 0.72 deg,
-    # default 0.66 mm / 0.14 deg, within 2 sigma of its own standard deviations.
+    # the default's joint solution 0.45 mm / 0.13 deg; where the default returns the
+    # paper's solution it is the paper's bound that holds.
     for seed in range(5):
         data = sphere_scans(seed, centre_noise_mm=0.03, repeatability_mm=0.02)
         result = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions, method)
         error_mm = translation_error_mm(result.T_flange_sensor, data.T_flange_sensor)
         error_deg = rotation_error_deg(result.T_flange_sensor, data.T_flange_sensor)
+        if result.solution == "paper":
+            bound_mm, bound_deg = 3.0, 1.0
+        else:
+            bound_mm, bound_deg = 1.0, 0.3
+            assert method == "default"
         assert error_mm < bound_mm
         assert error_deg < bound_deg
         assert 0.01 < result.residual_rms_mm < 0.2
@@ -90,40 +103,116 @@ def test_noisy_scans_stay_within_bounds(method, bound_mm, bound_deg) -> None:
             assert error_deg < 3.0 * np.linalg.norm(result.std_rotation_deg)
 
 
-def test_default_beats_the_paper_where_the_robot_is_ideal() -> None:
-    errors = []
-    for seed in range(12):
-        data = sphere_scans(seed, centre_noise_mm=0.03, repeatability_mm=0.02)
+def _errors(seeds, **options) -> tuple[np.ndarray, list[str]]:
+    """Translation errors (seeds, 2) of the paper's method and the default, and what the
+    default returned on each seed."""
+    errors, solutions = [], []
+    for seed in seeds:
+        data = sphere_scans(seed, **options)
         row = []
         for method in METHODS:
             result = solve_flexible(
                 data.T_base_flange, data.centres_sensor_mm, data.motions, method
             )
             row.append(translation_error_mm(result.T_flange_sensor, data.T_flange_sensor))
+        solutions.append(result.solution)
         errors.append(row)
-    paper, default = np.median(np.array(errors), axis=0)
-    assert default <= 0.7 * paper
+    return np.array(errors), solutions
+
+
+def test_default_beats_the_paper_where_the_robot_is_ideal() -> None:
+    errors, solutions = _errors(range(12), centre_noise_mm=0.03, repeatability_mm=0.02)
+    paper, default = errors[:, 0], errors[:, 1]
+    assert np.median(default) <= 0.7 * np.median(paper)
+    assert np.all(default <= paper * (1 + 1e-9))  # on each of these seeds
+    assert "joint" in solutions and "paper" in solutions
 
 
 def test_default_does_not_degrade_with_kinematic_errors() -> None:
-    errors = []
-    for seed in range(12):
-        data = sphere_scans(
-            seed,
-            centre_noise_mm=0.03,
-            repeatability_mm=0.02,
-            kinematic_length_mm=0.5,
-            kinematic_angle_deg=0.05,
+    errors, _ = _errors(
+        range(12),
+        centre_noise_mm=0.03,
+        repeatability_mm=0.02,
+        kinematic_length_mm=0.5,
+        kinematic_angle_deg=0.05,
+    )
+    paper, default = errors[:, 0], errors[:, 1]
+    assert np.all(default <= paper * (1 + 1e-9))
+    assert np.median(default) <= np.median(paper)
+
+
+def test_the_default_returns_the_papers_solution_where_the_robot_error_dominates() -> None:
+    data = sphere_scans(
+        0,
+        centre_noise_mm=0.03,
+        repeatability_mm=0.02,
+        kinematic_length_mm=1.0,
+        kinematic_angle_deg=0.1,
+    )
+    args = (data.T_base_flange, data.centres_sensor_mm, data.motions)
+    paper, default = solve_flexible(*args, "paper"), solve_flexible(*args)
+    assert default.solution == "paper" and default.method == "default"
+    assert np.array_equal(default.T_flange_sensor, paper.T_flange_sensor)
+    assert np.array_equal(default.residuals_mm, paper.residuals_mm)
+    assert "the robot's pose error dominates the noise" in default.solution_note
+    assert paper.solution == "paper" and paper.solution_note == ""
+
+
+def test_the_default_keeps_its_joint_solution_where_the_paper_is_weak() -> None:
+    # Seed 12: Eq. 11's differences nearly collinear, so the paper's R_F is weak about
+    # their line and its T_F several times the joint solution's error.
+    data = sphere_scans(seed=12, centre_noise_mm=0.03, repeatability_mm=0.02)
+    args = (data.T_base_flange, data.centres_sensor_mm, data.motions)
+    paper, default = solve_flexible(*args, "paper"), solve_flexible(*args)
+    assert default.solution == "joint"
+    assert default.solution_note.startswith("joint solution (probability")
+    error = translation_error_mm(default.T_flange_sensor, data.T_flange_sensor)
+    assert error < 0.5 * translation_error_mm(paper.T_flange_sensor, data.T_flange_sensor)
+
+
+def test_probability_farther_matches_its_monte_carlo() -> None:
+    rng = np.random.default_rng(4)
+    cov = np.diag([0.04, 0.01, 0.09])
+    T_F = np.array([1.0, 2.0, 3.0])
+    assert probability_farther(T_F, cov, T_F) == 0.5
+    assert probability_farther(T_F, cov, T_F + np.array([5.0, 0.0, 0.0])) < 1e-12
+    for offset in ([0.2, 0.0, 0.0], [0.1, 0.1, -0.3], [0.0, 0.05, 0.0]):
+        other = T_F + np.asarray(offset)
+        truth = T_F + rng.multivariate_normal(np.zeros(3), cov, 200_000)
+        farther = np.linalg.norm(truth - T_F, axis=1) > np.linalg.norm(truth - other, axis=1)
+        assert abs(probability_farther(T_F, cov, other) - farther.mean()) < 0.005
+
+
+def test_robot_error_test_tells_noise_from_a_robots_pose_error() -> None:
+    stats = {}
+    for name, options in (
+        ("noise", {}),
+        ("robot", {"kinematic_length_mm": 1.0, "kinematic_angle_deg": 0.1}),
+    ):
+        data = sphere_scans(3, centre_noise_mm=0.03, repeatability_mm=0.02, **options)
+        T, x = data.T_base_flange, data.centres_sensor_mm
+        R, t = T[:, :3, :3], T[:, :3, 3]
+        translation = [i for i, m in enumerate(data.motions) if m == "translation"]
+        truth = data.T_flange_sensor
+        stats[name] = robot_error_test(
+            R, t, x, translation, truth[:3, :3], truth[:3, 3], data.sphere_centre_base_mm
         )
-        row = []
-        for method in METHODS:
-            result = solve_flexible(
-                data.T_base_flange, data.centres_sensor_mm, data.motions, method
-            )
-            row.append(translation_error_mm(result.T_flange_sensor, data.T_flange_sensor))
-        errors.append(row)
-    paper, default = np.median(np.array(errors), axis=0)
-    assert default <= paper
+    f_noise, critical = stats["noise"]
+    f_robot, _ = stats["robot"]
+    assert f_noise < critical < f_robot
+
+
+def test_the_default_explains_why_it_has_no_paper_solution_to_compare() -> None:
+    data = sphere_scans(seed=5, n_translation=0, n_rotation=10, centre_noise_mm=0.03)
+    result = solve_flexible(data.T_base_flange, data.centres_sensor_mm, data.motions)
+    assert result.solution == "joint"
+    assert "the paper's method does not apply: the paper's method needs at least 3" in (
+        result.solution_note
+    )
+
+
+def test_paper_risk_is_a_probability() -> None:
+    assert 0.0 < PAPER_RISK < 0.5
 
 
 def test_an_outlier_scan_is_named_and_down_weighted() -> None:
@@ -133,6 +222,8 @@ def test_an_outlier_scan_is_named_and_down_weighted() -> None:
     result = solve_flexible(data.T_base_flange, centres, data.motions)
     assert any("scan 7 disagrees" in w for w in result.warnings)
     assert translation_error_mm(result.T_flange_sensor, data.T_flange_sensor) < 1.0
+    # The paper's method, with no guard against the bad scan, is not offered instead.
+    assert result.solution == "joint" and "scan(s) 7 far off" in result.solution_note
 
 
 @given(
