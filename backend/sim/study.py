@@ -352,9 +352,10 @@ def calibrate_robot(
     """Plan, scan and identify the robot (issue 9); the calibration and a JSON summary.
 
     The plan starts from the design sphere centres and ``T_flange_sensor0`` (the paper's
-    flow's hand-eye); the certified distance is the cell's certificate. The summary holds
-    the plan's predictions, what the scans gave, the identification's figures and its
-    accuracy against the simulator's truth over 200 random work poses (working point at the
+    flow's hand-eye), choosing from ``10 n_scans`` candidates per sphere (at least 200);
+    the certified distance is the cell's certificate. The summary holds the plan's
+    predictions, what the scans gave, the identification's figures and its accuracy
+    against the simulator's truth over 200 random work poses (working point at the
     stand-off, and flange in the hand-eye's gauge; median and p95, mm).
     """
     if len(station.spheres) < 2:
@@ -375,6 +376,7 @@ def calibrate_robot(
         flex.standoff_mm,
         n_scans,
         seed,
+        n_candidates=max(200, 10 * n_scans),
     )
     plan_s = time.perf_counter() - started
     skipped: list[int] = []

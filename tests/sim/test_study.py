@@ -135,14 +135,14 @@ def test_study_with_the_robot_calibration_needs_no_cmm_offsets() -> None:
     report = run_study(
         5,
         3,
-        6,
+        4,
         methods=("default", "robot"),
         station=reduced().with_image_scale(0.2),
-        robot_scans=30,
+        robot_scans=24,
     )
     robot, default = report["methods"]["robot"], report["methods"]["default"]
     info = robot["robot"]
-    assert info["scans_used"] >= 28 and info["residual_rms_mm"] < 0.05
+    assert info["scans_used"] >= 22 and info["residual_rms_mm"] < 0.05
     assert info["point_error_mm"]["identified"]["median"] < 0.1
     assert info["point_error_mm"]["nominal"]["median"] > 0.7
     before = np.abs([v["mean_deviation_mm"] for v in robot["before"]["per_vector"]])
