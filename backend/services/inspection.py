@@ -649,20 +649,20 @@ def ingest_product(
         station = _load_station(session, station_id, station_name)
         _remember(cache.stations, (station_id, station_stamp), station, cache.lock)
     active = {sensor_id: (cal_id, stamp) for _, _, sensor_id, cal_id, stamp, _, _ in in_force}
-    missing_poses = [
-        cal_id
-        for cal_id, stamp in active.values()
-        if cal_id is not None and (cal_id, stamp) not in cache.poses
-    ]
-    if missing_poses:
-        for cal_id, pose in _load_poses(session, missing_poses).items():
-            stamp = next(s for c, s in active.values() if c == cal_id)
-            _remember(cache.poses, (cal_id, stamp), pose, cache.lock)
-    poses = {
-        sensor_id: cache.poses[(cal_id, stamp)]
+    found = {
+        sensor_id: cache.poses.get((cal_id, stamp))
         for sensor_id, (cal_id, stamp) in active.items()
         if cal_id is not None
     }
+    missing_poses = [active[sensor_id][0] for sensor_id, pose in found.items() if pose is None]
+    if missing_poses:
+        loaded = _load_poses(session, missing_poses)
+        for sensor_id, pose in found.items():
+            if pose is None:
+                cal_id, stamp = active[sensor_id]
+                found[sensor_id] = loaded[cal_id]
+                _remember(cache.poses, (cal_id, stamp), loaded[cal_id], cache.lock)
+    poses: dict[int, _Pose] = {s: pose for s, pose in found.items() if pose is not None}
     offset_set_id, offset_stamp = in_force[0][5], in_force[0][6]
 
     order = _index_readings(readings, station)
