@@ -11,8 +11,8 @@ The hand-eye is also measured on the simulated cell (``backend/sim``, the statio
 cell): its taught scan poses, the laser stripes rendered by the simulator and fitted by
 ``sphere_fit``, the hand-eye against the simulator's truth, with an ideal robot (joint noise
 only) and with the simulator's default kinematic errors (stripes only, no images), on the
-bench's seeds 0-29 and, as a check the choice of ``handeye.PAPER_RISK`` did not tune, on
-further seeds 30-129.
+bench's seeds 0-29 and on further seeds 30-129, which the targets of the issue (stated for
+"any seed") also cover but the bench's 30-seed rows do not show.
 
 The default hand-eye returns either its joint refinement or the paper's solution
 (``HandEyeResult.solution``); the rows "joint refinement alone" show the refinement it
