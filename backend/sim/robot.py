@@ -260,15 +260,23 @@ class RobotAccuracy:
 
     point_mm: FloatArray
     flange_mm: FloatArray
+    #: The registration of the working points: the model's base frame in the true one.
+    T_true_model: FloatArray = field(default_factory=lambda: np.eye(4))
 
 
-def _registered(reference: FloatArray, moved: FloatArray) -> FloatArray:
-    """``moved`` (N, 3) after the rigid motion that best fits it onto ``reference``."""
+def _registration(reference: FloatArray, moved: FloatArray) -> FloatArray:
+    """The rigid motion (4, 4) that best fits ``moved`` (N, 3) onto ``reference``."""
     a, b = reference - reference.mean(axis=0), moved - moved.mean(axis=0)
     U, _, Vt = np.linalg.svd(b.T @ a)
     D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
     R = (U @ D @ Vt).T
-    return np.asarray(b @ R.T + reference.mean(axis=0))
+    return transform_from_rt(R, reference.mean(axis=0) - R @ moved.mean(axis=0))
+
+
+def _registered(reference: FloatArray, moved: FloatArray) -> FloatArray:
+    """``moved`` (N, 3) after the rigid motion that best fits it onto ``reference``."""
+    T = _registration(reference, moved)
+    return np.asarray(moved @ T[:3, :3].T + T[:3, 3])
 
 
 def robot_accuracy(
@@ -291,4 +299,5 @@ def robot_accuracy(
     return RobotAccuracy(
         point_mm=np.linalg.norm(_registered(p_true, p_model) - p_true, axis=1),
         flange_mm=np.linalg.norm(_registered(f_true, f_model) - f_true, axis=1),
+        T_true_model=_registration(p_true, p_model),
     )

@@ -308,13 +308,22 @@ def hybrid_work_points(
 
 
 def calibration_errors(
-    station: StationConfig, calibration: CellCalibration, truth: CellTruth
+    station: StationConfig,
+    calibration: CellCalibration,
+    truth: CellTruth,
+    T_true_base: FloatArray | None = None,
 ) -> dict[str, Any]:
-    """How far a calibration is from the simulator's truth (mm, deg)."""
+    """How far a calibration is from the simulator's truth (mm, deg).
+
+    ``T_true_base`` maps the calibration's base frame into the true one (a robot
+    calibration's base frame is its own, see ``docs/robot_calibration.md``); identity by
+    default.
+    """
     he = calibration.T_flange_flex
+    G = np.eye(4) if T_true_base is None else T_true_base
     stationary = {}
     for name, T_true in truth.T_base_sensor.items():
-        T = calibration.T_base_sensor(name)
+        T = G @ calibration.T_base_sensor(name)
         # The error that matters: where the sensor puts a point at its stand-off.
         standoff = np.array([0.0, 0.0, station.sensor(name).standoff_mm, 1.0])
         stationary[name] = float(np.linalg.norm((T @ standoff - T_true @ standoff)[:3]))
@@ -409,6 +418,7 @@ def calibrate_robot(
         return {"median": float(np.median(values)), "p95": float(np.percentile(values, 95))}
 
     summary = {
+        "T_true_base": [[float(v) for v in row] for row in after.T_true_model],
         "plan": {
             "scans": len(plan.spheres),
             "candidates": plan.candidates,
@@ -517,8 +527,11 @@ def run_study(
         offsets = offsets_from_products(hybrid[comp], cmm_mm[comp])
         before = evaluate_accuracy(names, hybrid[evaluation], cmm_mm[evaluation], None)
         after = evaluate_accuracy(names, hybrid[evaluation], cmm_mm[evaluation], offsets)
+        gauge = None
+        if method == "robot":
+            gauge = np.asarray(robot_summary["T_true_base"], dtype=float)
         report["methods"][method] = {
-            "calibration": calibration_errors(station, calibration, driver.cell.truth),
+            "calibration": calibration_errors(station, calibration, driver.cell.truth, gauge),
             "offsets_mm": [[float(v) for v in row] for row in offsets],
             "before": before.as_contract(),
             "after": after.as_contract(),
@@ -603,7 +616,8 @@ def _format_robot(methods: Mapping[str, Any], paper: Mapping[str, Any], vectors:
         f"flange {flange['nominal']['median']:.3f} / {flange['nominal']['p95']:.3f} -> "
         f"{flange['identified']['median']:.3f} / {flange['identified']['p95']:.3f}",
         f"   stationary sensors off by {cal['stationary_error_mean_mm']:.2f} mm mean, "
-        f"{cal['stationary_error_max_mm']:.2f} mm max (at their stand-off)",
+        f"{cal['stationary_error_max_mm']:.2f} mm max (at their stand-off, base frame "
+        "registered)",
     ]
     flows = [(m, methods[m]) for m in ("paper", "default") if m in methods]
     header = [f"{'paper':>13}"]
