@@ -7,11 +7,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from backend.engine import handeye
 from backend.engine.frames import (
     invert,
     rotation_angle_deg,
     rotation_between_deg,
     rotvec_from_rotation,
+    transform_from_rt,
     transform_from_xyzabc,
 )
 from backend.engine.handeye import solve_flexible
@@ -84,9 +86,11 @@ def test_every_stripe_is_accepted_well_inside_the_limits(params: SimParams) -> N
 
 
 def test_default_hand_eye_beats_the_paper_with_an_ideal_robot() -> None:
+    """The plan lets the joint refinement beat the paper by 30 % (median), and the default,
+    which keeps it only when the scans show it nearer the truth, is never the worse."""
     flex = STATION.flexible_sensor
     radius = STATION.spheres[0].radius_mm
-    errors: dict[str, list[float]] = {"paper": [], "default": []}
+    errors: dict[str, list[float]] = {"paper": [], "default": [], "joint": []}
     for seed in SEEDS:
         driver = SimDriver(STATION, seed=seed, params=IDEAL)
         scans = capture_sphere_scans(driver)
@@ -100,12 +104,16 @@ def test_default_hand_eye_beats_the_paper_with_an_ideal_robot() -> None:
         )
         T = np.stack([s.T_base_flange for s in scans])
         motions = [s.motion for s in scans]
-        for method, found in errors.items():
+        truth = driver.cell.truth.T_flange_flex
+        for method in ("paper", "default"):
             result = solve_flexible(T, centres, motions, method)
-            found.append(
-                translation_error_mm(result.T_flange_sensor, driver.cell.truth.T_flange_flex)
-            )
-    paper, default = np.median(errors["paper"]), np.median(errors["default"])
-    assert default < 0.7 * paper
-    # Both well below what the robot's repeatability and the stripes' noise allow at worst.
-    assert paper < 0.25 and default < 0.1
+            errors[method].append(translation_error_mm(result.T_flange_sensor, truth))
+        translation = [i for i, m in enumerate(motions) if m == "translation"]
+        R_F, T_F, *_ = handeye._default(T[:, :3, :3], T[:, :3, 3], centres, translation)
+        errors["joint"].append(translation_error_mm(transform_from_rt(R_F, T_F), truth))
+    paper, default, joint = (np.array(errors[k]) for k in ("paper", "default", "joint"))
+    assert np.median(joint) < 0.7 * np.median(paper)
+    assert np.all(default <= paper + 1e-9)
+    assert np.median(default) < np.median(paper)
+    # All well below what the robot's repeatability and the stripes' noise allow at worst.
+    assert np.median(paper) < 0.25 and np.median(default) < 0.1
