@@ -272,6 +272,8 @@ def _flexible_answer(
         "centre_side": None if side is None else [float(v) for v in side],
         "warnings": [*result.warnings, *warnings],
         "method": result.method,
+        "solution": result.solution,
+        "solution_note": result.solution_note,
         "std_translation_mm": [float(v) for v in result.std_translation_mm],
         "std_rotation_deg": [float(v) for v in result.std_rotation_deg],
     }

@@ -44,6 +44,9 @@ def test_flexible_from_centres(method) -> None:
     assert result["centre_side"] is None
     assert result["warnings"] == []
     assert result["method"] == (method or "default")
+    # Which solution the default returned, and why; the paper's method is its own.
+    assert result["solution"] in ({"paper"} if method == "paper" else {"paper", "joint"})
+    assert isinstance(result["solution_note"], str)
     assert len(result["std_translation_mm"]) == 3 and len(result["std_rotation_deg"]) == 3
 
 
