@@ -39,6 +39,7 @@ import msgspec
 import numpy as np
 from sqlalchemy import Engine, select
 from sqlalchemy.engine import Connection, Dialect
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from sqlalchemy.orm import Session
 
 from backend.engine.compensation import compensate
@@ -53,6 +54,7 @@ from backend.engine.workpiece import solve_321
 from backend.services.errors import ConflictError, InvalidError
 from backend.services.rollups import daily_upsert_sql, daily_upsert_unnest_sql, day_of
 from backend.services.stations import get_station
+from db import session as store
 from db.models import (
     Calibration,
     FeaturePoint,
@@ -242,7 +244,9 @@ def writing(session: Session) -> Iterator[None]:
 def _hold_writer(session: Session, cache: _Cache) -> None:
     waiting = _WRITING in session.info and session.info[_WRITING] is None
     if waiting and session.get_bind().dialect.name == "sqlite":
-        cache.writer.acquire()
+        # Waiting no longer than SQLite itself would: then the store is busy (503).
+        if not cache.writer.acquire(timeout=store.SQLITE_BUSY_TIMEOUT_MS / 1000):
+            raise PoolTimeoutError("the store is busy with other writers")
         session.info[_WRITING] = cache.writer
 
 

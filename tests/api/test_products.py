@@ -247,3 +247,23 @@ def test_joints_go_with_flexible_readings_only(
         422,
         f"readings[{stationary}].joints_deg",
     )
+
+
+@pytest.mark.sqlite_only
+def test_a_writer_queued_past_the_busy_timeout_is_503(
+    client: TestClient, keys: dict[str, str], cell: Truth, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import db.session
+    from backend.services import inspection
+
+    monkeypatch.setattr(db.session, "SQLITE_BUSY_TIMEOUT_MS", 100)
+    app: Any = client.app
+    writer = inspection._cache_of(app.state.engine).writer
+    writer.acquire()  # another request of this process is writing, and stays
+    try:
+        response = post(client, keys["plc"], "SN1", body(cell))
+    finally:
+        writer.release()
+    assert response.status_code == 503
+    assert response.headers["Retry-After"]
+    assert post(client, keys["plc"], "SN1", body(cell)).status_code == 201
