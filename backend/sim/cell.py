@@ -157,15 +157,20 @@ class PointReading:
         The feature in the measuring sensor's frame.
     T_base_flange : ndarray (4, 4) or None
         The controller's reported flange pose, for flexible points.
+    joints_deg : ndarray (6,) or None
+        The controller's joint angles with that pose (a KRC's ``$AXIS_ACT``), for flexible
+        points: a robot calibration needs them, since a pose alone does not tell the wrist
+        branch.
     """
 
     point: str
     sensor: str
     p_sensor_mm: FloatArray
     T_base_flange: FloatArray | None
+    joints_deg: FloatArray | None = None
 
     def as_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "point": self.point,
             "sensor": self.sensor,
             "p_sensor_mm": [float(v) for v in self.p_sensor_mm],
@@ -173,6 +178,9 @@ class PointReading:
             if self.T_base_flange is None
             else as_nested_list(self.T_base_flange),
         }
+        if self.joints_deg is not None:
+            out["joints_deg"] = [float(v) for v in self.joints_deg]
+        return out
 
 
 @dataclass(frozen=True)
@@ -453,12 +461,14 @@ class SimulatedCell:
         readings = []
         try:
             for point in self.station.points:
-                T_reported = None
+                T_reported, joints = None, None
                 if point.taught_pose_xyzabc is not None:
                     self.move_flange(transform_from_xyzabc(point.taught_pose_xyzabc))
-                    T_reported = self.reported_flange_pose()
+                    T_reported, joints = self.reported_flange_pose(), self.robot.joints_deg
                 p_sensor = self.measure_feature(point.name)
-                readings.append(PointReading(point.name, point.sensor, p_sensor, T_reported))
+                readings.append(
+                    PointReading(point.name, point.sensor, p_sensor, T_reported, joints)
+                )
         finally:
             self.unload_product()
         return ProductReading(serial, tuple(readings))

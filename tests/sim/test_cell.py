@@ -81,6 +81,16 @@ def test_noise_free_readings_are_the_clamped_part_in_sensor_frames() -> None:
         p = T_base_sensor[:3, :3] @ r.p_sensor_mm + T_base_sensor[:3, 3]
         np.testing.assert_allclose(p, p_base, atol=1e-8)
         assert abs(r.p_sensor_mm[2] - 250.0) < 20.0
+        # The joints reported with a flexible pose are the ones the controller's model
+        # turns into that pose (the bridge posts them for a robot calibration).
+        assert (r.joints_deg is None) == (r.T_base_flange is None)
+        if r.joints_deg is not None:
+            np.testing.assert_allclose(
+                cell.robot.nominal.flange_pose(r.joints_deg), r.T_base_flange, atol=1e-9
+            )
+            assert len(r.as_json()["joints_deg"]) == 6
+        else:
+            assert "joints_deg" not in r.as_json()
 
 
 def test_profiles_lie_on_the_sphere() -> None:
