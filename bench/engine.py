@@ -500,8 +500,17 @@ def main() -> None:
             f"{solve:<{widths[0]}}  {method:<{widths[1]}}  {timing:>{widths[2]}}  "
             f"{error:<{widths[3]}}  {note}"
         )
+    # Every 10-scan hand-eye case counts, the slowest of them decides (a real robot has
+    # kinematic errors, which cost the default's weighting loop more iterations).
+    handeye_times = [
+        (r[2], r[0]) for r in rows if r[1].startswith("default") and r[0].startswith("hand-eye")
+    ]
+    slowest, slowest_case = max(
+        (t for t in handeye_times if np.isfinite(t[0][0])), key=lambda t: t[0][0]
+    )
     targets = [
-        ("hand-eye from 10 scans", 5.0, next(r[2] for r in rows if r[1] == "default")),
+        ("hand-eye from 10 scans, ideal robot", 5.0, handeye_times[0][0]),
+        (f"hand-eye from 10 scans, slowest case ({slowest_case})", 5.0, slowest),
         (
             "stationary from hole centres",
             5.0,
