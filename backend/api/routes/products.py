@@ -8,11 +8,17 @@ another body is 409.
 
 from __future__ import annotations
 
+import email.message
+import json
+from collections.abc import Callable, Coroutine
 from datetime import datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Path, Response, status
-from pydantic import BaseModel, Field
+import msgspec
+from fastapi import APIRouter, Depends, Header, Path, Request, Response, status
+from fastapi.exceptions import RequestValidationError
+from fastapi.routing import APIRoute, _effective_route_context_var
+from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
@@ -90,27 +96,66 @@ class ProductPublic(BaseModel):
     points: list[PointJudgement]
 
 
-@router.post(
-    "/{serial}/measurements",
-    status_code=status.HTTP_201_CREATED,
-    response_model=ProductPublic,
-    responses={
-        404: {"model": Message},
-        409: {"model": Message},
-        413: {"model": Message},
-        422: {"model": Message},
-        503: {"model": Message},
-    },
-)
+async def _raw_body(request: Request) -> bytes:
+    """The request's body as sent (bytes): the route validates it in one pass."""
+    return await request.body()
+
+
+def _is_json(content_type: str | None) -> bool:
+    """FastAPI's rule for a JSON body: ``application/json`` or ``application/*+json``."""
+    if not content_type:
+        return False
+    message = email.message.Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (
+        subtype == "json" or subtype.endswith("+json")
+    )
+
+
+def parse_measurements(raw: bytes, content_type: str | None) -> MeasurementsCreate:
+    """The body, validated as FastAPI validates a ``MeasurementsCreate`` body (the same
+    422s, each naming its field under ``body``), but from the raw bytes in one pass
+    (``model_validate_json``) instead of ``json.loads`` and then ``model_validate``."""
+    if not raw:
+        raise RequestValidationError(
+            [{"type": "missing", "loc": ("body",), "msg": "Field required", "input": None}]
+        )
+    try:
+        if _is_json(content_type):
+            return MeasurementsCreate.model_validate_json(raw)
+        return MeasurementsCreate.model_validate(raw)  # refused, as FastAPI refuses it
+    except ValidationError as exc:
+        if exc.errors()[0]["type"] == "json_invalid":
+            try:
+                json.loads(raw)
+            except ValueError as bad:  # FastAPI's answer: the position of the fault
+                where = bad.pos if isinstance(bad, json.JSONDecodeError) else 0
+                raise RequestValidationError(
+                    [{"type": "json_invalid", "loc": ("body", where), "msg": "JSON decode error"}]
+                ) from None
+        raise RequestValidationError(
+            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors(include_url=False)]
+        ) from None
+
+
+_ENCODER = msgspec.json.Encoder()
+
+
 def post_measurements(
     serial: Serial,
-    body: MeasurementsCreate,
+    raw: Annotated[bytes, Depends(_raw_body)],
+    request: Request,
     session: SessionDep,
-    response: Response,
     _caller: PlcCaller,
     idempotency_key: IdempotencyKey = None,
-) -> dict[str, Any]:
+) -> Response:
     """Inspect one product: unify (Eq. 1-2), 3-2-1 frame, compensate (Eq. 25), judge, store."""
+    # The body is a ``MeasurementsCreate`` (documented so by ``_RawBodyRoute``), parsed by
+    # ``parse_measurements``; the answer, a ``ProductPublic`` (documented), is encoded once
+    # by msgspec: ``inspection.ingest_product`` builds it of plain ints, floats, strings
+    # and lists, and a replay's comes from the stored product the same way.
+    body = parse_measurements(raw, request.headers.get("content-type"))
     readings = [
         inspection.Reading(
             point=r.point,
@@ -149,9 +194,55 @@ def post_measurements(
             session.rollback()
             if attempt == 1:
                 raise
-    if answer.replayed:
-        response.headers["Idempotent-Replayed"] = "true"
-    return answer.body  # validated once, by the response model
+    return Response(
+        _ENCODER.encode(answer.body),
+        status_code=status.HTTP_201_CREATED,
+        media_type="application/json",
+        headers={"Idempotent-Replayed": "true"} if answer.replayed else None,
+    )
+
+
+class _RawBodyRoute(APIRoute):
+    """The ingest route: its handler gets the body as bytes (the endpoint validates them,
+    :func:`parse_measurements`), while the OpenAPI document shows ``MeasurementsCreate``
+    as the request body, exactly as for a ``body: MeasurementsCreate`` parameter.
+
+    FastAPI builds a route's handler, for the route itself and for each router it is
+    included in, from the endpoint's signature (which has no body parameter); the body
+    field a ``body: MeasurementsCreate`` parameter would give is set once the handler is
+    built, where the OpenAPI document reads it.
+    """
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+        context = _effective_route_context_var.get()
+        target = context if context is not None and context.original_route is self else self
+        target.body_field = _documented_body_field(self.path)
+        return handler
+
+
+def _documented_body_field(path: str) -> Any:
+    def documented(body: MeasurementsCreate) -> None:
+        """Never called: FastAPI reads the body field off its signature."""
+
+    return APIRoute(path, documented, methods=["POST"]).body_field
+
+
+router.add_api_route(
+    "/{serial}/measurements",
+    post_measurements,
+    methods=["POST"],
+    status_code=status.HTTP_201_CREATED,
+    response_model=ProductPublic,
+    responses={
+        404: {"model": Message},
+        409: {"model": Message},
+        413: {"model": Message},
+        422: {"model": Message},
+        503: {"model": Message},
+    },
+    route_class_override=_RawBodyRoute,
+)
 
 
 @router.get("/{serial}", response_model=list[ProductPublic], responses={404: {"model": Message}})
