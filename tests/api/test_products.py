@@ -267,3 +267,53 @@ def test_a_writer_queued_past_the_busy_timeout_is_503(
     assert response.status_code == 503
     assert response.headers["Retry-After"]
     assert post(client, keys["plc"], "SN1", body(cell)).status_code == 201
+
+
+def test_openapi_documents_the_body_and_answer_models(client: TestClient) -> None:
+    # The route reads the raw body itself: the document must still show the models.
+    doc = client.get("/api/v1/openapi.json").json()
+    operation = doc["paths"][URL.format(serial="{serial}")]["post"]
+    assert operation["requestBody"] == {
+        "content": {
+            "application/json": {"schema": {"$ref": "#/components/schemas/MeasurementsCreate"}}
+        },
+        "required": True,
+    }
+    answer = operation["responses"]["201"]["content"]["application/json"]["schema"]
+    assert answer == {"$ref": "#/components/schemas/ProductPublic"}
+    schemas = doc["components"]["schemas"]
+    assert schemas["MeasurementsCreate"]["required"] == ["station", "cycle", "readings"]
+    assert "PointReadingCreate" in schemas
+
+
+@pytest.mark.parametrize(
+    ("content", "content_type", "field"),
+    [
+        (b"", "application/json", ""),  # no body
+        (b'{"station": ', "application/json", "[12]"),  # FastAPI's: where the JSON breaks
+        (b"[]", "application/json", ""),
+        (b'{"station": "test_cell"}', "text/plain", ""),  # not JSON
+    ],
+)
+def test_unreadable_bodies_are_422(
+    client: TestClient, keys: dict[str, str], content: bytes, content_type: str, field: str
+) -> None:
+    response = client.post(
+        URL.format(serial="SN1"),
+        content=content,
+        headers={**auth(keys["plc"]), "Content-Type": content_type},
+    )
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == field
+
+
+def test_a_body_error_names_the_field_and_writes_nothing(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    payload = body(cell)
+    payload["readings"][2]["p_sensor_mm"] = [1.0, "x", 0.0]
+    response = post(client, keys["plc"], "SN1", payload, idem="k-bad")
+    assert response.status_code == 422
+    assert response.json()["field"] == "readings[2].p_sensor_mm[1]"
+    good = post(client, keys["plc"], "SN1", body(cell), idem="k-bad")
+    assert good.status_code == 201 and "Idempotent-Replayed" not in good.headers
