@@ -15,7 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
+import viser
 
 from backend.api.main import create_app
 from backend.services import calibrations, stations
@@ -26,6 +28,7 @@ from backend.sim.cell import SimParams
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import transaction
+from frontend.wizard.app import Wizard
 from tests.frontend.conftest import free_port, serve
 
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "wizard"
@@ -107,3 +110,44 @@ def wizard_url(station: Station) -> Iterator[str]:
         yield f"http://127.0.0.1:{port}"
     finally:
         server.stop()
+
+
+#: What the wizard told the technician: ``(level, title, body)`` per note.
+Notes = list[tuple[str, str, str]]
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[viser.ViserServer]:
+    """A viser server for wizards driven in process (no browser)."""
+    viewer = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield viewer
+    viewer.stop()
+
+
+def new_wizard(server: viser.ViserServer, url: str) -> tuple[Wizard, Notes]:
+    """A fresh wizard on ``server`` (its GUI and scene cleared) for the API at ``url``."""
+    server.gui.reset()
+    server.scene.reset()
+    notes: Notes = []
+    wizard = Wizard(server.gui, server.scene, lambda *note: notes.append(note), url, poll_s=3600.0)
+    return wizard, notes
+
+
+def connected_wizard(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
+    """A fresh wizard signed in with the technician key, at step 1."""
+    wizard, notes = new_wizard(server, station.url)
+    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.connect)
+    assert wizard.state.step == 1, notes
+    return wizard, notes
+
+
+def calibration_history(station: Station, sensor: str) -> dict[str, Any]:
+    """The API's calibration history of ``sensor`` (calibrations and events)."""
+    with httpx.Client(
+        base_url=f"{station.url}/api/v1", headers={"X-API-Key": station.keys["quality"]}
+    ) as api:
+        answer: dict[str, Any] = api.get(
+            f"/stations/{STATION.name}/sensors/{sensor}/calibrations"
+        ).json()
+    return answer

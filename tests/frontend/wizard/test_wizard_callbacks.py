@@ -12,7 +12,6 @@ import io
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import cv2
 import httpx
@@ -25,9 +24,16 @@ from backend.station.file_driver import FileRecorder
 from backend.station.sim_driver import SimDriver
 from frontend.wizard.app import Wizard, holes_overlay, stripe_plot
 from tests.frontend.conftest import free_port
-from tests.frontend.wizard.conftest import PARAMS, SEED, STATION, Station, running_station
-
-Notes = list[tuple[str, str, str]]
+from tests.frontend.wizard.conftest import (
+    PARAMS,
+    SEED,
+    STATION,
+    Station,
+    calibration_history,
+    connected_wizard,
+    new_wizard,
+    running_station,
+)
 
 
 @pytest.fixture
@@ -36,43 +42,10 @@ def station(tmp_path: Path) -> Iterator[Station]:
         yield running
 
 
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    viewer = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    yield viewer
-    viewer.stop()
-
-
-def _wizard(server: viser.ViserServer, url: str) -> tuple[Wizard, Notes]:
-    server.gui.reset()
-    server.scene.reset()
-    notes: Notes = []
-    wizard = Wizard(server.gui, server.scene, lambda *note: notes.append(note), url, poll_s=3600.0)
-    return wizard, notes
-
-
-def _connected(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
-    wizard, notes = _wizard(server, station.url)
-    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
-    wizard._action("Connecting", wizard.connect)
-    assert wizard.state.step == 1, notes
-    return wizard, notes
-
-
-def _history(station: Station, sensor: str) -> dict[str, Any]:
-    with httpx.Client(
-        base_url=f"{station.url}/api/v1", headers={"X-API-Key": station.keys["quality"]}
-    ) as api:
-        answer: dict[str, Any] = api.get(
-            f"/stations/{STATION.name}/sensors/{sensor}/calibrations"
-        ).json()
-    return answer
-
-
 def test_read_only_view_then_a_technician_connects(
     server: viser.ViserServer, station: Station
 ) -> None:
-    wizard, notes = _wizard(server, station.url)
+    wizard, notes = new_wizard(server, station.url)
     # Without a key: the cell is drawn, nothing can be done.
     for node in ("/base", "/base/flange", "/base/flange/sensor", "/base/S01", "/base/work"):
         assert node in wizard.cell.nodes
@@ -102,7 +75,7 @@ def test_read_only_view_then_a_technician_connects(
 def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
     server: viser.ViserServer, station: Station
 ) -> None:
-    wizard, notes = _connected(server, station)
+    wizard, notes = connected_wizard(server, station)
     wizard.extra_in.value = 2  # type: ignore[misc]
     wizard._action("Planning", wizard.propose_plan)
     scans = wizard.state.scans
@@ -126,7 +99,7 @@ def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
     assert wizard.progress.value == 100.0 and not wizard.solve_he_btn.disabled
     assert "/base/stripes/scan_12" in wizard.cell.scene._handle_from_node_name
 
-    flex_before = _history(station, "flex")
+    flex_before = calibration_history(station, "flex")
     wizard._action("Solving", wizard.solve_hand_eye)
     assert wizard.state.step == 2, notes
     he = wizard.state.hand_eye
@@ -138,7 +111,7 @@ def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
     assert f"Residual RMS **{he['result']['residual_rms_mm']:.4f} mm**" in text
     assert text.count("| translation |") == 6 and text.count("| rotation |") == 6
     # Solved, stored, not in force.
-    assert _history(station, "flex")["active_id"] == flex_before["active_id"]
+    assert calibration_history(station, "flex")["active_id"] == flex_before["active_id"]
     wizard.go(1)
     assert wizard.state.step == 1 and wizard.state.hand_eye is not None
 
@@ -155,7 +128,7 @@ def _through_hand_eye(wizard: Wizard) -> None:
 def test_target_needs_mounting_and_a_closed_browser_leaves_nothing_half_written(
     server: viser.ViserServer, station: Station
 ) -> None:
-    wizard, notes = _connected(server, station)
+    wizard, notes = connected_wizard(server, station)
     _through_hand_eye(wizard)
     assert wizard.capture_btn.disabled
     wizard._action("Capturing", wizard.capture_next)
@@ -172,10 +145,10 @@ def test_target_needs_mounting_and_a_closed_browser_leaves_nothing_half_written(
     assert wizard.progress.value == 20.0 and wizard.next_btn.disabled
 
     wizard.close()  # the browser goes away here
-    flex = _history(station, "flex")
+    flex = calibration_history(station, "flex")
     assert len(flex["calibrations"]) == 2 and len(flex["events"]) == 1
     for sensor in ("S01", "S02", "S03"):
-        history = _history(station, sensor)
+        history = calibration_history(station, sensor)
         assert len(history["calibrations"]) == 1 and len(history["events"]) == 1
 
 
@@ -186,7 +159,7 @@ def _png(image: np.ndarray) -> str:
 def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
     server: viser.ViserServer, station: Station
 ) -> None:
-    wizard, notes = _connected(server, station)
+    wizard, notes = connected_wizard(server, station)
     _through_hand_eye(wizard)
     wizard.mounted_in.value = True  # type: ignore[misc]
     wizard._action("Capturing", lambda: wizard.capture_target("S04"))
@@ -207,16 +180,16 @@ def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
     wizard.ask_activation()
     assert notes[-1][0] == "A reason is needed"
 
-    design = {s: _history(station, s)["active_id"] for s in ("flex", "S04")}
+    design = {s: calibration_history(station, s)["active_id"] for s in ("flex", "S04")}
     good = capture.stationary["image_base64"]
     capture.stationary["image_base64"] = _png(np.full((480, 640), 40, np.uint8))
     wizard._action("Activating", lambda: wizard.activate("S04 replaced"))
     assert notes[-1][0] == "The station refused" and "422" in notes[-1][1]
     assert "stationary.image" in notes[-1][1]
-    flex = _history(station, "flex")
+    flex = calibration_history(station, "flex")
     assert flex["active_id"] == design["flex"]
     assert [e["action"] for e in flex["events"]] == ["activate", "activate", "rollback"]
-    assert _history(station, "S04")["active_id"] == design["S04"]
+    assert calibration_history(station, "S04")["active_id"] == design["S04"]
     assert wizard.state.step == 4 and not wizard.state.activated
 
     capture.stationary["image_base64"] = good
@@ -224,7 +197,7 @@ def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
     assert wizard.state.step == 5, notes
     assert sorted(wizard.state.activated) == ["S04", "flex"]
     for sensor, calibration_id in wizard.state.activated.items():
-        history = _history(station, sensor)
+        history = calibration_history(station, sensor)
         assert history["active_id"] == calibration_id
         assert history["events"][-1]["why"] == "S04 replaced"
     assert "Recalibration took" in wizard.done_md.content
@@ -245,7 +218,7 @@ def test_offline_mode_calibrates_from_a_recording(
     recorder = FileRecorder(SimDriver(STATION, seed=SEED + 1, params=PARAMS), tmp_path / "usb")
     recorded = capture_sphere_scans(recorder)
     capture_stationary(recorder, "S01")
-    wizard, notes = _connected(server, station)
+    wizard, notes = connected_wizard(server, station)
     wizard._action("Loading", lambda: wizard.use_recording("usb.zip", _zip(tmp_path / "usb")))
     assert notes[-1] == ("Offline mode", "replaying usb.zip: 11 recorded steps", "blue")
     assert "offline cell" in wizard.robot_md.content
@@ -280,7 +253,7 @@ def test_offline_mode_calibrates_from_a_recording(
 def test_one_action_at_a_time_and_an_unreachable_station(
     server: viser.ViserServer, station: Station
 ) -> None:
-    wizard, notes = _connected(server, station)
+    wizard, notes = connected_wizard(server, station)
     called = []
     with wizard._busy:
         wizard._action("Scanning", lambda: called.append(1))
@@ -291,7 +264,7 @@ def test_one_action_at_a_time_and_an_unreachable_station(
     wizard._action("Scanning", lambda: called.append(1))
     assert called == [1]
 
-    lost, lost_notes = _wizard(server, f"http://127.0.0.1:{free_port()}")
+    lost, lost_notes = new_wizard(server, f"http://127.0.0.1:{free_port()}")
     assert "does not answer" in lost_notes[-1][1]
     lost.key_in.value = "anything"  # type: ignore[misc]
     lost._action("Connecting", lost.connect)

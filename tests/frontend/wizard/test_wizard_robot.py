@@ -13,18 +13,20 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
-import httpx
 import numpy as np
 import pytest
 import viser
 
 from frontend.wizard.app import ROBOT_STEP, Wizard
-from tests.frontend.conftest import free_port
-from tests.frontend.wizard.conftest import STATION, Station, running_station
+from tests.frontend.wizard.conftest import (
+    Notes,
+    Station,
+    calibration_history,
+    connected_wizard,
+    running_station,
+)
 
-Notes = list[tuple[str, str, str]]
 N_SCANS = 24
 
 
@@ -34,36 +36,6 @@ def station(tmp_path: Path) -> Iterator[Station]:
         yield running
 
 
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    viewer = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-    yield viewer
-    viewer.stop()
-
-
-def _connected(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
-    server.gui.reset()
-    server.scene.reset()
-    notes: Notes = []
-    wizard = Wizard(
-        server.gui, server.scene, lambda *note: notes.append(note), station.url, poll_s=3600.0
-    )
-    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
-    wizard._action("Connecting", wizard.connect)
-    assert wizard.state.step == 1, notes
-    return wizard, notes
-
-
-def _history(station: Station, sensor: str) -> dict[str, Any]:
-    with httpx.Client(
-        base_url=f"{station.url}/api/v1", headers={"X-API-Key": station.keys["quality"]}
-    ) as api:
-        answer: dict[str, Any] = api.get(
-            f"/stations/{STATION.name}/sensors/{sensor}/calibrations"
-        ).json()
-    return answer
-
-
 def _certified_distance(station: Station) -> float:
     spheres = station.cell.driver.cell.truth.sphere_centres_base_mm  # type: ignore[attr-defined]
     return float(np.linalg.norm(spheres["sphere1"] - spheres["sphere2"]))
@@ -71,7 +43,7 @@ def _certified_distance(station: Station) -> float:
 
 def _scanned(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
     """Connected, in the robot step, planned and scanned."""
-    wizard, notes = _connected(server, station)
+    wizard, notes = connected_wizard(server, station)
     wizard.go(ROBOT_STEP)
     assert wizard.state.step == ROBOT_STEP
     assert wizard.title.content == "### Robot calibration (beyond the paper)"
@@ -104,7 +76,7 @@ def test_robot_step_plans_scans_solves_and_activates(
     server: viser.ViserServer, station: Station
 ) -> None:
     wizard, notes = _scanned(server, station)
-    before = _history(station, "flex")
+    before = calibration_history(station, "flex")
     # No certified distance entered: the solve is refused, naming the field.
     wizard._action("Solving", wizard.solve_robot)
     assert notes[-1][0] == "The station refused"
@@ -122,14 +94,15 @@ def test_robot_step_plans_scans_solves_and_activates(
     assert f"Dropped ({len(result['dropped'])}" in text and result["dropped"][0] in text
     assert "Hand-eye change from calibration" in text and "Flange moved" in text
     assert result["residual_rms_mm"] < 0.1
-    assert _history(station, "flex")["active_id"] == before["active_id"]  # not yet in force
+    # Not yet in force.
+    assert calibration_history(station, "flex")["active_id"] == before["active_id"]
 
     wizard.robot_reason_in.value = ""  # type: ignore[misc]
     wizard.ask_robot_activation()
     assert notes[-1][0] == "A reason is needed"
     wizard._action("Activating", lambda: wizard.activate_robot("robot calibrated"))
     assert wizard.state.step == 5, notes
-    history = _history(station, "flex")
+    history = calibration_history(station, "flex")
     assert history["active_id"] == calibration["id"]
     assert history["events"][-1]["why"] == "robot calibrated"
     assert wizard.state.active["flex"]["kind"] == "robot"
@@ -163,7 +136,7 @@ def test_robot_calibration_goes_on_to_the_stationary_sensors(
     assert wizard.state.activated["flex"] == robot["id"]
     stored = next(
         c
-        for c in _history(station, "S02")["calibrations"]
+        for c in calibration_history(station, "S02")["calibrations"]
         if c["id"] == wizard.state.activated["S02"]
     )
     # The station's solve used the same corrected pose (from the capture's joints).
