@@ -49,7 +49,6 @@ from backend.engine.errors import InputError
 from backend.engine.frames import (
     orthonormalize,
     rotation_between_deg,
-    rotation_from_rotvec,
     transform_from_rt,
 )
 
@@ -190,30 +189,47 @@ def solve_flexible(
     warnings = _duplicate_warnings(R, t, x)
     translation = [i for i, m in enumerate(motions) if m == "translation"]
     rotation = [i for i, m in enumerate(motions) if m == "rotation"]
-    warnings += _rotation_checks(R, rotation if method == "paper" else range(n))
+    # One set of pairwise relative rotations serves the checks of every scan and of the
+    # rotation scans alone (those of the paper's method, Eq. 13).
+    pairs = _pair_rotvecs(R)
+    warnings += _rotation_checks(R, rotation if method == "paper" else range(n), pairs)
     solution, note = "paper", ""
+    cov = None
     try:
         if method == "paper":
             R_F, T_F, more = _paper(R, t, x, translation, rotation)
             C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
             weights = np.eye(3 * n)
         else:
-            R_F, T_F, C, weights, robust, more = _default(R, t, x, translation)
+            R_F, T_F, C, weights, robust, more, equal_fit = _default(R, t, x, translation)
+            cov = _covariance(R, t, x, R_F, T_F, C, weights)
             paper, note = _versus_paper(
-                R, t, x, translation, rotation, (R_F, T_F, C, weights), robust
+                R,
+                t,
+                x,
+                translation,
+                rotation,
+                (R_F, T_F, C, weights),
+                robust,
+                cov=cov,
+                equal_fit=equal_fit,
+                pairs=pairs,
             )
             solution = "joint"
             if paper is not None:
                 # The paper's solution, its uncertainty still from the joint model's weights.
                 R_F, T_F, more = paper
                 C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
-                solution = "paper"
+                solution, cov = "paper", None
     except np.linalg.LinAlgError as exc:
         raise InputError(f"the scans are numerically degenerate ({exc})", "scans") from exc
     warnings += more
     mapped = _mapped(R, t, x, R_F, T_F)
     residuals = np.linalg.norm(mapped - C, axis=1)
-    std_t, std_r = _standard_deviations(R, t, x, R_F, T_F, C, weights)
+    if cov is None:
+        cov = _covariance(R, t, x, R_F, T_F, C, weights)
+    var = np.clip(np.diag(cov), 0.0, None)
+    std_t, std_r = np.sqrt(var[3:6]), np.degrees(np.sqrt(var[:3]))
     if np.linalg.norm(std_t) > POOR_STD_MM or np.linalg.norm(std_r) > POOR_STD_DEG:
         warnings.append(
             f"the scans determine the hand-eye poorly (std {np.linalg.norm(std_t):.3g} mm, "
@@ -421,46 +437,139 @@ def _default(R, t, x, translation: list[int]):
     corr = pose_correlation(R, t)
     ratio, robust = 0.0, np.ones(n)
     W = np.eye(3 * n)
+    R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
+    equal_fit = (R_F, T_F, C)
+    grid = _RemlGrid(R, corr, robust)
     for _ in range(3):
-        R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
         new_robust = _outlier_weights(R, t, x, R_F, T_F, C, np.eye(n) + ratio * corr)
-        new_ratio = _variance_ratio(R, t, x, R_F, corr, new_robust)
+        if not np.array_equal(new_robust, grid.robust):
+            grid = _RemlGrid(R, corr, new_robust)
+        new_ratio = grid.ratio(x, t, R_F)
         if new_ratio == ratio and np.allclose(new_robust, robust, rtol=1e-3):
             break  # the weights are settled: W, and so the solution, would not change
         ratio, robust = new_ratio, new_robust
         # A down-weighted scan carries extra noise of its own, on top of the robot's.
-        W = np.linalg.inv(np.kron(np.diag(1.0 / robust) + ratio * corr, np.eye(3)))
+        W = _kron_eye3(np.linalg.inv(np.diag(1.0 / robust) + ratio * corr))
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
-    return R_F, T_F, C, W, robust, warnings
+    return R_F, T_F, C, W, robust, warnings, equal_fit
+
+
+#: Index pattern of the cross-product matrix: ``[y]x[a, b] = sign * y[c]``.
+_CROSS_ROWS = np.array([0, 0, 1, 1, 2, 2])
+_CROSS_COLS = np.array([1, 2, 0, 2, 0, 1])
+_CROSS_FROM = np.array([2, 1, 2, 0, 1, 0])
+_CROSS_SIGN = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def _jacobian_frame(R: FloatArray) -> FloatArray:
+    """The Jacobian (N, 3, 9) with its constant blocks filled: ``R_i`` for T_F, ``-I`` for
+    C; the rotation block is written by :func:`_rotation_block` at each R_F."""
+    J = np.empty((len(R), 3, 9))
+    J[:, :, 3:6] = R
+    J[:, :, 6:] = -np.eye(3)
+    return J
+
+
+def _rotation_block(R: FloatArray, y: FloatArray, J: FloatArray) -> None:
+    """``J[:, :, :3] = -R_i [y_i]x`` (in place), ``y_i = R_F x_i``."""
+    minus_cross = np.zeros((len(y), 3, 3))
+    minus_cross[:, _CROSS_ROWS, _CROSS_COLS] = y[:, _CROSS_FROM] * -_CROSS_SIGN
+    np.matmul(R, minus_cross, out=J[:, :, :3])
 
 
 def _jacobian(R, x, R_F):
     """d(residual)/d(omega, T_F, C), (3N, 9); R_F perturbed as Exp(omega) R_F."""
-    n = len(x)
-    y = x @ R_F.T
-    y_cross = np.zeros((n, 3, 3))  # [y_i]x, the cross-product matrix of y_i
-    y_cross[:, 0, 1], y_cross[:, 0, 2], y_cross[:, 1, 2] = -y[:, 2], y[:, 1], -y[:, 0]
-    y_cross -= y_cross.transpose(0, 2, 1)
-    J = np.empty((n, 3, 9))
-    J[:, :, :3] = -np.einsum("nij,njk->nik", R, y_cross)
-    J[:, :, 3:6] = R
-    J[:, :, 6:] = -np.eye(3)
-    return J.reshape(3 * n, 9)
+    J = _jacobian_frame(R)
+    _rotation_block(R, x @ R_F.T, J)
+    return J.reshape(3 * len(x), 9)
+
+
+def _exp_so3(omega: FloatArray) -> FloatArray:
+    """Rodrigues, ``Exp(omega)``, in scalars: the Gauss-Newton step's rotation is 3x3 and
+    NumPy's per-call cost would exceed the arithmetic (as
+    :func:`backend.engine.frames.rotation_from_rotvec`)."""
+    a, b, c = omega.tolist()
+    theta = math.sqrt(a * a + b * b + c * c)
+    if theta < 1e-15:
+        return np.array([[1.0, -c, b], [c, 1.0, -a], [-b, a, 1.0]])
+    s, v = math.sin(theta), 1.0 - math.cos(theta)
+    a, b, c = a / theta, b / theta, c / theta
+    return np.array(
+        [
+            [1.0 + v * (a * a - 1.0), v * a * b - s * c, v * a * c + s * b],
+            [v * a * b + s * c, 1.0 + v * (b * b - 1.0), v * b * c - s * a],
+            [v * a * c - s * b, v * b * c + s * a, 1.0 + v * (c * c - 1.0)],
+        ]
+    )
 
 
 def _gauss_newton(R, t, x, R_F, T_F, C, W, iterations: int = 20):
     """Minimise ``r^T W r`` over (R_F on SO(3), T_F, C); ``r`` the fixed-point residuals."""
+    J = _jacobian_frame(R)
+    J_flat = J.reshape(3 * len(x), 9)
     for _ in range(iterations):
-        r = (_mapped(R, t, x, R_F, T_F) - C).reshape(-1)
-        J = _jacobian(R, x, R_F)
-        step = np.linalg.solve(J.T @ W @ J, -J.T @ W @ r)
-        R_F = rotation_from_rotvec(step[:3]) @ R_F
+        y = x @ R_F.T
+        r = (np.einsum("nij,nj->ni", R, y + T_F) + t - C).reshape(-1)
+        _rotation_block(R, y, J)
+        JtW = J_flat.T @ W
+        step = np.linalg.solve(JtW @ J_flat, -(JtW @ r))
+        R_F = _exp_so3(step[:3]) @ R_F
         T_F, C = T_F + step[3:6], C + step[6:]
-        if np.linalg.norm(step) < 1e-12 * (1.0 + np.linalg.norm(T_F) + np.linalg.norm(C)):
+        size = math.sqrt(step @ step)
+        if size < 1e-12 * (1.0 + math.sqrt(T_F @ T_F) + math.sqrt(C @ C)):
             break
     return R_F, T_F, C
+
+
+def _kron_eye3(P: NDArray[np.floating]) -> FloatArray:
+    """``kron(P, I_3)``: a per-scan (N, N) weight on each scan's 3 residuals."""
+    n = len(P)
+    return np.asarray(P[:, None, :, None] * np.eye(3)[None, :, None, :], dtype=float).reshape(
+        3 * n, 3 * n
+    )
+
+
+#: The variance ratios tried by :func:`_variance_ratio` (a log grid, and no robot error).
+REML_RATIOS = np.concatenate([[0.0], np.logspace(-2, 4, 13)])
+
+
+class _RemlGrid:
+    """The restricted likelihood of the variance ratio over :data:`REML_RATIOS` (see
+    :func:`_variance_ratio`): what depends on the poses and the robust weights only (the
+    eigenbasis of the weighted correlation, the normal matrices, their log-determinants),
+    computed once, so each R_F costs the right-hand sides and one batch of 6x6 solves."""
+
+    def __init__(self, R: FloatArray, corr: FloatArray, robust: FloatArray) -> None:
+        n = len(R)
+        self.R, self.robust = R, robust
+        self.h = np.sqrt(robust)
+        h = self.h
+        lam, self.Q = np.linalg.eigh(h[:, None] * corr * h[None])
+        lam = np.clip(lam, 0.0, None)
+        A = np.concatenate([R, -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2) * h[:, None, None]
+        # Rotate scan space into corr's eigenbasis: (Q^T kron I3) A.
+        self.A_e = np.einsum("nk,nij->kij", self.Q, A).reshape(-1, 6)
+        self.dof = 3 * n - 6
+        self.w = np.repeat(1.0 / (1.0 + REML_RATIOS[:, None] * lam[None]), 3, axis=1)  # (G, 3n)
+        self.M = np.einsum("gr,ri,rj->gij", self.w, self.A_e, self.A_e)
+        self.log_w = np.sum(np.log(self.w), axis=1)
+        self.log_det = np.linalg.slogdet(self.M)[1]
+
+    def ratio(self, x: FloatArray, t: FloatArray, R_F: FloatArray) -> float:
+        """The grid's maximum-likelihood ratio at R_F."""
+        b = -(np.einsum("nij,nj->ni", self.R, x @ R_F.T) + t) * self.h[:, None]
+        b_e = np.einsum("nk,ni->ki", self.Q, b).reshape(-1)
+        w, A_e = self.w, self.A_e
+        rhs = np.einsum("gr,ri,r->gi", w, A_e, b_e)
+        sol = np.linalg.solve(self.M, rhs[..., None])[..., 0]
+        r = b_e[None] - sol @ A_e.T
+        s2 = np.einsum("gr,gr->g", w, r * r) / self.dof
+        if np.any(s2 <= 0.0):
+            return 0.0
+        nll = self.dof * np.log(s2) - self.log_w + self.log_det
+        return float(REML_RATIOS[int(np.argmin(nll))])
 
 
 def _variance_ratio(R, t, x, R_F, corr, robust) -> float:
@@ -469,27 +578,7 @@ def _variance_ratio(R, t, x, R_F, corr, robust) -> float:
     grid (R_F held at its current value, T_F and C profiled out). Whitened by the robust
     weights, the model is ``I + ratio * corr'``, diagonalised once, so each grid point
     costs a 6x6 solve."""
-    n = len(x)
-    h = np.sqrt(robust)
-    lam, Q = np.linalg.eigh(h[:, None] * corr * h[None])
-    lam = np.clip(lam, 0.0, None)
-    A = np.concatenate([R, -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2) * h[:, None, None]
-    b = -(np.einsum("nij,nj->ni", R, x @ R_F.T) + t) * h[:, None]
-    # Rotate scan space into corr's eigenbasis: (Q^T kron I3) A.
-    A_e = np.einsum("nk,nij->kij", Q, A).reshape(-1, 6)
-    b_e = np.einsum("nk,ni->ki", Q, b).reshape(-1)
-    dof = 3 * n - 6
-    ratios = np.concatenate([[0.0], np.logspace(-2, 4, 13)])
-    w = np.repeat(1.0 / (1.0 + ratios[:, None] * lam[None]), 3, axis=1)  # (G, 3n)
-    M = np.einsum("gr,ri,rj->gij", w, A_e, A_e)
-    rhs = np.einsum("gr,ri,r->gi", w, A_e, b_e)
-    sol = np.linalg.solve(M, rhs[..., None])[..., 0]
-    r = b_e[None] - sol @ A_e.T
-    s2 = np.einsum("gr,gr->g", w, r * r) / dof
-    if np.any(s2 <= 0.0):
-        return 0.0
-    nll = dof * np.log(s2) - np.sum(np.log(w), axis=1) + np.linalg.slogdet(M)[1]
-    return float(ratios[int(np.argmin(nll))])
+    return _RemlGrid(R, corr, robust).ratio(x, t, R_F)
 
 
 def _outlier_weights(R, t, x, R_F, T_F, C, corr) -> FloatArray:
@@ -500,11 +589,18 @@ def _outlier_weights(R, t, x, R_F, T_F, C, corr) -> FloatArray:
     r = _mapped(R, t, x, R_F, T_F) - C
     P = np.linalg.inv(corr)
     z = (P @ r) / np.sqrt(np.diag(P))[:, None]
-    norms = np.linalg.norm(z, axis=1)
+    norms = np.sqrt(np.einsum("ni,ni->n", z, z))
     # The median norm of a 3-D normal vector is 1.5382 sigma.
-    sigma = float(np.median(norms)) / 1.5382 + 1e-12
+    sigma = _median(norms) / 1.5382 + 1e-12
     u = norms / (OUTLIER_K * sigma)
     return np.where(u <= 1.0, 1.0, np.maximum(1.0 / np.maximum(u, 1e-12) ** 2, 1e-9))
+
+
+def _median(values: FloatArray) -> float:
+    """``np.median`` of a short 1-D array, by one sort (its own cost is mostly overhead)."""
+    v = np.sort(values)
+    k = len(v) // 2
+    return float(v[k]) if len(v) % 2 else float((v[k - 1] + v[k]) / 2.0)
 
 
 def _covariance(R, t, x, R_F, T_F, C, W) -> FloatArray:
@@ -517,11 +613,6 @@ def _covariance(R, t, x, R_F, T_F, C, W) -> FloatArray:
         return np.asarray(s2 * np.linalg.inv(J.T @ W @ J), dtype=float)
     except np.linalg.LinAlgError:
         return np.full((9, 9), np.inf)
-
-
-def _standard_deviations(R, t, x, R_F, T_F, C, W):
-    var = np.clip(np.diag(_covariance(R, t, x, R_F, T_F, C, W)), 0.0, None)
-    return np.sqrt(var[3:6]), np.degrees(np.sqrt(var[:3]))
 
 
 # --- the default against the paper's solution -----------------------------------------
@@ -556,9 +647,15 @@ def robot_error_test(R, t, x, translation: list[int], R_F, T_F, C) -> tuple[floa
     ``F = [(RSS_J - RSS_T) / (df_J - df_T)] / [RSS_T / df_T]`` is F-distributed;
     the critical value is at :data:`ROBOT_ERROR_LEVEL`.
     """
-    n, n_t = len(x), len(translation)
     # From the default's solution two Gauss-Newton steps reach the equal-weight optimum.
-    R_J, T_J, C_J = _gauss_newton(R, t, x, R_F, T_F, C, np.eye(3 * n), iterations=2)
+    R_J, T_J, C_J = _gauss_newton(R, t, x, R_F, T_F, C, np.eye(3 * len(x)), iterations=2)
+    return _robot_error_f(R, t, x, translation, (R_J, T_J, C_J))
+
+
+def _robot_error_f(R, t, x, translation: list[int], equal_fit) -> tuple[float, float]:
+    """:func:`robot_error_test` from the equal-weight joint fit ``(R_F, T_F, C)``."""
+    n, n_t = len(x), len(translation)
+    R_J, T_J, C_J = equal_fit
     rss_joint = float(np.sum((_mapped(R, t, x, R_J, T_J) - C_J) ** 2))
     R_0 = R[translation[0]]
     R_T = translation_rotation(R_0, t[translation], x[translation])
@@ -576,7 +673,9 @@ def _f_critical(df_1: int, df_2: int) -> float:
     return float(f_distribution.ppf(1.0 - ROBOT_ERROR_LEVEL, df_1, df_2))
 
 
-def _versus_paper(R, t, x, translation, rotation, joint, robust):
+def _versus_paper(
+    R, t, x, translation, rotation, joint, robust, cov=None, equal_fit=None, pairs=None
+):
     """The paper's (R_F, T_F, warnings) when the default should return it, and why.
 
     ``joint`` is the default's (R_F, T_F, C, W), ``robust`` its per-scan weights. ``None``
@@ -585,10 +684,15 @@ def _versus_paper(R, t, x, translation, rotation, joint, robust):
     when the joint solution is shown the nearer: no dominant robot error
     (:func:`robot_error_test`) and a probability of being the farther
     (:func:`probability_farther`) of at most :data:`PAPER_RISK`.
+
+    What the caller has already computed may be passed: ``cov``, the joint solution's
+    (9, 9) covariance; ``equal_fit``, the equal-weight joint fit ``(R_F, T_F, C)`` (else
+    two Gauss-Newton steps from the joint solution reach it); ``pairs``, the scans'
+    :func:`_pair_rotvecs`.
     """
     R_F, T_F, C, W = joint
     try:
-        _rotation_checks(R, rotation)
+        _rotation_checks(R, rotation, pairs)
         paper = _paper(R, t, x, translation, rotation)
     except InputError as exc:
         return None, f"joint solution (the paper's method does not apply: {exc.message})"
@@ -599,13 +703,15 @@ def _versus_paper(R, t, x, translation, rotation, joint, robust):
             "the paper's method has no guard against them)"
         )
     n_t = len(translation)
-    f_stat, critical = (
-        robot_error_test(R, t, x, translation, R_F, T_F, C)
-        if 3 * n_t - 6 < 3 * len(x) - 9
-        else (0.0, np.inf)
-    )
-    cov = _covariance(R, t, x, R_F, T_F, C, W)[3:6, 3:6]
-    farther = probability_farther(T_F, cov, paper[1])
+    if 3 * n_t - 6 >= 3 * len(x) - 9:
+        f_stat, critical = 0.0, np.inf
+    elif equal_fit is None:
+        f_stat, critical = robot_error_test(R, t, x, translation, R_F, T_F, C)
+    else:
+        f_stat, critical = _robot_error_f(R, t, x, translation, equal_fit)
+    if cov is None:
+        cov = _covariance(R, t, x, R_F, T_F, C, W)
+    farther = probability_farther(T_F, cov[3:6, 3:6], paper[1])
     robot = f_stat > critical
     risk = PAPER_RISK_ROBOT_ERROR if robot else PAPER_RISK
     test = f"robot error test F = {f_stat:.3g} {'>' if robot else '<='} {critical:.3g}" + (
@@ -657,17 +763,38 @@ def _translation_spread(t_translation: FloatArray, strict: bool) -> list[str]:
     return []
 
 
-def _rotation_checks(R, indices) -> list[str]:
-    """Rotations too small, or all about one axis: T_F (along it) is unobservable."""
+@lru_cache(maxsize=32)
+def _pairs(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """``np.triu_indices(n, k=1)``, kept (its own cost exceeds the checks')."""
+    a, b = np.triu_indices(n, k=1)
+    a.flags.writeable = b.flags.writeable = False
+    return a, b
+
+
+def _pair_rotvecs(R: FloatArray):
+    """Every pair ``a < b`` of scans and the axis-angle vector of ``R_a^T R_b``."""
+    a, b = _pairs(len(R))
+    return a, b, _rotvecs(np.einsum("nji,njk->nik", R[a], R[b]))
+
+
+def _rotation_checks(R, indices, pairs=None) -> list[str]:
+    """Rotations too small, or all about one axis: T_F (along it) is unobservable.
+
+    ``pairs`` is :func:`_pair_rotvecs` of all the scans, if already computed; the pairs
+    within ``indices`` are taken from it.
+    """
     idx = list(indices)
     if len(idx) < 2:
         return []
-    Rs = R[idx]
-    a, b = np.triu_indices(len(idx), k=1)
+    a, b, rotvecs = _pair_rotvecs(R) if pairs is None else pairs
+    within = np.zeros(len(R), dtype=bool)
+    within[idx] = True
+    inside = within[a] & within[b]
     # Relative rotations between every pair, so a set turned about one axis is seen
     # whichever scan is taken as reference.
-    pair = _rotvecs(np.einsum("nji,njk->nik", Rs[a], Rs[b]))
-    largest = float(np.degrees(np.linalg.norm(pair[a == 0], axis=1).max()))
+    pair = rotvecs[inside]
+    first = (a[inside] == idx[0]) | (b[inside] == idx[0])
+    largest = float(np.degrees(np.linalg.norm(pair[first], axis=1).max()))
     if largest < NO_ROTATION_DEG:
         raise InputError(
             f"rotations too small (largest {largest:.3g} deg < {NO_ROTATION_DEG} deg): "
@@ -706,7 +833,7 @@ def _rotvecs(Rs: FloatArray) -> FloatArray:
 
 
 def _duplicate_warnings(R, t, x) -> list[str]:
-    a, b = np.triu_indices(len(x), k=1)
+    a, b = _pairs(len(x))
     same = (
         (np.linalg.norm(t[a] - t[b], axis=1) < DUPLICATE_MM)
         & (np.linalg.norm(R[a] - R[b], axis=(1, 2)) < np.radians(DUPLICATE_DEG))
