@@ -42,13 +42,13 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 from scipy.spatial.transform import Rotation
 from scipy.stats import f as f_distribution
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
     orthonormalize,
-    rotation_between_deg,
     transform_from_rt,
 )
 
@@ -257,7 +257,12 @@ def _mapped(R: FloatArray, t: FloatArray, x: FloatArray, R_F: FloatArray, T_F: F
 # --- the paper's method, Eq. 9-14 ----------------------------------------------------
 
 
-def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: FloatArray):
+def paper_rotation(
+    R_0: FloatArray,
+    t_translation: FloatArray,
+    x_translation: FloatArray,
+    spread: float | None = None,
+):
     """R_F from translation-only scans (Eq. 10-11).
 
     ``P1 = [X_F1 - X_F2, ..., X_F1 - X_Fn]``, ``P0 = R_0^T [T_02 - T_01, ..., T_0n - T_01]``,
@@ -271,12 +276,15 @@ def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: Fl
         Their flange positions, base frame, mm.
     x_translation : ndarray, shape (n, 3)
         Their sphere centres, sensor frame, mm.
+    spread : float, optional
+        :func:`eq11_spread` of ``x_translation``, if the caller has it.
     """
     P1 = (x_translation[0] - x_translation[1:]).T
     P0 = R_0.T @ (t_translation[1:] - t_translation[0]).T
-    d0 = P0 - P0.mean(axis=1, keepdims=True)
-    d1 = P1 - P1.mean(axis=1, keepdims=True)
-    if eq11_spread(x_translation) < 1e-9:
+    m = P1.shape[1]
+    d0 = P0 - P0.sum(axis=1, keepdims=True) / m
+    d1 = P1 - P1.sum(axis=1, keepdims=True) / m
+    if (eq11_spread(x_translation) if spread is None else spread) < 1e-9:
         raise InputError(
             "Eq. 11's centred difference vectors are collinear, so R_F is not fixed (the "
             "centring removes scan 1: three translation scans leave one direction); use "
@@ -284,7 +292,12 @@ def paper_rotation(R_0: FloatArray, t_translation: FloatArray, x_translation: Fl
             "scans",
         )
     U, _, Vt = np.linalg.svd(d0 @ d1.T)
-    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return _proper(U, Vt)
+
+
+def _proper(U: FloatArray, Vt: FloatArray) -> FloatArray:
+    """``U diag(1, 1, det(U V^T)) V^T``: the rotation nearest ``U S V^T``, no reflection."""
+    return (U * [1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
 
 
 def eq11_spread(x_translation: FloatArray) -> float:
@@ -294,7 +307,7 @@ def eq11_spread(x_translation: FloatArray) -> float:
     three scans always give 0 and four give the spread of the last three.
     """
     P1 = (x_translation[0] - x_translation[1:]).T
-    sv = np.linalg.svd(P1 - P1.mean(axis=1, keepdims=True), compute_uv=False)
+    sv = np.linalg.svd(P1 - P1.sum(axis=1, keepdims=True) / P1.shape[1], compute_uv=False)
     return float(sv[1] / sv[0]) if sv[0] > 0 else 0.0
 
 
@@ -305,10 +318,11 @@ def translation_rotation(R_0: FloatArray, t_translation: FloatArray, x_translati
     all n scans: unlike Eq. 10-11 it keeps scan 1 and works from 3 scans on. It starts the
     default method.
     """
-    d1 = x_translation - x_translation.mean(axis=0)
-    d0 = -(t_translation - t_translation.mean(axis=0)) @ R_0
+    n = len(x_translation)
+    d1 = x_translation - x_translation.sum(axis=0) / n
+    d0 = -(t_translation - t_translation.sum(axis=0) / n) @ R_0
     U, _, Vt = np.linalg.svd(d0.T @ d1)
-    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return _proper(U, Vt)
 
 
 def paper_translation(R: FloatArray, t: FloatArray, x: FloatArray, R_F: FloatArray):
@@ -349,7 +363,7 @@ def _paper(R, t, x, translation: list[int], rotation: list[int]):
             f"Eq. 11's centred differences are nearly collinear (spread {spread:.2g}; scan "
             f"{translation[0]} drops out of them): R_F is weak about their line"
         )
-    R_F = paper_rotation(R_0, t[translation], x[translation])
+    R_F = paper_rotation(R_0, t[translation], x[translation], spread)
     T_F = paper_translation(R[rotation], t[rotation], x[rotation], R_F)
     return R_F, T_F, warnings
 
@@ -445,7 +459,9 @@ def _default(R, t, x, translation: list[int]):
         if not np.array_equal(new_robust, grid.robust):
             grid = _RemlGrid(R, corr, new_robust)
         new_ratio = grid.ratio(x, t, R_F)
-        if new_ratio == ratio and np.allclose(new_robust, robust, rtol=1e-3):
+        if new_ratio == ratio and bool(
+            np.all(np.abs(new_robust - robust) <= 1e-8 + 1e-3 * np.abs(robust))  # np.allclose
+        ):
             break  # the weights are settled: W, and so the solution, would not change
         ratio, robust = new_ratio, new_robust
         # A down-weighted scan carries extra noise of its own, on top of the robot's.
@@ -505,16 +521,27 @@ def _exp_so3(omega: FloatArray) -> FloatArray:
     )
 
 
+def _solve_normal(N: FloatArray, g: FloatArray) -> FloatArray:
+    """``N^-1 g`` for a normal matrix ``N = J^T W J`` by Cholesky (LAPACK's dposv, without
+    NumPy's per-call overhead, which exceeds a 9x9 solve's arithmetic); by LU where ``N``
+    is not numerically positive definite (``np.linalg.solve`` raising if it is singular)."""
+    _, solution, info = lapack.dposv(N, g)
+    if info != 0:
+        return np.asarray(np.linalg.solve(N, g), dtype=float)
+    return np.asarray(solution, dtype=float)
+
+
 def _gauss_newton(R, t, x, R_F, T_F, C, W, iterations: int = 20):
     """Minimise ``r^T W r`` over (R_F on SO(3), T_F, C); ``r`` the fixed-point residuals."""
+    n = len(x)
     J = _jacobian_frame(R)
-    J_flat = J.reshape(3 * len(x), 9)
+    J_flat = J.reshape(3 * n, 9)
     for _ in range(iterations):
         y = x @ R_F.T
-        r = (np.einsum("nij,nj->ni", R, y + T_F) + t - C).reshape(-1)
+        r = (R @ (y + T_F)[:, :, None]).reshape(3 * n) + (t - C).reshape(3 * n)
         _rotation_block(R, y, J)
         JtW = J_flat.T @ W
-        step = np.linalg.solve(JtW @ J_flat, -(JtW @ r))
+        step = _solve_normal(JtW @ J_flat, -(JtW @ r))
         R_F = _exp_so3(step[:3]) @ R_F
         T_F, C = T_F + step[3:6], C + step[6:]
         size = math.sqrt(step @ step)
@@ -553,19 +580,19 @@ class _RemlGrid:
         self.A_e = np.einsum("nk,nij->kij", self.Q, A).reshape(-1, 6)
         self.dof = 3 * n - 6
         self.w = np.repeat(1.0 / (1.0 + REML_RATIOS[:, None] * lam[None]), 3, axis=1)  # (G, 3n)
-        self.M = np.einsum("gr,ri,rj->gij", self.w, self.A_e, self.A_e)
+        self.M = (self.A_e.T[None] * self.w[:, None, :]) @ self.A_e
         self.log_w = np.sum(np.log(self.w), axis=1)
         self.log_det = np.linalg.slogdet(self.M)[1]
 
     def ratio(self, x: FloatArray, t: FloatArray, R_F: FloatArray) -> float:
         """The grid's maximum-likelihood ratio at R_F."""
-        b = -(np.einsum("nij,nj->ni", self.R, x @ R_F.T) + t) * self.h[:, None]
-        b_e = np.einsum("nk,ni->ki", self.Q, b).reshape(-1)
+        b = -((self.R @ (x @ R_F.T)[:, :, None])[:, :, 0] + t) * self.h[:, None]
+        b_e = (self.Q.T @ b).reshape(-1)
         w, A_e = self.w, self.A_e
-        rhs = np.einsum("gr,ri,r->gi", w, A_e, b_e)
+        rhs = (w * b_e) @ A_e
         sol = np.linalg.solve(self.M, rhs[..., None])[..., 0]
         r = b_e[None] - sol @ A_e.T
-        s2 = np.einsum("gr,gr->g", w, r * r) / self.dof
+        s2 = (w * r * r).sum(axis=1) / self.dof
         if np.any(s2 <= 0.0):
             return 0.0
         nll = self.dof * np.log(s2) - self.log_w + self.log_det
@@ -733,19 +760,22 @@ def _versus_paper(
 
 def _check_translation_orientation(R, translation: list[int], strict: bool) -> bool:
     R_0 = R[translation[0]]
-    for i in translation[1:]:
-        angle = rotation_between_deg(R_0, R[i])
-        if angle > TRANSLATION_ORIENTATION_TOLERANCE_DEG:
-            if strict:
-                raise InputError(
-                    f"'translation' scan {i} is turned {angle:.3g} deg from scan "
-                    f"{translation[0]} (more than {TRANSLATION_ORIENTATION_TOLERANCE_DEG} deg):"
-                    " Eq. 9 needs one flange orientation; mark it 'rotation' or use the "
-                    "default method",
-                    f"scans[{i}].T_base_flange",
-                )
-            return False
-    return True
+    # The angle of R_0^T R_i from its trace (frames.rotation_between_deg), all at once.
+    cos = (np.einsum("ji,nji->n", R_0, R[translation[1:]]) - 1.0) / 2.0
+    angles = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    turned = np.flatnonzero(angles > TRANSLATION_ORIENTATION_TOLERANCE_DEG)
+    if len(turned) == 0:
+        return True
+    if strict:
+        i, angle = translation[1 + int(turned[0])], float(angles[turned[0]])
+        raise InputError(
+            f"'translation' scan {i} is turned {angle:.3g} deg from scan "
+            f"{translation[0]} (more than {TRANSLATION_ORIENTATION_TOLERANCE_DEG} deg):"
+            " Eq. 9 needs one flange orientation; mark it 'rotation' or use the "
+            "default method",
+            f"scans[{i}].T_base_flange",
+        )
+    return False
 
 
 def _translation_spread(t_translation: FloatArray, strict: bool) -> list[str]:
@@ -836,7 +866,7 @@ def _duplicate_warnings(R, t, x) -> list[str]:
     a, b = _pairs(len(x))
     same = (
         (np.linalg.norm(t[a] - t[b], axis=1) < DUPLICATE_MM)
-        & (np.linalg.norm(R[a] - R[b], axis=(1, 2)) < np.radians(DUPLICATE_DEG))
+        & (np.sqrt(np.sum((R[a] - R[b]) ** 2, axis=(1, 2))) < np.radians(DUPLICATE_DEG))
         & (np.linalg.norm(x[a] - x[b], axis=1) < DUPLICATE_MM)
     )
     return [
