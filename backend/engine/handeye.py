@@ -78,6 +78,9 @@ POOR_STD_DEG = 0.5
 DUPLICATE_MM = 1e-6
 DUPLICATE_DEG = 1e-6
 
+#: Gauss-Newton stops when its step (mm and rad alike), or the remaining distance to the
+#: optimum that the contraction of its steps predicts, is below this.
+GN_TOLERANCE = 1e-9
 #: Correlation lengths of the robot pose error model (flange position, orientation).
 ERROR_LENGTH_MM = 200.0
 ERROR_LENGTH_DEG = 30.0
@@ -422,7 +425,7 @@ def pose_correlation(R: FloatArray, t: FloatArray) -> FloatArray:
 def _default(R, t, x, translation: list[int]):
     n = len(x)
     warnings: list[str] = []
-    start = None
+    start, R_translation = None, None
     if len(translation) >= 3:
         if not _check_translation_orientation(R, translation, strict=False):
             warnings.append(
@@ -433,9 +436,11 @@ def _default(R, t, x, translation: list[int]):
             spread = _translation_spread(t[translation], strict=False)
             warnings += spread
             if not spread:
-                R_F0 = translation_rotation(R[translation[0]], t[translation], x[translation])
-                T_F0, C0 = translation_and_centre(R, t, x, R_F0, np.eye(3 * n))
-                start = (R_F0, T_F0, C0)
+                R_translation = translation_rotation(
+                    R[translation[0]], t[translation], x[translation]
+                )
+                T_F0, C0 = translation_and_centre(R, t, x, R_translation, np.eye(3 * n))
+                start = (R_translation, T_F0, C0)
     elif translation:
         warnings.append(
             f"only {len(translation)} translation scan(s): started from the linear "
@@ -449,14 +454,17 @@ def _default(R, t, x, translation: list[int]):
         start = linear_fixed_point(R, t, x)
     R_F, T_F, C = start
     corr = pose_correlation(R, t)
+    corr_eig = np.linalg.eigh(corr)
     ratio, robust = 0.0, np.ones(n)
     W = np.eye(3 * n)
     R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
-    equal_fit = (R_F, T_F, C)
-    grid = _RemlGrid(R, corr, robust)
+    # The equal-weight fit (and the translation set's own R_F), for the robot error test.
+    equal_fit = (R_F, T_F, C, R_translation)
+    grid: _RemlGrid | None = None
     for _ in range(3):
-        new_robust = _outlier_weights(R, t, x, R_F, T_F, C, np.eye(n) + ratio * corr)
-        if not np.array_equal(new_robust, grid.robust):
+        P = _model_inverse(corr, corr_eig, ratio, np.ones(n))
+        new_robust = _outlier_weights(R, t, x, R_F, T_F, C, P)
+        if grid is None or not np.array_equal(new_robust, grid.robust):
             grid = _RemlGrid(R, corr, new_robust)
         new_ratio = grid.ratio(x, t, R_F)
         if new_ratio == ratio and bool(
@@ -465,7 +473,7 @@ def _default(R, t, x, translation: list[int]):
             break  # the weights are settled: W, and so the solution, would not change
         ratio, robust = new_ratio, new_robust
         # A down-weighted scan carries extra noise of its own, on top of the robot's.
-        W = _kron_eye3(np.linalg.inv(np.diag(1.0 / robust) + ratio * corr))
+        W = _kron_eye3(_model_inverse(corr, corr_eig, ratio, robust))
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
@@ -536,6 +544,7 @@ def _gauss_newton(R, t, x, R_F, T_F, C, W, iterations: int = 20):
     n = len(x)
     J = _jacobian_frame(R)
     J_flat = J.reshape(3 * n, 9)
+    previous = math.inf
     for _ in range(iterations):
         y = x @ R_F.T
         r = (R @ (y + T_F)[:, :, None]).reshape(3 * n) + (t - C).reshape(3 * n)
@@ -544,10 +553,27 @@ def _gauss_newton(R, t, x, R_F, T_F, C, W, iterations: int = 20):
         step = _solve_normal(JtW @ J_flat, -(JtW @ r))
         R_F = _exp_so3(step[:3]) @ R_F
         T_F, C = T_F + step[3:6], C + step[6:]
+        # Converged when the step, or the distance still to go that the steps' contraction
+        # (linear near the optimum) predicts, ``|s_k| rate / (1 - rate)``, is below tolerance.
         size = math.sqrt(step @ step)
-        if size < 1e-12 * (1.0 + math.sqrt(T_F @ T_F) + math.sqrt(C @ C)):
+        if size < GN_TOLERANCE or (
+            size < 0.5 * previous < math.inf and size * size / (previous - size) < GN_TOLERANCE
+        ):
             break
+        previous = size
     return R_F, T_F, C
+
+
+def _model_inverse(corr, corr_eig, ratio: float, robust: FloatArray) -> FloatArray:
+    """``(diag(1 / robust) + ratio * corr)^-1`` (N, N), the per-scan residual model's
+    inverse: I where there is neither robot error nor an outlier, from corr's
+    eigendecomposition ``corr_eig`` while no scan is down-weighted."""
+    if np.all(robust == 1.0):
+        if ratio == 0.0:
+            return np.eye(len(corr))
+        lam, V = corr_eig
+        return np.asarray((V / (1.0 + ratio * lam)) @ V.T, dtype=float)
+    return np.asarray(np.linalg.inv(np.diag(1.0 / robust) + ratio * corr), dtype=float)
 
 
 def _kron_eye3(P: NDArray[np.floating]) -> FloatArray:
@@ -608,13 +634,12 @@ def _variance_ratio(R, t, x, R_F, corr, robust) -> float:
     return _RemlGrid(R, corr, robust).ratio(x, t, R_F)
 
 
-def _outlier_weights(R, t, x, R_F, T_F, C, corr) -> FloatArray:
+def _outlier_weights(R, t, x, R_F, T_F, C, P) -> FloatArray:
     """Per-scan robust weights from conditional residuals under the inlier model ``corr``
-    (N, N): how far each scan is from what the others predict for it, in units of its own
-    conditional standard deviation, ``(P r)_i / sqrt(P_ii)`` with ``P = corr^-1``
-    (robust scale: MAD)."""
+    (N, N), given as its inverse ``P = corr^-1``: how far each scan is from what the
+    others predict for it, in units of its own conditional standard deviation,
+    ``(P r)_i / sqrt(P_ii)`` (robust scale: MAD)."""
     r = _mapped(R, t, x, R_F, T_F) - C
-    P = np.linalg.inv(corr)
     z = (P @ r) / np.sqrt(np.diag(P))[:, None]
     norms = np.sqrt(np.einsum("ni,ni->n", z, z))
     # The median norm of a 3-D normal vector is 1.5382 sigma.
@@ -676,16 +701,18 @@ def robot_error_test(R, t, x, translation: list[int], R_F, T_F, C) -> tuple[floa
     """
     # From the default's solution two Gauss-Newton steps reach the equal-weight optimum.
     R_J, T_J, C_J = _gauss_newton(R, t, x, R_F, T_F, C, np.eye(3 * len(x)), iterations=2)
-    return _robot_error_f(R, t, x, translation, (R_J, T_J, C_J))
+    return _robot_error_f(R, t, x, translation, (R_J, T_J, C_J, None))
 
 
 def _robot_error_f(R, t, x, translation: list[int], equal_fit) -> tuple[float, float]:
-    """:func:`robot_error_test` from the equal-weight joint fit ``(R_F, T_F, C)``."""
+    """:func:`robot_error_test` from the equal-weight joint fit ``(R_F, T_F, C, R_T)``,
+    ``R_T`` the translation set's :func:`translation_rotation` (``None``: computed here)."""
     n, n_t = len(x), len(translation)
-    R_J, T_J, C_J = equal_fit
+    R_J, T_J, C_J, R_T = equal_fit
     rss_joint = float(np.sum((_mapped(R, t, x, R_J, T_J) - C_J) ** 2))
     R_0 = R[translation[0]]
-    R_T = translation_rotation(R_0, t[translation], x[translation])
+    if R_T is None:
+        R_T = translation_rotation(R_0, t[translation], x[translation])
     mapped = x[translation] @ (R_0 @ R_T).T + t[translation]
     rss_t = float(np.sum((mapped - mapped.mean(axis=0)) ** 2))
     df_t, df_joint = 3 * n_t - 6, 3 * n - 9
@@ -713,9 +740,9 @@ def _versus_paper(
     (:func:`probability_farther`) of at most :data:`PAPER_RISK`.
 
     What the caller has already computed may be passed: ``cov``, the joint solution's
-    (9, 9) covariance; ``equal_fit``, the equal-weight joint fit ``(R_F, T_F, C)`` (else
-    two Gauss-Newton steps from the joint solution reach it); ``pairs``, the scans'
-    :func:`_pair_rotvecs`.
+    (9, 9) covariance; ``equal_fit``, the equal-weight joint fit and the translation set's
+    R_F ``(R_F, T_F, C, R_T or None)`` (else two Gauss-Newton steps from the joint
+    solution reach it); ``pairs``, the scans' :func:`_pair_rotvecs`.
     """
     R_F, T_F, C, W = joint
     try:
@@ -864,10 +891,11 @@ def _rotvecs(Rs: FloatArray) -> FloatArray:
 
 def _duplicate_warnings(R, t, x) -> list[str]:
     a, b = _pairs(len(x))
-    same = (
-        (np.linalg.norm(t[a] - t[b], axis=1) < DUPLICATE_MM)
-        & (np.sqrt(np.sum((R[a] - R[b]) ** 2, axis=(1, 2))) < np.radians(DUPLICATE_DEG))
-        & (np.linalg.norm(x[a] - x[b], axis=1) < DUPLICATE_MM)
+    d = t[a] - t[b]
+    near = np.flatnonzero(np.sqrt(np.einsum("ni,ni->n", d, d)) < DUPLICATE_MM)
+    a, b = a[near], b[near]  # the orientation and the centre only where the positions meet
+    same = (np.linalg.norm(R[a] - R[b], axis=(1, 2)) < np.radians(DUPLICATE_DEG)) & (
+        np.linalg.norm(x[a] - x[b], axis=1) < DUPLICATE_MM
     )
     return [
         f"scans {i} and {j} are duplicates: they add no information"
