@@ -23,7 +23,7 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Float, and_, case, cast, func, literal, select, union_all
+from sqlalchemy import Float, and_, case, cast, false, func, literal, or_, select, union_all
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 from statsmodels.stats._lilliefors import get_lilliefors_table
@@ -53,7 +53,6 @@ LILLIEFORS_MIN_N = 4
 #: The Lilliefors test uses each point's latest CMM'd products in range, as many as the
 #: paper's follow-up study (30): over a year's thousands it would reject any real process.
 LILLIEFORS_N = 30
-EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
 
 
 def _utc(moment: datetime | None) -> datetime | None:
@@ -245,41 +244,48 @@ def _latest_pairs(
     session: Session, station_id: int, start: datetime | None, end: datetime | None
 ) -> Any:
     """(point, axis, d = hybrid - CMM) of the latest :data:`LILLIEFORS_N` CMM'd products
-    of each point in range: the sample of the Lilliefors test."""
+    of each point in range: the sample of the Lilliefors test.
+
+    Two statements, each an index range per point on ``cmm_results (point_id,
+    measured_at)``: the time of each point's ``LILLIEFORS_N``-th latest result in range
+    (its cutoff), then the results from the cutoffs on, as one OR of per-point ranges whose
+    bounds are values, so that PostgreSQL plans for 30 rows a point (a join on computed
+    cutoffs it plans for a third of the table, and compiles it with JIT).
+    """
     fp, cmm = FeaturePoint, CmmResult
     in_range = time_range(cmm.measured_at, start, end)
-    point_ids = session.scalars(select(fp.id).where(fp.station_id == station_id)).all()
-    cutoffs = []
-    for point_id in point_ids:
-        cutoff = session.scalar(
-            select(cmm.measured_at)
-            .where(cmm.point_id == point_id, *in_range)
-            .order_by(cmm.measured_at.desc())
-            .offset(LILLIEFORS_N - 1)
-            .limit(1)
-        )
-        if cutoff is None:  # fewer than LILLIEFORS_N in range: all of them
-            cutoff = _utc(start) or EPOCH
-        cutoffs.append(
-            select(
-                literal(point_id).label("point_id"),
-                literal(cutoff, type_=cmm.measured_at.type).label("cutoff"),
-            )
-        )
-    # A table of (point, cutoff) joined on the (point, time) index: one short range each.
-    latest = (union_all(*cutoffs) if len(cutoffs) > 1 else cutoffs[0]).subquery("cutoffs")
-    selects = [
+    nth_latest = (
+        select(cmm.measured_at)
+        .where(cmm.point_id == fp.id, *in_range)
+        .order_by(cmm.measured_at.desc())
+        .offset(LILLIEFORS_N - 1)
+        .limit(1)
+        .correlate(fp)
+        .scalar_subquery()
+    )
+    first = _utc(start)
+    ranges = []
+    for point_id, cutoff in session.execute(
+        select(fp.id, nth_latest).where(fp.station_id == station_id).order_by(fp.id)
+    ):
+        if cutoff is not None:
+            ranges.append(and_(cmm.point_id == point_id, cmm.measured_at >= cutoff))
+        elif first is not None:  # fewer than LILLIEFORS_N in range: all of them
+            ranges.append(and_(cmm.point_id == point_id, cmm.measured_at >= first))
+        else:
+            ranges.append(cmm.point_id == point_id)
+    # Each cutoff is in range, so only the end bounds the ranges further.
+    until = time_range(cmm.measured_at, None, end)
+    sample = (
         select(
             cmm.point_id.label("point_id"),
-            literal(i).label("axis"),
-            (getattr(cmm, f"hybrid_{a}") - getattr(cmm, a)).label("d"),
+            *((getattr(cmm, f"hybrid_{a}") - getattr(cmm, a)).label(f"d_{a}") for a in AXES),
         )
-        .select_from(latest)
-        .join(
-            cmm,
-            and_(cmm.point_id == latest.c.point_id, cmm.measured_at >= latest.c.cutoff),
-        )
-        .where(*in_range)
+        .where(or_(false(), *ranges), *until)
+        .cte("sample")
+    )
+    selects = [
+        select(sample.c.point_id, literal(i).label("axis"), sample.c[f"d_{a}"].label("d"))
         for i, a in enumerate(AXES)
     ]
     return union_all(*selects).cte("pairs")
@@ -392,7 +398,7 @@ def correlation(
     _range_check(start, end)
     parts = _cmm_aggregates(session, station.id, start, end)
     n = func.sum(parts.c.n)
-    columns: list[Any] = [parts.c.point_id, n.label("n")]
+    columns: list[Any] = [n.label("n")]
     for a in AXES:
         sh, sc = func.sum(parts.c[f"sh_{a}"]), func.sum(parts.c[f"sc_{a}"])
         shh, scc = func.sum(parts.c[f"shh_{a}"]), func.sum(parts.c[f"scc_{a}"])
@@ -404,7 +410,6 @@ def correlation(
                 f"r_{a}"
             ),
         ]
-    per_point = select(*columns).group_by(parts.c.point_id).subquery("per_point")
 
     pairs = _latest_pairs(session, station.id, start, end)
     vector = (pairs.c.point_id, pairs.c.axis)
@@ -421,29 +426,30 @@ def correlation(
         _std(w_mean * w_n, w_sq, w_n).label("sd"),
     ).cte("ranked")
     phi = _normal_cdf((ranked.c.d - ranked.c.mean) / ranked.c.sd)
-    above = cast(ranked.c.i, Float) / ranked.c.n - phi
-    below = phi - cast(ranked.c.i - 1, Float) / ranked.c.n
-    gap = case((above > below, above), else_=below)
-    lillie = (
+    # D = max(D+, D-) with D+ = max_i (i/n - F(z_i)), D- = max_i (F(z_i) - (i-1)/n): the
+    # same maximum as over each row's larger gap, with F evaluated twice a row, not four times.
+    sides = (
         select(
             ranked.c.point_id,
             ranked.c.axis,
-            func.max(gap).label("D"),
+            func.max(cast(ranked.c.i, Float) / ranked.c.n - phi).label("d_plus"),
+            func.max(phi - cast(ranked.c.i - 1, Float) / ranked.c.n).label("d_minus"),
             func.max(ranked.c.n).label("m"),
         )
         .where(ranked.c.sd > 0)
         .group_by(ranked.c.point_id, ranked.c.axis)
-        .subquery("lillie")
+        .subquery("sides")
     )
+    d_stat = case((sides.c.d_plus > sides.c.d_minus, sides.c.d_plus), else_=sides.c.d_minus)
+    lillie = select(sides.c.point_id, sides.c.axis, d_stat, sides.c.m)
     # Apart from the sums: joined, SQLite re-runs the window query for every vector.
-    tests = {
-        (point_id, int(axis)): (d_stat, m)
-        for point_id, axis, d_stat, m in session.execute(select(lillie))
-    }
+    tests = {(point_id, int(axis)): (d, m) for point_id, axis, d, m in session.execute(lillie)}
     fp = FeaturePoint
     query = (
-        select(fp.id, fp.name, per_point)
-        .join(per_point, per_point.c.point_id == fp.id)
+        select(fp.id, fp.name, *columns)
+        .select_from(parts)
+        .join(fp, fp.id == parts.c.point_id)
+        .group_by(fp.id, fp.name, fp.ordinal)
         .order_by(fp.ordinal)
     )
     p_values = _lilliefors_p(tests)

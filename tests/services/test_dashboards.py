@@ -172,3 +172,41 @@ def test_lilliefors_uses_the_latest_products(
     assert p01x["n"] == 8
     assert p01x["lilliefors_n"] == 5
     assert p01x["lilliefors_d"] == pytest.approx(lilliefors(d, pvalmethod="table")[0], abs=1e-6)
+
+
+@pytest.mark.parametrize("start_h", [None, 6])
+def test_lilliefors_sample_ends_with_the_range(
+    session: Session,
+    data: dict[str, np.ndarray],
+    monkeypatch: pytest.MonkeyPatch,
+    start_h: int | None,
+) -> None:
+    """The latest products before ``end``: CMM'd products 0..7, 6 h apart, end before 7."""
+    monkeypatch.setattr(dashboards, "LILLIEFORS_N", 5)
+    start = None if start_h is None else START + timedelta(hours=start_h)
+    result = dashboards.correlation(session, "test_cell", start, START + timedelta(hours=42))
+    d = data["hybrid"][2:7] - data["cmm"][2:7]
+    for v in result.per_vector:
+        k = ["A", "B", "C", "P01", "P02", "P03"].index(v["point"])
+        j = "xyz".index(v["axis"])
+        assert v["n"] == (7 if start is None else 6)
+        assert v["lilliefors_n"] == 5
+        stat = lilliefors(d[:, k, j], pvalmethod="table")[0]
+        assert v["lilliefors_d"] == pytest.approx(stat, abs=1e-6)
+
+
+def test_lilliefors_takes_all_of_a_short_range(
+    session: Session, data: dict[str, np.ndarray]
+) -> None:
+    """Fewer CMM'd products in range than the sample size: all of them, from ``start``."""
+    start, end = START + timedelta(hours=30), START + timedelta(hours=60)  # products 5..7
+    result = dashboards.correlation(session, "test_cell", start, end)
+    for v in result.per_vector:
+        assert (v["n"], v["lilliefors_n"], v["lilliefors_p"]) == (3, 3, None)  # n < 4: no p
+    result = dashboards.correlation(session, "test_cell", START + timedelta(hours=18), end)
+    d = data["hybrid"][3:8] - data["cmm"][3:8]
+    p01y = next(v for v in result.per_vector if (v["point"], v["axis"]) == ("P01", "y"))
+    assert p01y["lilliefors_n"] == 5
+    assert p01y["lilliefors_d"] == pytest.approx(
+        lilliefors(d[:, 3, 1], pvalmethod="table")[0], abs=1e-6
+    )
