@@ -404,10 +404,18 @@ def linear_fixed_point(R: FloatArray, t: FloatArray, x: FloatArray):
 def translation_and_centre(R, t, x, R_F: FloatArray, W: FloatArray):
     """T_F and C minimising the W-weighted fixed-point residuals for a fixed R_F."""
     n = len(x)
-    A = np.concatenate([R, -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2).reshape(-1, 6)
+    A = _linear_block(R).reshape(3 * n, 6)
     b = -(np.einsum("nij,nj->ni", R, x @ R_F.T) + t).reshape(-1)
     sol = np.linalg.solve(A.T @ W @ A, A.T @ W @ b)
     return sol[:3], sol[3:]
+
+
+def _linear_block(R: FloatArray) -> FloatArray:
+    """``[R_i, -I]`` (N, 3, 6): the fixed-point residuals' coefficients of (T_F, C)."""
+    A = np.empty((len(R), 3, 6))
+    A[:, :, :3] = R
+    A[:, :, 3:] = -np.eye(3)
+    return A
 
 
 def pose_correlation(R: FloatArray, t: FloatArray) -> FloatArray:
@@ -465,7 +473,7 @@ def _default(R, t, x, translation: list[int]):
         P = _model_inverse(corr, corr_eig, ratio, np.ones(n))
         new_robust = _outlier_weights(R, t, x, R_F, T_F, C, P)
         if grid is None or not np.array_equal(new_robust, grid.robust):
-            grid = _RemlGrid(R, corr, new_robust)
+            grid = _RemlGrid(R, corr, new_robust, corr_eig)
         new_ratio = grid.ratio(x, t, R_F)
         if new_ratio == ratio and bool(
             np.all(np.abs(new_robust - robust) <= 1e-8 + 1e-3 * np.abs(robust))  # np.allclose
@@ -491,8 +499,7 @@ def _jacobian_frame(R: FloatArray) -> FloatArray:
     """The Jacobian (N, 3, 9) with its constant blocks filled: ``R_i`` for T_F, ``-I`` for
     C; the rotation block is written by :func:`_rotation_block` at each R_F."""
     J = np.empty((len(R), 3, 9))
-    J[:, :, 3:6] = R
-    J[:, :, 6:] = -np.eye(3)
+    J[:, :, 3:] = _linear_block(R)
     return J
 
 
@@ -592,16 +599,20 @@ class _RemlGrid:
     """The restricted likelihood of the variance ratio over :data:`REML_RATIOS` (see
     :func:`_variance_ratio`): what depends on the poses and the robust weights only (the
     eigenbasis of the weighted correlation, the normal matrices, their log-determinants),
-    computed once, so each R_F costs the right-hand sides and one batch of 6x6 solves."""
+    computed once, so each R_F costs the right-hand sides and one batch of 6x6 solves.
+    ``corr_eig`` is corr's eigendecomposition, used where no scan is down-weighted."""
 
-    def __init__(self, R: FloatArray, corr: FloatArray, robust: FloatArray) -> None:
+    def __init__(self, R: FloatArray, corr: FloatArray, robust: FloatArray, corr_eig=None) -> None:
         n = len(R)
         self.R, self.robust = R, robust
         self.h = np.sqrt(robust)
         h = self.h
-        lam, self.Q = np.linalg.eigh(h[:, None] * corr * h[None])
+        if corr_eig is not None and np.all(robust == 1.0):
+            lam, self.Q = corr_eig
+        else:
+            lam, self.Q = np.linalg.eigh(h[:, None] * corr * h[None])
         lam = np.clip(lam, 0.0, None)
-        A = np.concatenate([R, -np.broadcast_to(np.eye(3), (n, 3, 3))], axis=2) * h[:, None, None]
+        A = _linear_block(R) * h[:, None, None]
         # Rotate scan space into corr's eigenbasis: (Q^T kron I3) A.
         self.A_e = np.einsum("nk,nij->kij", self.Q, A).reshape(-1, 6)
         self.dof = 3 * n - 6
