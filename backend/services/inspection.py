@@ -25,9 +25,12 @@ rows' locks only for their commit).
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+import os
 import threading
+import time
 import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -212,9 +215,56 @@ class _Cache:
     offsets: dict[tuple[int, Any, int], FloatArray] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
     writer: threading.Lock = field(default_factory=threading.Lock)
+    #: The open lock file beside an SQLite database (:class:`_WriterHold`), or ``None``.
+    writer_file: int | None = None
 
 
 _WRITING = "hvi.ingest.writing"
+#: How often a writer of one process polls the lock file another process holds: at most
+#: this long after it is let go (SQLite's own busy handler sleeps 1, 2, 5, 10 ... ms).
+_FILE_LOCK_POLL_S = 0.0005
+
+
+class _WriterHold:
+    """The writer's turn: the process's lock, then (SQLite file) an exclusive ``flock`` of
+    ``<database>-writer.lock``, so that the workers of ``hvi serve --workers N`` queue
+    for the file as the threads of one process queue for the lock. The kernel lets the
+    ``flock`` go when its process dies, so a killed worker never leaves it held."""
+
+    def __init__(self, cache: _Cache, path: str | None) -> None:
+        self.cache = cache
+        self.path = path
+        self.file_held = False
+
+    def acquire(self, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        if not self.cache.writer.acquire(timeout=timeout_s):
+            return False
+        if self.path is None:
+            return True
+        with self.cache.lock:
+            if self.cache.writer_file is None:
+                fd = os.open(
+                    f"{self.path}-writer.lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644
+                )
+                self.cache.writer_file = fd
+                weakref.finalize(self.cache, os.close, fd)
+        while True:
+            try:
+                fcntl.flock(self.cache.writer_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                self.file_held = True
+                return True
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    self.cache.writer.release()
+                    return False
+                time.sleep(_FILE_LOCK_POLL_S)
+
+    def release(self) -> None:
+        if self.file_held and self.cache.writer_file is not None:
+            fcntl.flock(self.cache.writer_file, fcntl.LOCK_UN)
+            self.file_held = False
+        self.cache.writer.release()
 
 
 @contextmanager
@@ -223,10 +273,11 @@ def writing(session: Session) -> Iterator[None]:
     row to the commit) queue on one lock per process and engine.
 
     SQLite lets one writer in at a time; the others retry on a back-off of 1, 2, 5, 10 ...
-    ms (its busy handler), so concurrent requests of one process sleep while the file is
-    already free. Queued on a lock they follow each other at once; the reads and the
-    computing before the writes stay concurrent. (Writers of other processes still meet
-    at the busy handler.) Elsewhere, and for callers outside this block, nothing changes.
+    ms (its busy handler), so concurrent requests sleep while the file is already free.
+    Queued on a lock they follow each other at once; the reads and the computing before
+    the writes stay concurrent. The ingests of other processes on the same file queue on
+    its lock file (:class:`_WriterHold`); other writers (imports, calibrations) still meet
+    at the busy handler. Elsewhere, and for callers outside this block, nothing changes.
     """
     session.info[_WRITING] = None
     try:
@@ -243,11 +294,15 @@ def writing(session: Session) -> Iterator[None]:
 
 def _hold_writer(session: Session, cache: _Cache) -> None:
     waiting = _WRITING in session.info and session.info[_WRITING] is None
-    if waiting and session.get_bind().dialect.name == "sqlite":
+    engine = session.connection().engine
+    if waiting and engine.dialect.name == "sqlite":
+        database = engine.url.database
+        file = database if database and database != ":memory:" else None
+        hold = _WriterHold(cache, os.path.abspath(file) if file else None)
         # Waiting no longer than SQLite itself would: then the store is busy (503).
-        if not cache.writer.acquire(timeout=store.SQLITE_BUSY_TIMEOUT_MS / 1000):
+        if not hold.acquire(store.SQLITE_BUSY_TIMEOUT_MS / 1000):
             raise PoolTimeoutError("the store is busy with other writers")
-        session.info[_WRITING] = cache.writer
+        session.info[_WRITING] = hold
 
 
 _CACHES: weakref.WeakKeyDictionary[Engine, _Cache] = weakref.WeakKeyDictionary()
