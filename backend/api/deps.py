@@ -4,13 +4,17 @@
 ``session.commit()`` once, at the end, so a failure anywhere leaves nothing written (the
 session rolls back when it closes). ``Caller`` dependencies admit only the roles a route
 declares: no key is 401, a key of another role is 403. The key is looked up in the
-request's own session (FastAPI gives a request one ``SessionDep``), not a second one.
+request's own session (FastAPI gives a request one ``SessionDep``), not a second one. The
+ingest route, which does all of its store work in one hop to a worker thread, reads the
+key with :func:`deferred_caller` and checks it first thing in that hop, with the same
+answers.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from typing import Annotated
+from collections.abc import Callable, Coroutine, Iterator
+from dataclasses import dataclass
+from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, Security, status
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
@@ -46,6 +50,36 @@ _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False, scheme_name="
 _bearer = HTTPBearer(auto_error=False, scheme_name="Bearer")
 
 
+def presented_key(api_key: str | None, bearer: HTTPAuthorizationCredentials | None) -> str:
+    """The key a request presents (``X-API-Key`` or ``Authorization: Bearer``); 401 if none."""
+    key = api_key or (bearer.credentials if bearer is not None else None)
+    if not key:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "an API key is required (X-API-Key header)",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    return key
+
+
+def authorize(session: Session, key: str, roles: tuple[str, ...]) -> Principal:
+    """The principal of ``key`` if its role is one of ``roles``: else 401 (unknown or
+    revoked key) or 403 (another role)."""
+    principal = authenticate(session, key)
+    if principal is None:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "unknown or revoked API key",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    if principal.role not in roles:
+        raise HTTPException(
+            status.HTTP_403_FORBIDDEN,
+            f"role {principal.role!r} may not do this; allowed: {', '.join(roles)}",
+        )
+    return principal
+
+
 def caller(*roles: str) -> Callable[..., Principal]:
     """A dependency admitting keys of ``roles`` (``X-API-Key`` or ``Authorization: Bearer``)."""
 
@@ -55,31 +89,41 @@ def caller(*roles: str) -> Callable[..., Principal]:
         bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
         session: Annotated[Session | None, Depends(get_session)] = None,
     ) -> Principal:
-        key = api_key or (bearer.credentials if bearer is not None else None)
-        if not key:
-            raise HTTPException(
-                status.HTTP_401_UNAUTHORIZED,
-                "an API key is required (X-API-Key header)",
-                headers={"WWW-Authenticate": "Bearer"},
-            )
+        key = presented_key(api_key, bearer)
         if session is not None:
-            principal = authenticate(session, key)
-        else:  # called directly, outside FastAPI's injection
-            factory: sessionmaker[Session] = request.app.state.sessionmaker
-            with factory() as own:
-                principal = authenticate(own, key)
-        if principal is None:
-            raise HTTPException(
-                status.HTTP_401_UNAUTHORIZED,
-                "unknown or revoked API key",
-                headers={"WWW-Authenticate": "Bearer"},
-            )
-        if principal.role not in roles:
-            raise HTTPException(
-                status.HTTP_403_FORBIDDEN,
-                f"role {principal.role!r} may not do this; allowed: {', '.join(roles)}",
-            )
-        return principal
+            return authorize(session, key, roles)
+        factory: sessionmaker[Session] = request.app.state.sessionmaker  # called directly
+        with factory() as own:
+            return authorize(own, key, roles)
+
+    dependency.__name__ = f"caller_{'_'.join(roles)}"
+    return dependency
+
+
+@dataclass(frozen=True)
+class KeyCheck:
+    """A presented key and the roles a route admits, checked later by :meth:`authorize`
+    in the session the route opens itself (:func:`deferred_caller`)."""
+
+    key: str
+    roles: tuple[str, ...]
+
+    def authorize(self, session: Session) -> Principal:
+        return authorize(session, self.key, self.roles)
+
+
+def deferred_caller(*roles: str) -> Callable[..., Coroutine[Any, Any, KeyCheck]]:
+    """:func:`caller` for a route that does all its store work in one hop to a worker
+    thread (the ingest): the key is read on the event loop (401 without one, as
+    :func:`caller`), looked up by :meth:`KeyCheck.authorize` first thing in that thread,
+    with the same 401 and 403. FastAPI documents both alike (the same security schemes).
+    """
+
+    async def dependency(
+        api_key: Annotated[str | None, Security(_api_key_header)],
+        bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)],
+    ) -> KeyCheck:
+        return KeyCheck(presented_key(api_key, bearer), roles)
 
     dependency.__name__ = f"caller_{'_'.join(roles)}"
     return dependency
@@ -92,5 +136,7 @@ AdminCaller = Annotated[Principal, Depends(caller("admin"))]
 TechnicianCaller = Annotated[Principal, Depends(caller("admin", "technician"))]
 QualityCaller = Annotated[Principal, Depends(caller("admin", "quality"))]
 PlcCaller = Annotated[Principal, Depends(caller("plc"))]
+#: The ingest's: checked in the route's own session (:func:`deferred_caller`).
+PlcKey = Annotated[KeyCheck, Depends(deferred_caller("plc"))]
 ReaderCaller = Annotated[Principal, Depends(caller(*READERS))]
 AnyCaller = Annotated[Principal, Depends(caller(*READERS, "plc"))]

@@ -21,8 +21,10 @@ from fastapi.routing import APIRoute, _effective_route_context_var
 from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+from starlette.concurrency import run_in_threadpool
 
-from backend.api.deps import PlcCaller, ReaderCaller, SessionDep
+from backend.api.deps import KeyCheck, PlcKey, ReaderCaller, SessionDep
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict, Vec3
 from backend.services import inspection
 from backend.services.errors import NotFoundError
@@ -142,58 +144,82 @@ def parse_measurements(raw: bytes, content_type: str | None) -> MeasurementsCrea
 _ENCODER = msgspec.json.Encoder()
 
 
-def post_measurements(
+async def post_measurements(
     serial: Serial,
     raw: Annotated[bytes, Depends(_raw_body)],
     request: Request,
-    session: SessionDep,
-    _caller: PlcCaller,
+    check: PlcKey,
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Inspect one product: unify (Eq. 1-2), 3-2-1 frame, compensate (Eq. 25), judge, store."""
     # The body is a ``MeasurementsCreate`` (documented so by ``_RawBodyRoute``), parsed by
-    # ``parse_measurements``; the answer, a ``ProductPublic`` (documented), is encoded once
-    # by msgspec: ``inspection.ingest_product`` builds it of plain ints, floats, strings
-    # and lists, and a replay's comes from the stored product the same way.
-    body = parse_measurements(raw, request.headers.get("content-type"))
-    readings = [
-        inspection.Reading(
-            point=r.point,
-            sensor=r.sensor,
-            p_sensor_mm=r.p_sensor_mm,
-            T_base_flange=(
-                r.T_base_flange.model_dump()
-                if isinstance(r.T_base_flange, BaseModel)
-                else r.T_base_flange
-            ),
-            joints_deg=r.joints_deg,
-        )
-        for r in body.readings
-    ]
-    document = body.model_dump(mode="json")
-    for reading in document["readings"]:
-        if reading["joints_deg"] is None:
-            del reading["joints_deg"]  # a body without joints hashes as it did before them
-    for attempt in range(2):
-        try:
-            with inspection.writing(session):
-                answer = inspection.ingest_product(
-                    session,
-                    body.station,
-                    serial,
-                    body.cycle,
-                    body.measured_at,
-                    readings,
-                    document,
-                    idempotency_key,
-                )
-                session.commit()
-            break
-        except IntegrityError:
-            # A concurrent retry stored the product first: answer from it.
-            session.rollback()
-            if attempt == 1:
-                raise
+    # ``parse_measurements``. Everything that touches the store -- the key's look-up, the
+    # inspection, the commit -- runs in one hop to a worker thread, in one session (one
+    # transaction): a product costs one hand-off between the event loop and the threads
+    # instead of one for each dependency.
+    return await run_in_threadpool(
+        _post_measurements,
+        request.app.state.sessionmaker,
+        check,
+        serial,
+        raw,
+        request.headers.get("content-type"),
+        idempotency_key,
+    )
+
+
+def _post_measurements(
+    factory: sessionmaker[Session],
+    check: KeyCheck,
+    serial: str,
+    raw: bytes,
+    content_type: str | None,
+    idempotency_key: str | None,
+) -> Response:
+    with factory() as session:
+        check.authorize(session)  # 401/403 before the body is looked at, as for any route
+        body = parse_measurements(raw, content_type)
+        readings = [
+            inspection.Reading(
+                point=r.point,
+                sensor=r.sensor,
+                p_sensor_mm=r.p_sensor_mm,
+                T_base_flange=(
+                    r.T_base_flange.model_dump()
+                    if isinstance(r.T_base_flange, BaseModel)
+                    else r.T_base_flange
+                ),
+                joints_deg=r.joints_deg,
+            )
+            for r in body.readings
+        ]
+        document = body.model_dump(mode="json")
+        for reading in document["readings"]:
+            if reading["joints_deg"] is None:
+                del reading["joints_deg"]  # a body without joints hashes as it did before
+        for attempt in range(2):
+            try:
+                with inspection.writing(session):
+                    answer = inspection.ingest_product(
+                        session,
+                        body.station,
+                        serial,
+                        body.cycle,
+                        body.measured_at,
+                        readings,
+                        document,
+                        idempotency_key,
+                    )
+                    session.commit()
+                break
+            except IntegrityError:
+                # A concurrent retry stored the product first: answer from it.
+                session.rollback()
+                if attempt == 1:
+                    raise
+    # The answer, a ``ProductPublic`` (documented), is encoded once by msgspec:
+    # ``inspection.ingest_product`` builds it of plain ints, floats, strings and lists,
+    # and a replay's comes from the stored product the same way.
     return Response(
         _ENCODER.encode(answer.body),
         status_code=status.HTTP_201_CREATED,
