@@ -5,8 +5,11 @@
    ``hvi serve --workers N`` runs it); p50/p99 of the round trip.
 2. Sustained rate: 8 concurrent clients; products per second, and the CPU the server's
    processes and the bench's clients spent per product (the machine's cores are shared
-   by both). Baseline in the same run: the same rows (one product and its 58 points per
-   transaction) inserted straight through the driver (sqlite3 / psycopg) by 8 threads.
+   by both). Baseline in the same run: the same rows as the API writes for a product (the
+   product with its request body, its 58 points, its ``Idempotency-Key`` record and the
+   58 upserts of the day's rollup rows), one product per transaction, inserted straight
+   through the driver (sqlite3 / psycopg) by 8 threads; beside it the product (without
+   its body) and its points only, the baseline of earlier runs.
 3. Dashboards over one year of one cell: 100,000 products x 58 points (5.8 M point rows,
    one product in twenty with CMM results), each query timed (median of 3).
 
@@ -17,6 +20,7 @@ on SQLite; API rate >= half the baseline's; each dashboard query < 300 ms.
 
 from __future__ import annotations
 
+import http.client
 import json
 import os
 import socket
@@ -41,6 +45,7 @@ from sqlalchemy import create_engine, text
 from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
 from backend.services import calibrations, dashboards
 from backend.services.keys import create_key
+from backend.services.rollups import daily_upsert_sql, day_of
 from backend.services.stations import (
     get_sensor,
     import_station,
@@ -163,7 +168,7 @@ def _tree_cpu_s(pid: int) -> float:
 
 
 @contextmanager
-def _server(url: str, workers: int) -> Iterator[tuple[str, int]]:
+def _server(url: str, workers: int) -> Iterator[tuple[str, int, int]]:
     port = _free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "backend.api.main:create_app", "--factory",
@@ -182,52 +187,64 @@ def _server(url: str, workers: int) -> Iterator[tuple[str, int]]:
             if time.monotonic() > deadline:
                 raise RuntimeError("server did not start")
             time.sleep(0.1)
-        yield base, process.pid
+        yield base, port, process.pid
     finally:
         process.terminate()
         process.wait(timeout=10)
 
 
+def _payload(station: str) -> bytes:
+    """One product's body, encoded once, as a PLC bridge sends what it has: the clients'
+    CPU is not the API's."""
+    _, readings, _ = _cell_readings()
+    return json.dumps({"station": station, "cycle": 1, "readings": readings}).encode()
+
+
 def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> dict[str, float]:
     key, station = seeded or _seed(url)
-    _, readings, _ = _cell_readings()
     counter = iter(range(10**9))
     lock = threading.Lock()
 
-    # Encoded once, as a PLC bridge sends what it has: the clients' CPU is not the API's.
-    payload = json.dumps({"station": station, "cycle": 1, "readings": readings}).encode()
+    payload = _payload(station)
 
-    def post(client: httpx.Client, base: str) -> float:
+    def post(client: http.client.HTTPConnection) -> float:
         with lock:
             n = next(counter)
         start = time.perf_counter()
-        response = client.post(
-            f"{base}/api/v1/products/B{workers}-{n:07d}/measurements",
-            content=payload,
+        client.request(
+            "POST",
+            f"/api/v1/products/B{workers}-{n:07d}/measurements",
+            body=payload,
             headers={
                 "X-API-Key": key,
                 "Idempotency-Key": f"B{workers}-{n:07d}",
                 "Content-Type": "application/json",
             },
         )
+        response = client.getresponse()
+        answer = response.read()
         elapsed = time.perf_counter() - start
-        if response.status_code != 201 or "Idempotent-Replayed" in response.headers:
-            raise RuntimeError(f"ingest failed: {response.status_code} {response.text[:200]}")
+        if response.status != 201 or response.getheader("Idempotent-Replayed"):
+            raise RuntimeError(f"ingest failed: {response.status} {answer[:200]!r}")
         return elapsed
 
-    with _server(url, workers) as (base, pid):
-        with httpx.Client(timeout=30) as client:
-            for _ in range(20):  # warm up
-                post(client, base)
-            latencies = sorted(post(client, base) for _ in range(LATENCY_POSTS))
+    with _server(url, workers) as (_, port, pid):
+        # http.client on one kept-alive connection per client: the bench's clients share
+        # the machine's cores with the server, so they cost it as little as a client can.
+        client = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        for _ in range(20):  # warm up
+            post(client)
+        latencies = sorted(post(client) for _ in range(LATENCY_POSTS))
+        client.close()
         done = [0] * CLIENTS
         stop = time.perf_counter() + RATE_SECONDS
 
         def worker(k: int) -> None:
-            with httpx.Client(timeout=30) as client:
-                while time.perf_counter() < stop:
-                    post(client, base)
-                    done[k] += 1
+            connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+            while time.perf_counter() < stop:
+                post(connection)
+                done[k] += 1
+            connection.close()
 
         threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
         server_cpu, client_cpu = _tree_cpu_s(pid), time.process_time()
@@ -248,14 +265,16 @@ def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> di
 
 
 def _driver_rows(
-    point_ids: list[int], cal_id: int
-) -> tuple[tuple[Any, ...], list[tuple[Any, ...]]]:
-    """A product row and its 58 point rows, the columns the API writes."""
+    point_ids: list[int], cal_id: int, raw: str
+) -> tuple[tuple[Any, ...], list[tuple[Any, ...]], list[tuple[Any, ...]]]:
+    """A product row, its 58 point rows and its 58 ``point_daily`` rows: the columns the
+    API writes, with the request body as the product's ``raw``, as the API stores it."""
     now = datetime.now(UTC)
-    product = (now, now, True, "[]", "{}", "{}", "{}", "0" * 64)
+    product = (now, now, True, "[]", "{}", "{}", raw, "0" * 64)
     values = (1.0,) * 15
     points = [(pid, now, cal_id, *values, True) for pid in point_ids]
-    return product, points
+    daily = [(pid, day_of(now), 1, 0, *(0.1,) * 12) for pid in sorted(point_ids)]
+    return product, points, daily
 
 
 PRODUCT_COLUMNS = (
@@ -266,10 +285,17 @@ POINT_COLUMNS = (
     "product_id, point_id, measured_at, calibration_id, raw_x, raw_y, raw_z, base_x, base_y, "
     "base_z, work_x, work_y, work_z, comp_x, comp_y, comp_z, dev_x, dev_y, dev_z, ok"
 )
+KEY_COLUMNS = "key, request_hash, product_id, created_at"
 
 
-def _baseline(url: str, kind: str) -> float:
-    """Products per second inserted straight through the driver by 8 threads."""
+def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
+    """Products per second inserted straight through the driver by 8 threads.
+
+    ``full``: the rows the API writes for a product, in one transaction: the product (its
+    ``raw`` the request body), its 58 points, its ``Idempotency-Key`` record, and the 58
+    upserts of the day's ``point_daily`` rows (the statement ingest binds). Otherwise the
+    product (``raw`` = ``{}``) and its points only, as earlier sessions' baseline was.
+    """
     engine = make_engine(url)
     with engine.connect() as connection:
         station_id = connection.execute(text("SELECT id FROM stations")).scalar_one()
@@ -281,6 +307,8 @@ def _baseline(url: str, kind: str) -> float:
     done = [0] * CLIENTS
     stop = time.perf_counter() + RATE_SECONDS
     ph = "?" if kind == "sqlite" else "%s"
+    daily_sql = daily_upsert_sql() if kind == "sqlite" else daily_upsert_sql().replace("?", ph)
+    tag = "F" if full else "D"
 
     def connect() -> Any:
         if kind == "sqlite":
@@ -297,7 +325,7 @@ def _baseline(url: str, kind: str) -> float:
 
     def worker(k: int) -> None:
         connection = connect()
-        product, points = _driver_rows(point_ids, cal_id)
+        product, points, daily = _driver_rows(point_ids, cal_id, raw if full else "{}")
         while time.perf_counter() < stop:
             with lock:
                 n = next(counter)
@@ -305,13 +333,20 @@ def _baseline(url: str, kind: str) -> float:
             cursor.execute(
                 f"INSERT INTO products ({PRODUCT_COLUMNS}) VALUES ({', '.join([ph] * 11)})"
                 + (" RETURNING id" if kind != "sqlite" else ""),
-                (station_id, f"D{n:07d}", 1, *product),
+                (station_id, f"{tag}{n:07d}", 1, *product),
             )
             product_id = cursor.lastrowid if kind == "sqlite" else cursor.fetchone()[0]
             cursor.executemany(
                 f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
                 [(product_id, *row) for row in points],
             )
+            if full:
+                cursor.execute(
+                    f"INSERT INTO idempotency_records ({KEY_COLUMNS}) "
+                    f"VALUES ({', '.join([ph] * 4)})",
+                    (f"{tag}{n:07d}", "0" * 64, product_id, product[1]),
+                )
+                cursor.executemany(daily_sql, daily)
             connection.commit()
             done[k] += 1
         connection.close()
@@ -455,18 +490,27 @@ def main() -> None:
         "bench's clients during the rate"
     )
     print(
+        "bare: the same rows as the API's straight through the driver (product with the "
+        "request as raw, 58 points, key record, 58 day-rollup upserts); bare p+p: the "
+        "product (raw '{}') and its points only, the baseline of earlier runs"
+    )
+    print(
         f"{'store':<11} {'workers':>7} {'p50 ms':>8} {'p99 ms':>8} {'API /s':>8} "
-        f"{'bare /s':>8} {'ratio':>6} {'srv CPU':>8} {'cli CPU':>8}"
+        f"{'bare /s':>8} {'ratio':>6} {'bare p+p':>9} {'ratio':>6} {'srv CPU':>8} "
+        f"{'cli CPU':>8}"
     )
     for kind in kinds:
         with _database(kind) as url:
             seeded = _seed(url)
             runs = {workers: _ingest(url, workers, seeded) for workers in WORKERS}
-            bare = _baseline(url, kind)
+            raw = _payload(seeded[1]).decode()
+            bare = _baseline(url, kind, raw, full=True)
+            bare_pp = _baseline(url, kind, raw, full=False)
         for workers, ingest in runs.items():
             print(
                 f"{kind:<11} {workers:7d} {ingest['p50_ms']:8.1f} {ingest['p99_ms']:8.1f} "
                 f"{ingest['rate']:8.1f} {bare:8.1f} {ingest['rate'] / bare:6.2f} "
+                f"{bare_pp:9.1f} {ingest['rate'] / bare_pp:6.2f} "
                 f"{ingest['server_cpu_ms']:8.1f} {ingest['client_cpu_ms']:8.1f}",
                 flush=True,
             )
