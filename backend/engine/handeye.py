@@ -343,7 +343,9 @@ def paper_translation(R: FloatArray, t: FloatArray, x: FloatArray, R_F: FloatArr
     return np.linalg.solve(A.T @ A, A.T @ b)
 
 
-def _paper(R, t, x, translation: list[int], rotation: list[int]):
+def _paper(R, t, x, translation: list[int], rotation: list[int], checked: bool = False):
+    """Eq. 9-14: (R_F, T_F, warnings). ``checked``: the translation set's shared orientation
+    and its spread have passed already (the default method started from them)."""
     if len(translation) < 3:
         raise InputError(
             f"the paper's method needs at least 3 translation scans (Eq. 10), got "
@@ -357,9 +359,9 @@ def _paper(R, t, x, translation: list[int], rotation: list[int]):
         )
     warnings: list[str] = []
     R_0 = R[translation[0]]
-    _check_translation_orientation(R, translation, strict=True)
-    more = _translation_spread(t[translation], strict=True)
-    warnings += more
+    if not checked:
+        _check_translation_orientation(R, translation, strict=True)
+        _translation_spread(t[translation], strict=True)  # raises, or finds nothing amiss
     spread = eq11_spread(x[translation])
     if 1e-9 <= spread < COLLINEAR_RATIO:
         warnings.append(
@@ -758,7 +760,9 @@ def _versus_paper(
     R_F, T_F, C, W = joint
     try:
         _rotation_checks(R, rotation, pairs)
-        paper = _paper(R, t, x, translation, rotation)
+        # The default started from the translation set only if it passed the same checks.
+        checked = equal_fit is not None and equal_fit[3] is not None
+        paper = _paper(R, t, x, translation, rotation, checked)
     except InputError as exc:
         return None, f"joint solution (the paper's method does not apply: {exc.message})"
     outliers = np.flatnonzero(robust < GROSS_OUTLIER_WEIGHT)
