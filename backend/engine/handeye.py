@@ -593,16 +593,21 @@ def _kron_eye3(P: NDArray[np.floating]) -> FloatArray:
     )
 
 
-#: The variance ratios tried by :func:`_variance_ratio` (a log grid, and no robot error).
+#: The variance ratios tried by :class:`_RemlGrid` (a log grid, and no robot error).
 REML_RATIOS = np.concatenate([[0.0], np.logspace(-2, 4, 13)])
 
 
 class _RemlGrid:
-    """The restricted likelihood of the variance ratio over :data:`REML_RATIOS` (see
-    :func:`_variance_ratio`): what depends on the poses and the robust weights only (the
-    eigenbasis of the weighted correlation, the normal matrices, their log-determinants),
-    computed once, so each R_F costs the right-hand sides and one batch of 6x6 solves.
-    ``corr_eig`` is corr's eigendecomposition, used where no scan is down-weighted."""
+    """sigma_robot^2 / sigma_noise^2 of the residual model
+    ``s^2 (diag(1 / robust) + ratio * corr)``, by restricted maximum likelihood over
+    :data:`REML_RATIOS` (R_F held at its current value, T_F and C profiled out).
+
+    Whitened by the robust weights, the model is ``I + ratio * corr'``, diagonalised once;
+    what depends on the poses and the robust weights only (the eigenbasis, the normal
+    matrices, their log-determinants) is computed once, so each R_F (:meth:`ratio`) costs
+    the right-hand sides and one batch of 6x6 solves. ``corr_eig`` is corr's
+    eigendecomposition, used where no scan is down-weighted.
+    """
 
     def __init__(self, R: FloatArray, corr: FloatArray, robust: FloatArray, corr_eig=None) -> None:
         n = len(R)
@@ -636,15 +641,6 @@ class _RemlGrid:
             return 0.0
         nll = self.dof * np.log(s2) - self.log_w + self.log_det
         return float(REML_RATIOS[int(np.argmin(nll))])
-
-
-def _variance_ratio(R, t, x, R_F, corr, robust) -> float:
-    """sigma_robot^2 / sigma_noise^2 of the residual model
-    ``s^2 (diag(1 / robust) + ratio * corr)``, by restricted maximum likelihood over a log
-    grid (R_F held at its current value, T_F and C profiled out). Whitened by the robust
-    weights, the model is ``I + ratio * corr'``, diagonalised once, so each grid point
-    costs a 6x6 solve."""
-    return _RemlGrid(R, corr, robust).ratio(x, t, R_F)
 
 
 def _outlier_weights(R, t, x, R_F, T_F, C, P) -> FloatArray:
