@@ -604,9 +604,9 @@ class _RemlGrid:
 
     Whitened by the robust weights, the model is ``I + ratio * corr'``, diagonalised once;
     what depends on the poses and the robust weights only (the eigenbasis, the normal
-    matrices, their log-determinants) is computed once, so each R_F (:meth:`ratio`) costs
-    the right-hand sides and one batch of 6x6 solves. ``corr_eig`` is corr's
-    eigendecomposition, used where no scan is down-weighted.
+    matrices, their log-determinants and inverses) is computed once, so each R_F
+    (:meth:`ratio`) costs the right-hand sides and their products with the inverses.
+    ``corr_eig`` is corr's eigendecomposition, used where no scan is down-weighted.
     """
 
     def __init__(self, R: FloatArray, corr: FloatArray, robust: FloatArray, corr_eig=None) -> None:
@@ -627,6 +627,7 @@ class _RemlGrid:
         self.M = (self.A_e.T[None] * self.w[:, None, :]) @ self.A_e
         self.log_w = np.sum(np.log(self.w), axis=1)
         self.log_det = np.linalg.slogdet(self.M)[1]
+        self.M_inv = np.linalg.inv(self.M)
 
     def ratio(self, x: FloatArray, t: FloatArray, R_F: FloatArray) -> float:
         """The grid's maximum-likelihood ratio at R_F."""
@@ -634,10 +635,10 @@ class _RemlGrid:
         b_e = (self.Q.T @ b).reshape(-1)
         w, A_e = self.w, self.A_e
         rhs = (w * b_e) @ A_e
-        sol = np.linalg.solve(self.M, rhs[..., None])[..., 0]
+        sol = (self.M_inv @ rhs[..., None])[..., 0]
         r = b_e[None] - sol @ A_e.T
         s2 = (w * r * r).sum(axis=1) / self.dof
-        if np.any(s2 <= 0.0):
+        if s2.min() <= 0.0:
             return 0.0
         nll = self.dof * np.log(s2) - self.log_w + self.log_det
         return float(REML_RATIOS[int(np.argmin(nll))])
