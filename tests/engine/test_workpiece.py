@@ -8,8 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from backend.engine.errors import InputError
-from backend.engine.frames import invert, transform_points
-from backend.engine.workpiece import rigid_best_fit, solve_321, solve_rps
+from backend.engine.frames import invert, rotation_from_rotvec, skew, transform_points
+from backend.engine.workpiece import (
+    RPS_321,
+    _condition_jacobian,
+    _conditions,
+    _selection,
+    rigid_best_fit,
+    solve_321,
+    solve_rps,
+)
 from tests.utils.synthetic import random_transform, rps_points
 
 METHODS = ["penalty", "so3"]
@@ -126,3 +134,102 @@ def test_a_wrong_feature_is_warned() -> None:
     assert any(
         w.startswith("point C is 38") or w.startswith("point C is 4") for w in result.warnings
     )
+
+
+def test_so3_newton_ends_at_the_rounding_floor() -> None:
+    # One more Newton step from the answer moves it by rounding only: the stopping rule
+    # does not leave a correction behind. And the six conditions of Eq. 3 are met. The
+    # slot and the plane point are seen 30 and 72 mm along their free axes, so the Kabsch
+    # start is further off (two Newton steps would leave 3e-8 mm).
+    names = list(RPS_321)
+    sel = _selection(names, RPS_321)
+    for seed in range(40):
+        nominal, measured, _ = rps_points(seed, 0.5)
+        nominal["A"] = nominal["A"] + [30.0, 0.0, 0.0]
+        nominal["C"] = nominal["C"] + [60.0, -40.0, 0.0]
+        T = solve_321(nominal, measured, "so3").T_work_base
+        p_base = np.array([measured[n] for n in names])
+        p_work = np.array([nominal[n] for n in names])
+        R, t = T[:3, :3], T[:3, 3]
+        F = _conditions(R, t, p_base, p_work, sel)
+        assert np.abs(F).max() < 1e-9
+        step = np.linalg.solve(_condition_jacobian(p_base @ R.T, sel), -F)
+        assert np.abs(step[:3]).max() < 1e-14, seed  # rad
+        assert np.abs(step[3:]).max() < 1e-11, seed  # mm
+
+
+def test_condition_jacobian_is_the_derivative_on_so3() -> None:
+    # Rows [-[y_k]x[a], e_a] with y_k = R p_k, and central differences of Eq. 3 under
+    # R <- Exp(h e_j) R, t <- t + h e_j.
+    rng = np.random.default_rng(3)
+    names = ["P0", "P1", "P2", "P3"]
+    axes = {"P0": "xyz", "P1": "zy", "P2": "x", "P3": "yz"}
+    sel = _selection(names, axes)
+    p_base, p_work = rng.uniform(-800, 800, (4, 3)), rng.uniform(-800, 800, (4, 3))
+    T = random_transform(rng)
+    R, t = T[:3, :3], T[:3, 3]
+    J = _condition_jacobian(p_base @ R.T, sel)
+    pairs = [(k, "xyz".index(a)) for k, name in enumerate(names) for a in axes[name]]
+    expected = [np.concatenate([-skew(R @ p_base[k])[a], np.eye(3)[a]]) for k, a in pairs]
+    assert np.allclose(J, np.array(expected), rtol=0.0, atol=1e-12)
+    h = 1e-6
+    for j in range(3):
+        e = np.eye(3)[j]
+        plus = _conditions(rotation_from_rotvec(h * e) @ R, t, p_base, p_work, sel)
+        minus = _conditions(rotation_from_rotvec(-h * e) @ R, t, p_base, p_work, sel)
+        assert np.allclose((plus - minus) / (2 * h), J[:, j], atol=1e-5)
+        plus = _conditions(R, t + h * e, p_base, p_work, sel)
+        minus = _conditions(R, t - h * e, p_base, p_work, sel)
+        assert np.allclose((plus - minus) / (2 * h), J[:, 3 + j], atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["A", "B", "C"])
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        (None, "three finite numbers"),
+        ("abc", r"\[x, y, z\]"),
+        ([1.0, 2.0], "three finite numbers"),
+        ([[1.0, 2.0, 3.0]], "three finite numbers"),
+        ([1.0, [2.0], 3.0], r"\[x, y, z\]"),
+        ([1.0, 2.0, float("nan")], "three finite numbers"),
+    ],
+)
+def test_a_bad_point_anywhere_names_its_field(name, bad, message) -> None:
+    nominal, measured, _ = rps_points(seed=2)
+    with pytest.raises(InputError, match=message) as info:
+        solve_321(nominal, {**measured, name: bad}, "so3")
+    assert info.value.field == f"measured_base_mm.{name}"
+    # Two bad points: the first in the order A, B, C is named.
+    with pytest.raises(InputError) as info:
+        solve_321({**nominal, name: bad, "C": [1.0, 2.0]}, measured, "so3")
+    assert info.value.field == f"nominal_work_mm.{name}"
+
+
+def test_points_as_lists_tuples_and_arrays_give_one_frame() -> None:
+    nominal, measured, _ = rps_points(seed=6, noise_mm=0.05)
+    expected = solve_321(nominal, measured, "so3").T_work_base
+    mixed = {"A": list(measured["A"]), "B": tuple(measured["B"]), "C": measured["C"]}
+    assert np.array_equal(solve_321(nominal, mixed, "so3").T_work_base, expected)
+
+
+def test_axes_as_lists_and_bad_axes_every_time() -> None:
+    nominal, measured, _ = rps_points(seed=4, noise_mm=0.05)
+    listed = {"A": ["y", "z"], "B": ["x", "y", "z"], "C": ["z"]}
+    assert np.array_equal(
+        solve_rps(nominal, measured, listed).T_work_base,
+        solve_rps(nominal, measured, RPS_321).T_work_base,
+    )
+    for _ in range(2):  # a refused selection is refused again, not remembered
+        with pytest.raises(InputError, match="subset of 'xyz'") as info:
+            solve_rps(nominal, measured, {"A": "yy", "B": "xyz", "C": "z"})
+        assert info.value.field == "axes.A"
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_six_conditions_that_leave_a_freedom_are_refused(method) -> None:
+    # Six conditions, none along z: the Jacobian has rank 5 (z translation free).
+    nominal, measured, _ = rps_points(seed=4)
+    with pytest.raises(InputError, match=r"\(6 conditions\) do not fix all six") as info:
+        solve_rps(nominal, measured, {"A": "xy", "B": "xy", "C": "xy"}, method)
+    assert info.value.field == "axes"
