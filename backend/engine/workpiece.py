@@ -233,7 +233,8 @@ def _solve_so3(T0, p_base, p_work, sel: _Selection, J0=None, iterations: int = 5
     convergence leaves less still). From the Kabsch start that is three steps; the third,
     ~1e-12 mm, is still needed, and the fourth, at the rounding floor, is spared. Where
     rounding keeps the steps above ``tol`` (a Jacobian with condition ~1e6) that test
-    ends the walk at the rounding floor.
+    mostly ends the walk at the rounding floor (random 1-2 m triangles: 4 in 1500 still
+    take all 50 steps, 118 did with the first test alone).
     """
     R, t = T0[:3, :3], T0[:3, 3]
     square = sel.size == 6
