@@ -45,7 +45,7 @@ from sqlalchemy import create_engine, text
 from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
 from backend.services import calibrations, dashboards
 from backend.services.keys import create_key
-from backend.services.rollups import daily_upsert_sql, day_of
+from backend.services.rollups import daily_shard, daily_upsert_sql, day_of
 from backend.services.stations import (
     get_sensor,
     import_station,
@@ -273,7 +273,7 @@ def _driver_rows(
     product = (now, now, True, "[]", "{}", "{}", raw, "0" * 64)
     values = (1.0,) * 15
     points = [(pid, now, cal_id, *values, True) for pid in point_ids]
-    daily = [(pid, day_of(now), 1, 0, *(0.1,) * 12) for pid in sorted(point_ids)]
+    daily = [(pid, day_of(now), 0, 1, 0, *(0.1,) * 12) for pid in sorted(point_ids)]
     return product, points, daily
 
 
@@ -346,7 +346,8 @@ def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
                     f"VALUES ({', '.join([ph] * 4)})",
                     (f"{tag}{n:07d}", "0" * 64, product_id, product[1]),
                 )
-                cursor.executemany(daily_sql, daily)
+                shard = daily_shard(kind, product_id)  # as ingest: the product's own shard
+                cursor.executemany(daily_sql, [(p, d, shard, *rest) for p, d, _, *rest in daily])
             connection.commit()
             done[k] += 1
         connection.close()

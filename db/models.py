@@ -28,6 +28,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    text,
 )
 from sqlalchemy.orm import Mapped, mapped_column
 
@@ -326,6 +327,8 @@ class PointDaily(Base):
 
     Added to by every ingest in the same transaction, so the dashboards over a year read
     58 x 365 rows instead of millions. ``s_*`` sum, ``ss_*`` sum of squares, mm and mm^2.
+    On PostgreSQL a point's day has several rows (``shard``, so that concurrent products
+    do not queue on one row's lock); a day's figures are the sums over them.
     """
 
     __tablename__ = "point_daily"
@@ -335,6 +338,8 @@ class PointDaily(Base):
     )
     #: ``YYYY-MM-DD``, UTC.
     day: Mapped[str] = mapped_column(String(10), primary_key=True)
+    #: Which of the day's rows of the point (``rollups.daily_shard``): readers sum them.
+    shard: Mapped[int] = mapped_column(Integer, primary_key=True, server_default=text("0"))
     n: Mapped[int] = mapped_column(Integer)
     nok: Mapped[int] = mapped_column(Integer)
     s_x: Mapped[float] = mapped_column(Float)

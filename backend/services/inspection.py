@@ -20,7 +20,8 @@ is used by the next product. Every cached entry is keyed by its row id *and* cre
 time, so a row id reused after a rollback never answers with another row's data. The
 writes go straight to the driver (one product row, one ``executemany`` of the point rows,
 one of the day-rollup upserts, issued last so that concurrent products hold the rollup
-rows' locks only for their commit).
+rows' locks only for their commit; on PostgreSQL a product adds to its own shard of the
+day's rows, ``rollups.daily_shard``).
 """
 
 from __future__ import annotations
@@ -55,7 +56,12 @@ from backend.engine.frames import (
 )
 from backend.engine.workpiece import solve_321
 from backend.services.errors import ConflictError, InvalidError
-from backend.services.rollups import daily_upsert_sql, daily_upsert_unnest_sql, day_of
+from backend.services.rollups import (
+    daily_shard,
+    daily_upsert_sql,
+    daily_upsert_unnest_sql,
+    day_of,
+)
 from backend.services.stations import get_station
 from db import session as store
 from db.models import (
@@ -844,6 +850,7 @@ def ingest_product(
         )
     # Last, so that the rollup rows' locks (PostgreSQL) are held only until the commit.
     day = day_of(moment)
+    shard = daily_shard(connection.dialect.name, product_id)
     d = dev.tolist()
     if sql.arrays:
         by_point = np.argsort(station.point_ids, kind="stable")
@@ -852,6 +859,7 @@ def ingest_product(
             sql.daily,
             (
                 day,
+                shard,
                 _array([station.point_ids[k] for k in by_point]),
                 _array([0 if oks[k] else 1 for k in by_point]),
                 *map(
@@ -861,10 +869,11 @@ def ingest_product(
             ),
         )
     else:
+        squares = (dev * dev).tolist()
         connection.exec_driver_sql(
             sql.daily,
             sorted(
-                (pid, day, 1, 0 if oks[k] else 1, *d[k], *(v * v for v in d[k]), *d[k], *d[k])
+                (pid, day, shard, 1, 0 if oks[k] else 1, *d[k], *squares[k], *d[k], *d[k])
                 for k, pid in enumerate(station.point_ids)
             ),
         )

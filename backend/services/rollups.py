@@ -6,6 +6,12 @@ ingest binds :func:`daily_upsert_sql` straight to the driver, the statement
 ``cmm_daily`` gets each imported CMM result with its product's hybrid value. Both are
 upserts (add to the day's row), issued in point order so that concurrent writers on
 PostgreSQL lock rows in the same order and cannot deadlock.
+
+A day's ``point_daily`` sums are kept in :data:`DAILY_SHARDS` rows per point on
+PostgreSQL, a product adding to the shard of its id: each product's upserts lock their
+rows until its commit, so with one row per point and day every concurrent product waited
+for the one before it (its commit and WAL flush included). Readers add the shards up (sums,
+counts, minima and maxima all combine). SQLite has one writer at a time: one shard.
 """
 
 from __future__ import annotations
@@ -23,6 +29,13 @@ from backend.engine.frames import FloatArray
 from db.models import CmmDaily, PointDaily
 
 AXES = ("x", "y", "z")
+#: ``point_daily`` rows per point and day, by dialect (others: 1).
+DAILY_SHARDS = {"postgresql": 8}
+
+
+def daily_shard(dialect: str, product_id: int) -> int:
+    """The ``point_daily`` shard a product adds to (0 where the dialect has one)."""
+    return product_id % DAILY_SHARDS.get(dialect, 1)
 
 
 def day_of(moment: datetime) -> str:
@@ -40,6 +53,7 @@ def _statement(
     added: Iterable[str],
     minima: Iterable[str],
     maxima: Iterable[str],
+    keys: Sequence[str],
 ) -> Any:
     """The upsert of ``model`` for ``dialect``, built once (building it costs more than
     running it)."""
@@ -51,9 +65,7 @@ def _statement(
         changes: dict[str, Any] = {c: old[c] + new[c] for c in added}
         changes.update({c: case((new[c] < old[c], new[c]), else_=old[c]) for c in minima})
         changes.update({c: case((new[c] > old[c], new[c]), else_=old[c]) for c in maxima})
-        _STATEMENTS[key] = statement.on_conflict_do_update(
-            index_elements=["point_id", "day"], set_=changes
-        )
+        _STATEMENTS[key] = statement.on_conflict_do_update(index_elements=list(keys), set_=changes)
     return _STATEMENTS[key]
 
 
@@ -67,14 +79,16 @@ def _upsert(
 ) -> None:
     if not rows:
         return
-    statement = _statement(session.get_bind().dialect.name, model, added, minima, maxima)
-    session.execute(statement, sorted(rows, key=lambda row: (row["point_id"], row["day"])))
+    keys = [c.name for c in model.__table__.primary_key.columns]
+    statement = _statement(session.get_bind().dialect.name, model, added, minima, maxima, keys)
+    session.execute(statement, sorted(rows, key=lambda row: tuple(row[k] for k in keys)))
 
 
 #: ``point_daily``'s columns in the order :func:`daily_upsert_sql` binds them.
 DAILY_COLUMNS = (
     "point_id",
     "day",
+    "shard",
     "n",
     "nok",
     *(f"s_{a}" for a in AXES),
@@ -93,14 +107,14 @@ def _daily_changes() -> str:
             f"THEN excluded.{kind}_{a} ELSE point_daily.{kind}_{a} END"
             for a in AXES
         ]
-    return f"ON CONFLICT (point_id, day) DO UPDATE SET {', '.join(changes)}"
+    return f"ON CONFLICT (point_id, day, shard) DO UPDATE SET {', '.join(changes)}"
 
 
 def daily_upsert_sql() -> str:
     """The ``point_daily`` upsert for the driver (``?`` placeholders, :data:`DAILY_COLUMNS`),
     the same statement as :func:`add_to_daily`'s, for ingest's ``executemany``.
 
-    ``INSERT ... ON CONFLICT (point_id, day) DO UPDATE`` is spelled the same by SQLite and
+    ``INSERT ... ON CONFLICT (point_id, day, shard) DO UPDATE`` is spelled the same by SQLite and
     PostgreSQL; sums add, extremes keep the smaller/larger. Bind rows sorted by point id.
     """
     return (
@@ -111,27 +125,32 @@ def daily_upsert_sql() -> str:
 
 def daily_upsert_unnest_sql() -> str:
     """PostgreSQL: the same upsert of a whole product in one statement, its rows from
-    arrays (``%s`` placeholders: the day, then arrays of point ids, NOK counts and the
-    twelve ``s_*, ss_*, min_*, max_*`` columns; point ids ascending)."""
-    floats = DAILY_COLUMNS[4:]
+    arrays (``%s`` placeholders: the day, the shard, then arrays of point ids, NOK counts
+    and the twelve ``s_*, ss_*, min_*, max_*`` columns; point ids ascending)."""
+    floats = DAILY_COLUMNS[5:]
     arrays = ", ".join(["%s::integer[]", "%s::integer[]"] + ["%s::float8[]"] * len(floats))
     return (
         f"INSERT INTO point_daily ({', '.join(DAILY_COLUMNS)}) "
-        f"SELECT u.point_id, %s, 1, u.nok, {', '.join(f'u.{c}' for c in floats)} "
+        f"SELECT u.point_id, %s, %s, 1, u.nok, {', '.join(f'u.{c}' for c in floats)} "
         f"FROM unnest({arrays}) AS u(point_id, nok, {', '.join(floats)}) "
         f"{_daily_changes()}"
     )
 
 
 def add_to_daily(
-    session: Session, moment: datetime, deviations: Sequence[tuple[int, FloatArray, bool]]
+    session: Session,
+    moment: datetime,
+    deviations: Sequence[tuple[int, FloatArray, bool]],
+    shard: int = 0,
 ) -> None:
-    """Add one product's ``(point id, deviation (3,) mm, ok)`` to the day's ``point_daily``."""
+    """Add one product's ``(point id, deviation (3,) mm, ok)`` to the day's ``point_daily``
+    (its ``shard``: :func:`daily_shard`)."""
     day = day_of(moment)
     rows = [
         {
             "point_id": point_id,
             "day": day,
+            "shard": shard,
             "n": 1,
             "nok": 0 if ok else 1,
             **{f"s_{a}": float(d[j]) for j, a in enumerate(AXES)},

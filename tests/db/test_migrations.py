@@ -58,3 +58,37 @@ def test_head_schema_matches_the_models(migrated_url: str) -> None:
     finally:
         engine.dispose()
     assert differences == []
+
+
+def test_sharded_day_rollups_fold_into_one_row_a_day_on_the_way_down(database_url: str) -> None:
+    from sqlalchemy import text
+
+    from backend.services.stations import import_station, spec_from_yaml
+    from db.session import make_sessionmaker, transaction
+    from tests.services.station_builder import station_yaml
+
+    upgrade(database_url)
+    engine = make_engine(database_url)
+    with transaction(make_sessionmaker(engine)) as session:
+        import_station(session, spec_from_yaml(station_yaml()))
+    columns = ", ".join(f"{k}_{a}" for k in ("s", "ss", "min", "max") for a in "xyz")
+    with engine.begin() as connection:
+        point = connection.execute(text("SELECT min(id) FROM feature_points")).scalar_one()
+        for shard, n, nok, v in ((0, 2, 1, 0.5), (3, 3, 0, -0.25)):
+            connection.execute(
+                text(
+                    f"INSERT INTO point_daily (point_id, day, shard, n, nok, {columns}) "
+                    f"VALUES (:p, '2026-12-12', :shard, :n, :nok, {', '.join([':v'] * 12)})"
+                ),
+                {"p": point, "shard": shard, "n": n, "nok": nok, "v": v},
+            )
+    engine.dispose()
+    downgrade(database_url, "0003_cmm_rollups")
+    engine = make_engine(database_url)
+    with engine.connect() as connection:
+        rows = connection.execute(
+            text("SELECT n, nok, s_x, ss_y, min_z, max_x FROM point_daily")
+        ).all()
+    engine.dispose()
+    assert [tuple(r) for r in rows] == [(5, 1, 0.25, 0.25, -0.25, 0.5)]
+    upgrade(database_url)

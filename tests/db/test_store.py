@@ -15,7 +15,7 @@ from db.session import make_engine, make_sessionmaker, transaction
 
 def test_migration_creates_every_table(migrated_url: str) -> None:
     engine = make_engine(migrated_url)
-    assert current_revision(engine) == head_revision() == "0003_cmm_rollups"
+    assert current_revision(engine) == head_revision() == "0004_point_daily_shards"
     tables = set(inspect(engine).get_table_names())
     assert {
         "stations",

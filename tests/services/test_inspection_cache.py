@@ -236,13 +236,19 @@ def test_the_day_rollups_are_the_sums_of_the_point_rows(url: str) -> None:
                 ).group_by(pm.point_id)
             )
         }  # fmt: skip
+        pd = PointDaily
         daily = session.execute(
             select(
-                PointDaily.point_id, PointDaily.n, PointDaily.s_x, PointDaily.ss_y,
-                PointDaily.min_z, PointDaily.max_x, PointDaily.nok,
-            )
+                pd.point_id, func.sum(pd.n), func.sum(pd.s_x), func.sum(pd.ss_y),
+                func.min(pd.min_z), func.max(pd.max_x), func.sum(pd.nok),
+            ).group_by(pd.point_id)
         ).all()  # fmt: skip
+        shards = session.scalars(select(pd.shard).distinct()).all()
+        dialect = session.get_bind().dialect.name
     engine.dispose()
+    # A day's row per point and shard (PostgreSQL: the product's id mod 8), summed by
+    # readers; the four products' ids are consecutive.
+    assert len(shards) == (4 if dialect == "postgresql" else 1)
     assert len(daily) == len(POINTS)
     for point_id, n, s_x, ss_y, min_z, max_x, nok in daily:
         expected = sums[point_id]
