@@ -42,6 +42,9 @@ METHODS = ("penalty", "so3")
 RPS_321 = {"A": "yz", "B": "xyz", "C": "z"}
 #: The paper's penalty factor M of Eq. 5 (F in mm, f dimensionless).
 PENALTY_M = 1e8
+#: A fixed coordinate missed by more than this (mm) after the solve: no frame meets the
+#: conditions (rounding leaves < 1e-9 mm even on ill-conditioned geometry).
+CONDITION_MISS_MM = 1e-6
 #: A residual in a free direction above this (mm) means the measurements do not match
 #: the nominals (wrong feature, wrong frame).
 MISMATCH_MM = 10.0
@@ -311,8 +314,8 @@ def solve_rps(
     Raises
     ------
     InputError
-        Missing or bad points, unknown axes, collinear points, or chosen axes that leave
-        a degree of freedom free.
+        Missing or bad points, unknown axes, collinear points, chosen axes that leave
+        a degree of freedom free, or six conditions no frame meets.
     """
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use one of {list(METHODS)}", "method")
@@ -345,6 +348,18 @@ def solve_rps(
         else (_solve_penalty(T0, p_base, p_work, sel))
     )
     offsets = p_base @ T[:3, :3].T + T[:3, 3] - p_work
+    if sel.size == 6:
+        # Six conditions for six freedoms: a frame meets them exactly, if one exists (the
+        # measured distances between the points can forbid it). Newton then stops at a
+        # least-squares point that misses them: name it, never answer it.
+        miss = float(np.abs(offsets.take(sel.flat)).max())
+        if miss > CONDITION_MISS_MM:
+            raise InputError(
+                f"no workpiece frame meets the {method} solve's six conditions (Eq. 3): the "
+                f"closest misses by {miss:.3g} mm; the measured points are not where the "
+                "nominal ones allow (check that each is the right feature)",
+                "measured_base_mm",
+            )
     residuals = dict(zip(names, offsets, strict=True))
     warnings = [
         f"point {name} is {worst:.3g} mm from its nominal along a free axis: "

@@ -233,3 +233,18 @@ def test_six_conditions_that_leave_a_freedom_are_refused(method) -> None:
     with pytest.raises(InputError, match=r"\(6 conditions\) do not fix all six") as info:
         solve_rps(nominal, measured, {"A": "xy", "B": "xy", "C": "xy"}, method)
     assert info.value.field == "axes"
+
+
+def test_points_no_frame_can_meet_are_refused() -> None:
+    # A fixes y, z: it must lie on the line y = 50, z = 0, which passes 50 mm from B (fixed
+    # in full); measured, A is 30 mm from B, so no rigid motion meets the six conditions.
+    nominal = {"A": (0.0, 50.0, 0.0), "B": (100.0, 0.0, 0.0), "C": (50.0, 100.0, 0.0)}
+    measured = {"A": (0.0, 0.0, 0.0), "B": (30.0, 0.0, 0.0), "C": (0.0, 40.0, 0.0)}
+    with pytest.raises(InputError, match="no workpiece frame meets") as caught:
+        solve_321(nominal, measured, method="so3")
+    assert caught.value.field == "measured_base_mm"
+    assert "misses by" in caught.value.message
+    # The penalty form (Eq. 5) trades orthonormality for the conditions: it ends at a
+    # reflection here, refused as such.
+    with pytest.raises(InputError, match="reflection"):
+        solve_321(nominal, measured, method="penalty")
