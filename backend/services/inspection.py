@@ -102,6 +102,7 @@ class Reading:
 
 
 _SORTED = msgspec.json.Encoder(order="sorted")
+_NUMBERS = msgspec.json.Encoder()
 
 
 def _canonical(serial: str, body: Mapping[str, Any]) -> tuple[bytes, bytes]:
@@ -514,10 +515,11 @@ def _dialect(dialect: Dialect) -> _Dialect:
 
 
 def _array(values: Sequence[float] | Sequence[int]) -> str:
-    """A PostgreSQL array literal of finite numbers, exact (``repr`` is the shortest
-    string that reads back as the same double; PostgreSQL reads it so), built here in one
-    join: psycopg's list dumper inspects every element, which cost more than the insert."""
-    return "{" + ",".join(map(repr, values)) + "}"
+    """A PostgreSQL array literal of finite numbers, exact: msgspec writes each double as
+    the shortest text that reads back as the same double (as ``repr`` does; PostgreSQL
+    reads it so), the whole list in one C call. psycopg's list dumper inspects every
+    element, and ``",".join(map(repr, ...))`` cost 0.9 ms a product, more than the insert."""
+    return "{" + _NUMBERS.encode(values)[1:-1].decode("ascii") + "}"
 
 
 def _index_readings(readings: Sequence[Reading], station: _StationData) -> list[int]:

@@ -20,6 +20,7 @@ from backend.services.errors import ConflictError
 from backend.services.stations import get_sensor, get_station, import_station, spec_from_yaml
 from db.models import (
     ActiveOffsetSet,
+    FeaturePoint,
     IdempotencyRecord,
     OffsetSet,
     OffsetValue,
@@ -255,3 +256,31 @@ def test_the_day_rollups_are_the_sums_of_the_point_rows(url: str) -> None:
         assert n == expected[0] == 4
         assert [s_x, ss_y, min_z, max_x] == pytest.approx(list(expected[1:5]), abs=1e-9)
         assert nok == expected[5]
+
+
+def test_the_point_rows_keep_every_double_exactly(url: str) -> None:
+    """The values stored are the doubles computed, bit for bit (PostgreSQL gets them as
+    array literals of shortest round-trip text): extremes, subnormals, -0.0 included."""
+    engine = make_engine(url)
+    values = [0.1, -0.0, 5e-324, 1.7976931348623157e308, 1e16, 1e-5, 2.0 / 3.0, -123.456]
+    if engine.dialect.name == "postgresql":
+        with engine.connect() as connection:
+            back = connection.exec_driver_sql(
+                "SELECT %s::float8[]", (inspection._array(values),)
+            ).scalar_one()
+        assert [v.hex() for v in back] == [v.hex() for v in values]
+    body = _ingest(make_sessionmaker(engine), "EXACT")
+    pm = PointMeasurement
+    with make_sessionmaker(engine)() as session:
+        stored = {
+            point: (x, y, z)
+            for point, x, y, z in session.execute(
+                select(FeaturePoint.name, pm.work_x, pm.work_y, pm.work_z)
+                .join(pm, pm.point_id == FeaturePoint.id)
+                .join(Product, Product.id == pm.product_id)
+                .where(Product.serial == "EXACT")
+            )
+        }
+    engine.dispose()
+    for point in body["points"]:
+        assert [v.hex() for v in stored[point["point"]]] == [v.hex() for v in point["work_mm"]]
