@@ -409,19 +409,22 @@ def _load_offsets(session: Session, offset_set_id: int, station: _StationData) -
 # --- the hot path's statements, straight to the driver ----------------------------------
 
 #: The station, its sensors and what is in force for them, in one query.
+#: What is in force, per sensor of the station, and in the same round trip the product
+#: this (serial, cycle) already is and the product this Idempotency-Key already stored
+#: (at most one of each: both are unique). Parameters: serial, cycle, key, station name.
 _VERSION_SQL = (
-    "SELECT st.id, st.created_at, se.id, c.id, c.created_at, os.id, os.created_at "
+    "SELECT st.id, st.created_at, se.id, c.id, c.created_at, os.id, os.created_at, "
+    "p.id, p.request_hash, ir.product_id, ir.request_hash "
     "FROM stations st JOIN sensors se ON se.station_id = st.id "
     "LEFT JOIN active_calibrations ac ON ac.sensor_id = se.id "
     "LEFT JOIN calibrations c ON c.id = ac.calibration_id "
     "LEFT JOIN active_offset_sets ao ON ao.station_id = st.id "
     "LEFT JOIN offset_sets os ON os.id = ao.offset_set_id "
+    "LEFT JOIN products p ON p.station_id = st.id AND p.serial = ? AND p.cycle = ? "
+    "LEFT JOIN idempotency_records ir ON ir.key = ? "
     "WHERE st.name = ?"
 )
 _KEY_SQL = "SELECT product_id, request_hash FROM idempotency_records WHERE key = ?"
-_EXISTING_SQL = (
-    "SELECT id, request_hash FROM products WHERE station_id = ? AND serial = ? AND cycle = ?"
-)
 _PRODUCT_COLUMNS = (
     "station_id",
     "serial",
@@ -471,7 +474,6 @@ class _Dialect:
 
     version: str
     key: str
-    existing: str
     product: str
     point: str
     key_insert: str
@@ -499,7 +501,6 @@ def _dialect(dialect: Dialect) -> _Dialect:
     made = _Dialect(
         version=sql(_VERSION_SQL),
         key=sql(_KEY_SQL),
-        existing=sql(_EXISTING_SQL),
         product=sql(_PRODUCT_SQL) + (" RETURNING id" if returning else ""),
         point=_POINT_UNNEST_SQL if arrays else sql(_POINT_SQL),
         key_insert=sql(_KEY_INSERT_SQL),
@@ -681,8 +682,12 @@ def ingest_product(
     session.flush()  # the statements below go past the ORM: let them see its pending rows
     connection = session.connection()
     sql = _dialect(connection.dialect)
+    in_force = _rows(connection, sql.version, (serial, cycle, idempotency_key, station_name))
     if idempotency_key is not None:
-        record = _rows(connection, sql.key, (idempotency_key,))
+        if in_force:
+            record = [row[9:11] for row in in_force[:1] if row[9] is not None]
+        else:  # no such station (or no sensors): the key may still be another request's
+            record = _rows(connection, sql.key, (idempotency_key,))
         if record:
             product_id, stored_hash = record[0]
             if not _same_request(stored_hash, digest, serial, body):
@@ -691,14 +696,12 @@ def ingest_product(
                 )
             return _replay(session, product_id)
 
-    in_force = _rows(connection, sql.version, (station_name,))
     if not in_force:
         get_station(session, station_name)  # 404 for an unknown station
         raise InvalidError(f"station {station_name!r} has no sensors", "station")
     station_id, station_stamp = in_force[0][0], in_force[0][1]
-    existing = _rows(connection, sql.existing, (station_id, serial, cycle))
-    if existing:
-        product_id, stored_hash = existing[0]
+    if in_force[0][7] is not None:
+        product_id, stored_hash = in_force[0][7], in_force[0][8]
         if not _same_request(stored_hash, digest, serial, body):
             raise ConflictError(
                 f"product {serial!r} cycle {cycle} is stored with other readings", "cycle"
@@ -715,7 +718,7 @@ def ingest_product(
     if station is None:
         station = _load_station(session, station_id, station_name)
         _remember(cache.stations, (station_id, station_stamp), station, cache.lock)
-    active = {sensor_id: (cal_id, stamp) for _, _, sensor_id, cal_id, stamp, _, _ in in_force}
+    active = {row[2]: (row[3], row[4]) for row in in_force}
     found = {
         sensor_id: cache.poses.get((cal_id, stamp))
         for sensor_id, (cal_id, stamp) in active.items()

@@ -118,6 +118,16 @@ def test_idempotency(client: TestClient, keys: dict[str, str], cell: Truth) -> N
     assert conflict.status_code == 409
     assert conflict.json()["field"] == "cycle"
     assert post(client, keys["plc"], "SN1", body(cell, cycle=2)).status_code == 201
+    # A used key is another request's whatever the body names: even an unknown station.
+    elsewhere = {**payload, "station": "no_such_station"}
+    conflict = post(client, keys["plc"], "SN1", elsewhere, idem="k-1")
+    assert conflict.status_code == 409
+    assert conflict.json()["field"] == "Idempotency-Key"
+    # A new key on a stored (station, serial, cycle) with its body replays it.
+    replay = post(client, keys["plc"], "SN1", payload, idem="k-2")
+    assert replay.status_code == 201
+    assert replay.headers["Idempotent-Replayed"] == "true"
+    assert replay.json()["product_id"] == first.json()["product_id"]
     with transaction(factory_of(client)) as session:
         assert session.scalar(select(func.count(Product.id))) == 2
 
