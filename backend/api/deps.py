@@ -135,8 +135,7 @@ READERS = ("admin", "technician", "quality")
 AdminCaller = Annotated[Principal, Depends(caller("admin"))]
 TechnicianCaller = Annotated[Principal, Depends(caller("admin", "technician"))]
 QualityCaller = Annotated[Principal, Depends(caller("admin", "quality"))]
-PlcCaller = Annotated[Principal, Depends(caller("plc"))]
-#: The ingest's: checked in the route's own session (:func:`deferred_caller`).
+#: The PLC's (the ingest): checked in the route's own session (:func:`deferred_caller`).
 PlcKey = Annotated[KeyCheck, Depends(deferred_caller("plc"))]
 ReaderCaller = Annotated[Principal, Depends(caller(*READERS))]
 AnyCaller = Annotated[Principal, Depends(caller(*READERS, "plc"))]
