@@ -308,7 +308,7 @@ def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
     stop = time.perf_counter() + RATE_SECONDS
     ph = "?" if kind == "sqlite" else "%s"
     daily_sql = daily_upsert_sql() if kind == "sqlite" else daily_upsert_sql().replace("?", ph)
-    tag = "F" if full else "D"
+    tag = f"{'F' if full else 'D'}{uuid.uuid4().hex[:6]}-"  # serials unique per run
 
     def connect() -> Any:
         if kind == "sqlite":
@@ -503,10 +503,18 @@ def main() -> None:
     for kind in kinds:
         with _database(kind) as url:
             seeded = _seed(url)
-            runs = {workers: _ingest(url, workers, seeded) for workers in WORKERS}
             raw = _payload(seeded[1]).decode()
-            bare = _baseline(url, kind, raw, full=True)
-            bare_pp = _baseline(url, kind, raw, full=False)
+            # The baselines before and after the API's runs, averaged: the machine is
+            # shared, and its load drifts over the minute the runs take.
+            first = _baseline(url, kind, raw, full=True), _baseline(url, kind, raw, full=False)
+            runs = {workers: _ingest(url, workers, seeded) for workers in WORKERS}
+            last = _baseline(url, kind, raw, full=True), _baseline(url, kind, raw, full=False)
+        bare, bare_pp = (first[0] + last[0]) / 2, (first[1] + last[1]) / 2
+        print(
+            f"{kind:<11} bare before / after the API's runs: {first[0]:.1f} / {last[0]:.1f} "
+            f"/s; bare p+p {first[1]:.1f} / {last[1]:.1f} /s",
+            flush=True,
+        )
         for workers, ingest in runs.items():
             print(
                 f"{kind:<11} {workers:7d} {ingest['p50_ms']:8.1f} {ingest['p99_ms']:8.1f} "

@@ -824,67 +824,43 @@ def ingest_product(
         body_json.decode("utf-8"),
         digest,
     )
-    _hold_writer(session, cache)
-    result = connection.exec_driver_sql(sql.product, product_row)
-    product_id = int(result.scalar_one() if sql.returning else result.lastrowid)
-    values = np.concatenate([raw, base, work, comp, dev], axis=1).tolist()
+    # Everything but the product's id is built before the writer's turn (SQLite: one
+    # writer at a time across processes, so what is done holding it is what limits them).
+    values = np.concatenate([raw, base, work, comp, dev], axis=1)
     oks = point_ok.tolist()
-    if sql.arrays:
-        connection.exec_driver_sql(
-            sql.point,
-            (
-                product_id,
-                stamp,
-                _array(station.point_ids),
-                _array(calibration_of_point),
-                *map(_array, np.concatenate([raw, base, work, comp, dev], axis=1).T.tolist()),
-                "{" + ",".join("t" if ok else "f" for ok in oks) + "}",
-            ),
-        )
-    else:
-        connection.exec_driver_sql(
-            sql.point,
-            [
-                (product_id, pid, stamp, calibration_of_point[k], *values[k], oks[k])
-                for k, pid in enumerate(station.point_ids)
-            ],
-        )
-    if idempotency_key is not None:
-        connection.exec_driver_sql(
-            sql.key_insert, (idempotency_key, digest, product_id, sql.stamp(datetime.now(UTC)))
-        )
-    # Last, so that the rollup rows' locks (PostgreSQL) are held only until the commit.
-    day = day_of(moment)
-    shard = daily_shard(connection.dialect.name, product_id)
     d = dev.tolist()
+    day = day_of(moment)
     if sql.arrays:
         by_point = np.argsort(station.point_ids, kind="stable")
         d_sorted = dev[by_point]
-        connection.exec_driver_sql(
-            sql.daily,
-            (
-                day,
-                shard,
-                _array([station.point_ids[k] for k in by_point]),
-                _array([0 if oks[k] else 1 for k in by_point]),
-                *map(
-                    _array,
-                    np.concatenate([d_sorted, d_sorted**2, d_sorted, d_sorted], axis=1).T.tolist(),
-                ),
+        point_arrays = (
+            _array(station.point_ids),
+            _array(calibration_of_point),
+            *map(_array, values.T.tolist()),
+            "{" + ",".join("t" if ok else "f" for ok in oks) + "}",
+        )
+        daily_arrays = (
+            _array([station.point_ids[k] for k in by_point]),
+            _array([0 if oks[k] else 1 for k in by_point]),
+            *map(
+                _array,
+                np.concatenate([d_sorted, d_sorted**2, d_sorted, d_sorted], axis=1).T.tolist(),
             ),
         )
     else:
+        rows = values.tolist()
+        point_rows = [
+            (pid, stamp, calibration_of_point[k], *rows[k], oks[k])
+            for k, pid in enumerate(station.point_ids)
+        ]
         squares = (dev * dev).tolist()
-        connection.exec_driver_sql(
-            sql.daily,
-            sorted(
-                (pid, day, shard, 1, 0 if oks[k] else 1, *d[k], *squares[k], *d[k], *d[k])
-                for k, pid in enumerate(station.point_ids)
-            ),
+        daily_rows = sorted(
+            (pid, day, 1, 0 if oks[k] else 1, *d[k], *squares[k], *d[k], *d[k])
+            for k, pid in enumerate(station.point_ids)
         )
     work_l, comp_l = work.tolist(), comp.tolist()
     answer = {
-        "product_id": product_id,
+        "product_id": None,
         "station": station.name,
         "serial": serial,
         "cycle": cycle,
@@ -905,4 +881,25 @@ def ingest_product(
             for k, name in enumerate(station.point_names)
         ],
     }
+
+    _hold_writer(session, cache)
+    result = connection.exec_driver_sql(sql.product, product_row)
+    product_id = int(result.scalar_one() if sql.returning else result.lastrowid)
+    answer["product_id"] = product_id
+    shard = daily_shard(connection.dialect.name, product_id)
+    if sql.arrays:
+        connection.exec_driver_sql(sql.point, (product_id, stamp, *point_arrays))
+    else:
+        connection.exec_driver_sql(sql.point, [(product_id, *row) for row in point_rows])
+    if idempotency_key is not None:
+        connection.exec_driver_sql(
+            sql.key_insert, (idempotency_key, digest, product_id, sql.stamp(datetime.now(UTC)))
+        )
+    # Last, so that the rollup rows' locks (PostgreSQL) are held only until the commit.
+    if sql.arrays:
+        connection.exec_driver_sql(sql.daily, (day, shard, *daily_arrays))
+    else:
+        connection.exec_driver_sql(
+            sql.daily, [(pid, day, shard, *rest) for pid, day, *rest in daily_rows]
+        )
     return IngestAnswer(answer, replayed=False)
