@@ -45,7 +45,7 @@ from sqlalchemy import create_engine, text
 from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
 from backend.services import calibrations, dashboards
 from backend.services.keys import create_key
-from backend.services.rollups import daily_shard, daily_upsert_sql, day_of
+from backend.services.rollups import DAILY_SHARDS, daily_shard, daily_upsert_sql, day_of
 from backend.services.stations import (
     get_sensor,
     import_station,
@@ -435,10 +435,12 @@ def _fill_year(url: str, kind: str) -> tuple[str, str]:
     extremes = ", ".join(f"min(dev_{a}), max(dev_{a})" for a in "xyz")
     columns = ", ".join(f"s_{a}, ss_{a}" for a in "xyz") + ", "
     columns += ", ".join(f"min_{a}, max_{a}" for a in "xyz")
+    # In the shards ingest adds to (PostgreSQL: the product's id mod 8).
+    shard = f"product_id % {DAILY_SHARDS.get(kind, 1)}"
     cursor.execute(
-        f"INSERT INTO point_daily (point_id, day, n, nok, {columns}) "
-        f"SELECT point_id, {day}, count(*), sum(CASE WHEN ok THEN 0 ELSE 1 END), {sums}, "
-        f"{extremes} FROM point_measurements GROUP BY point_id, {day}"
+        f"INSERT INTO point_daily (point_id, day, shard, n, nok, {columns}) "
+        f"SELECT point_id, {day}, {shard}, count(*), sum(CASE WHEN ok THEN 0 ELSE 1 END), "
+        f"{sums}, {extremes} FROM point_measurements GROUP BY point_id, {day}, {shard}"
     )
     h = {a: f"(c.hybrid_{a} - f.nominal_{a})" for a in "xyz"}
     m = {a: f"(c.{a} - f.nominal_{a})" for a in "xyz"}
