@@ -408,7 +408,6 @@ def _load_offsets(session: Session, offset_set_id: int, station: _StationData) -
 
 # --- the hot path's statements, straight to the driver ----------------------------------
 
-#: The station, its sensors and what is in force for them, in one query.
 #: What is in force, per sensor of the station, and in the same round trip the product
 #: this (serial, cycle) already is and the product this Idempotency-Key already stored
 #: (at most one of each: both are unique). Parameters: serial, cycle, key, station name.
@@ -900,6 +899,6 @@ def ingest_product(
         connection.exec_driver_sql(sql.daily, (day, shard, *daily_arrays))
     else:
         connection.exec_driver_sql(
-            sql.daily, [(pid, day, shard, *rest) for pid, day, *rest in daily_rows]
+            sql.daily, [(pid, on, shard, *sums) for pid, on, *sums in daily_rows]
         )
     return IngestAnswer(answer, replayed=False)
