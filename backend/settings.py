@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -36,6 +36,15 @@ class Settings(BaseSettings):
     )
     max_body_bytes: int = Field(
         default=32 * 1024 * 1024, gt=0, description="Requests larger than this get 413."
+    )
+    cell_address: str = Field(
+        default="",
+        description="Unix socket of the process holding the cell, which ``hvi serve`` with"
+        " several workers starts and sets (``backend.services.cell_host``); empty: each API"
+        " process holds its own cell.",
+    )
+    cell_authkey: SecretStr = Field(
+        default=SecretStr(""), description="The cell process's authkey (set with the address)."
     )
 
     @field_validator("database_url")

@@ -2,11 +2,15 @@
 
 ``hvi run`` migrates the store, prepares the demo (``backend.services.demo``: the station,
 design calibrations, a PLC and a quality key), starts the REST API and the wizard, and once
-the API answers its health route, the simulated line posting products to it.
+the API answers its health route, the simulated line posting products to it. ``hvi serve``
+runs one API worker process per CPU unless told otherwise; with more than one, it also runs
+the process holding the cell that every worker's ``/cell`` routes drive
+(:mod:`backend.services.cell_host`) and stops it when the workers have stopped.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -26,6 +30,8 @@ if TYPE_CHECKING:
 
 #: How long ``hvi run`` waits for the REST API's health before giving up.
 API_START_S = 60.0
+#: ``hvi serve``'s worker processes unless told: one per CPU (the ingest's rate scales so).
+DEFAULT_WORKERS = max(1, os.cpu_count() or 1)
 
 
 @dataclass(frozen=True)
@@ -44,23 +50,29 @@ def serve(
         int,
         typer.Option(
             min=1,
-            help="API worker processes. More raise the ingest rate (about one per CPU); "
-            "the cell routes (/api/v1/cell, the wizard's robot) keep the cell in one "
-            "process, so a station whose wizard drives the cell runs 1.",
+            help="API worker processes (default: one per CPU, which the ingest rate needs). "
+            "With more than 1, one more process holds the cell (/api/v1/cell, the "
+            "wizard's robot), so every worker drives the same robot.",
         ),
-    ] = 1,
+    ] = DEFAULT_WORKERS,
 ) -> None:
     """Start the REST API alone (the database must be migrated: ``hvi migrate``)."""
     import uvicorn
 
-    uvicorn.run(
-        "backend.api.main:create_app",
-        factory=True,
-        host=host,
-        port=port,
-        workers=workers,
-        log_level="info",
-    )
+    with contextlib.ExitStack() as stack:
+        if workers > 1:
+            from backend.services.cell_host import hosted_cell
+
+            cell = stack.enter_context(hosted_cell())
+            typer.echo(f"the cell: process {cell.pid}, shared by the {workers} workers")
+        uvicorn.run(
+            "backend.api.main:create_app",
+            factory=True,
+            host=host,
+            port=port,
+            workers=workers,
+            log_level="info",
+        )
 
 
 def migrate() -> None:

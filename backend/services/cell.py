@@ -23,6 +23,10 @@ technician's wizard reaches the robot and the sensors only through this service 
   and one fitted stripe per scan, its progress read with :meth:`CellService.robot_scans`.
   While it runs the robot takes no other move (409).
 
+The routes reach it as a :class:`Cell`: the :class:`CellService` itself in a one-process
+server, or, when ``hvi serve`` runs several worker processes, a proxy of the one
+:class:`CellService` its cell process holds (:mod:`backend.services.cell_host`).
+
 Nothing here writes to the store except :meth:`CellService.ensure_station`, which imports
 the cell's station through :mod:`backend.services.stations` when the store lacks it.
 Units: mm, degrees where a name says ``deg``; frames ``T_a_b`` (``p_a = T_a_b @ p_b``).
@@ -39,7 +43,7 @@ import time
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import Any, Protocol, Self
 
 import cv2
 import numpy as np
@@ -161,6 +165,37 @@ def _extract_recording(data: bytes, directory: Path) -> Path:
     return candidates[0]
 
 
+def ensure_station(session: Session, station: StationConfig) -> bool:
+    """Import ``station`` into the store if it is not there; whether it was imported."""
+    if session.scalar(select(Station.id).where(Station.name == station.name)) is not None:
+        return False
+    stations.import_station(session, stations.spec_from_config(station))
+    return True
+
+
+class Cell(Protocol):
+    """What the API asks of the cell (:class:`CellService`, or a proxy of one held by
+    another process: :class:`backend.services.cell_host.CellProxy`)."""
+
+    @property
+    def station(self) -> StationConfig: ...
+    @property
+    def mode(self) -> str: ...
+    @property
+    def moves(self) -> int: ...
+    def ensure_station(self, session: Session) -> bool: ...
+    def use_simulated(self, seed: int = 0) -> None: ...
+    def use_recording(self, data: bytes) -> int: ...
+    def move(self, T_base_flange: FloatArray) -> FloatArray: ...
+    def start_robot_scans(self, joints_deg: Any, spheres: list[str]) -> RobotScanRun: ...
+    def robot_scan_progress(self, run_id: int, since: int = 0) -> dict[str, Any]: ...
+    def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]: ...
+    def capture_image(self, sensor: str) -> dict[str, Any]: ...
+    def scan_plan(self, sphere: str | None = None, extra: int = 0) -> dict[str, Any]: ...
+    def target_plan(self) -> dict[str, Any]: ...
+    def state(self) -> dict[str, Any]: ...
+
+
 class CellService:
     """The station's cell: one driver, used by one request at a time.
 
@@ -181,7 +216,7 @@ class CellService:
     @classmethod
     def simulated(
         cls, seed: int = 0, station: StationConfig | None = None, params: SimParams | None = None
-    ) -> CellService:
+    ) -> Self:
         """The default: the simulated paper cell drawn from ``seed``."""
         return cls(SimDriver(station or load_station(), seed, params), "simulated")
 
@@ -242,11 +277,7 @@ class CellService:
     # --- the store -------------------------------------------------------------------
     def ensure_station(self, session: Session) -> bool:
         """Import the cell's station into the store if it is not there; whether it was."""
-        name = self.station.name
-        if session.scalar(select(Station.id).where(Station.name == name)) is not None:
-            return False
-        stations.import_station(session, stations.spec_from_config(self.station))
-        return True
+        return ensure_station(session, self.station)
 
     # --- the robot -------------------------------------------------------------------
     def _follow(self, T_base_flange: FloatArray) -> None:
@@ -357,6 +388,10 @@ class CellService:
         if run is None:
             raise NotFoundError(f"no robot scan run {run_id}", "run")
         return run
+
+    def robot_scan_progress(self, run_id: int, since: int = 0) -> dict[str, Any]:
+        """:meth:`RobotScanRun.as_json` of run ``run_id`` (404 for another run)."""
+        return self.robot_scans(run_id).as_json(since)
 
     # --- captures --------------------------------------------------------------------
     def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:

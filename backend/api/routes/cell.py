@@ -6,29 +6,59 @@ simulated cell and a replayed recording (offline mode) admit technicians and adm
 state may be read by any key, and without one, so a screen without a key still shows
 the cell (read-only). Nothing here writes calibrations: those go through
 ``/calibration-sessions``.
+
+The cell is one per server: the app's own :class:`~backend.services.cell.CellService`, or,
+when ``hvi serve`` runs several workers (``Settings.cell_address`` set), a proxy of the one
+its cell process holds (:mod:`backend.services.cell_host`); while that process does not
+answer, every route here answers 503 with ``Retry-After``.
 """
 
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable, Coroutine
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request, Security
+from fastapi import APIRouter, Query, Request, Response, Security
 from fastapi import Path as PathParam
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
 from backend.api.deps import READERS, SessionDep, TechnicianCaller, caller
+from backend.api.errors import RETRY_AFTER_S
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict
 from backend.engine.frames import as_nested_list, parse_pose
-from backend.services.cell import MAX_EXTRA_SCANS, MAX_ROBOT_SCANS, CellService
+from backend.services.cell import MAX_EXTRA_SCANS, MAX_ROBOT_SCANS, Cell, CellService
+from backend.services.cell_host import CellUnavailableError, connect_cell
+from backend.settings import Settings
 
-router = APIRouter(prefix="/cell", tags=["cell"])
+
+class _CellRoute(APIRoute):
+    """A cell route: a cell process that does not answer is 503 with ``Retry-After``."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def route(request: Request) -> Response:
+            try:
+                return await handler(request)
+            except CellUnavailableError as exc:
+                return JSONResponse(
+                    exc.as_json(), status_code=503, headers={"Retry-After": RETRY_AFTER_S}
+                )
+
+        return route
+
+
+router = APIRouter(prefix="/cell", tags=["cell"], route_class=_CellRoute)
 ERRORS: dict[int | str, dict[str, Any]] = {
     404: {"model": Message},
     409: {"model": Message},
     422: {"model": Message},
+    503: {"model": Message},
 }
 Joints = tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
 
@@ -38,13 +68,19 @@ _optional_bearer = HTTPBearer(auto_error=False, scheme_name="Bearer")
 _any_key = caller(*READERS, "plc")
 
 
-def cell_of(request: Request) -> CellService:
-    """The app's cell (``app.state.cell``), the simulated paper cell unless set before."""
+def cell_of(request: Request) -> Cell:
+    """The app's cell (``app.state.cell``) unless set before: a proxy of the cell process's
+    when ``Settings.cell_address`` is set, else the simulated paper cell of this process."""
     state = request.app.state
     with _cell_lock:
         if getattr(state, "cell", None) is None:
-            state.cell = CellService.simulated()
-    cell: CellService = state.cell
+            settings: Settings = state.settings
+            state.cell = (
+                connect_cell(settings.cell_address, settings.cell_authkey.get_secret_value())
+                if settings.cell_address
+                else CellService.simulated()
+            )
+    cell: Cell = state.cell
     return cell
 
 
@@ -187,7 +223,7 @@ def robot_scans(
     """A robot scan run's progress (``done`` of ``total``, ``bad``, ``finished``,
     ``error``) and its scans from index ``since`` on: sphere, reported joints and flange
     pose, stripe, sphere fit (``fit.centre_mm`` in the sensor frame), ``bad``/``problem``."""
-    return cell_of(request).robot_scans(run).as_json(since)
+    return cell_of(request).robot_scan_progress(run, since)
 
 
 @router.post("/offline", response_model=Mode, responses={**ERRORS, 413: {"model": Message}})
