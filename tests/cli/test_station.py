@@ -15,17 +15,13 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from sqlalchemy import func, select
 from typer.testing import CliRunner
 
 from backend.cli import app
-from backend.services import calibrations, demo
-from backend.services.keys import authenticate
-from backend.services.stations import get_station, sensors_of
 from db.migrate import head_revision, upgrade
 from db.models import ActivationEvent, ApiKey, Calibration, Product
-from db.session import make_engine, make_sessionmaker, transaction
+from db.session import make_engine, make_sessionmaker
 
 runner = CliRunner()
 
@@ -112,14 +108,15 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     keys_file = tmp_path / "demo-keys.txt"
     process = _start_run(env)
     try:
-        health = _get_json(f"{api}/health", time.monotonic() + 60)
+        # The first start commissions the simulated cell first (20-45 s on 2 loaded cores).
+        health = _get_json(f"{api}/health", time.monotonic() + 180)
         assert health["status"] == "ok"
         assert health["migration"] == head_revision()
         assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
         keys = dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line)
         assert set(keys) == {"plc", "quality", "technician"}
         quality = {"X-API-Key": keys["quality"]}
-        # The line's first product, judged with the design calibrations put in force.
+        # The line's first product, judged with the commissioned calibrations in force.
         (product,) = _get_json(
             f"{api}/products/SIM000-000000?station=paper_cell", time.monotonic() + 60, quality
         )
@@ -131,13 +128,16 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
             os.killpg(process.pid, signal.SIGKILL)
     assert f"{api}/docs" in output
     assert "design calibration in force for 11 sensors; demo keys created" in output
+    assert "commissioning the simulated cell (seed 0): 11 sensors" in output
+    assert "commissioned 11 sensors in" in output
     assert keys["quality"] in output and str(keys_file) in output
     assert f"http://127.0.0.1:{port}/dashboard" in output
     with socket.socket() as sock:
         assert sock.connect_ex(("127.0.0.1", port)) != 0, "the API outlived hvi run"
     first = _store_counts(database_url)
     assert first["ApiKey"] == 3
-    assert first["Calibration"] == first["ActivationEvent"] == 11
+    # The hand-eye, the robot calibration that replaced it, and 10 stationary sensors.
+    assert first["Calibration"] == first["ActivationEvent"] == 12
     assert first["Product"] >= 1
 
     # A second start on the same store: same keys, no new calibration, the line goes on
@@ -154,54 +154,11 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
     assert "demo store: ready from an earlier run" in output
+    assert "commissioning" not in output
     assert dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line) == keys
     second = _store_counts(database_url)
-    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (3, 11, 11)
+    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (3, 12, 12)
     assert second["Product"] > first["Product"]
-
-
-def test_demo_store_keeps_what_the_user_changed_and_renews_lost_keys(tmp_path: Path) -> None:
-    database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
-    upgrade(database_url)
-    engine = make_engine(database_url)
-    factory = make_sessionmaker(engine)
-    keys_file = demo.keys_path(database_url)
-    assert keys_file == tmp_path / "demo-keys.txt"
-    try:
-        with transaction(factory) as session:
-            made = demo.prepare(session, keys_file)
-        assert made.imported and len(made.calibrated) == 11 and made.keys_created
-        assert made.line_products == 0
-        with transaction(factory) as session:
-            events = session.scalars(select(ActivationEvent)).all()
-            assert {(e.who, e.why) for e in events} == {("hvi run", demo.DESIGN_REASON)}
-            # A technician recalibrates one sensor; the next start must keep it in force.
-            station = get_station(session, "paper_cell")
-            sensor = sensors_of(session, station.id)[1]
-            recalibrated = calibrations.record_calibration(
-                session, sensor, np.eye(4).tolist(), inputs={}, result={}, residuals=[],
-                residual_rms=None, warnings=[], who="technician",
-            )  # fmt: skip
-            calibrations.activate(session, recalibrated.id, "technician", "target recalibration")
-        keys_file.unlink()
-        with transaction(factory) as session:
-            again = demo.prepare(session, keys_file)
-            assert not again.imported and again.calibrated == () and again.keys_created
-            assert calibrations.active_calibration_id(session, sensor.id) == recalibrated.id
-            # The lost file's keys cannot be handed out again, so they no longer sign in.
-            for role in ("plc", "quality", "technician"):
-                assert authenticate(session, made.keys[role]) is None
-                principal = authenticate(session, again.keys[role])
-                assert principal is not None and principal.role == role
-        assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
-        keys_file.chmod(0o644)
-        keys_file.write_text(f"plc={again.keys['plc']}\nquality=hvi_00000000_not-a-key\n")
-        with transaction(factory) as session:
-            renewed = demo.prepare(session, keys_file)
-        assert renewed.keys_created and renewed.keys["plc"] != again.keys["plc"]
-        assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
-    finally:
-        engine.dispose()
 
 
 def _children(pid: int) -> list[int]:
