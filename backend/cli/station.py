@@ -147,7 +147,7 @@ def _prepare_demo() -> DemoStore:
         text
         for text, happened in (
             ("station imported", store.imported),
-            (f"design calibration in force for {len(store.calibrated)} sensors", store.calibrated),
+            (f"commissioned {len(store.calibrated)} sensors", store.calibrated),
             ("demo keys created", store.keys_created),
         )
         if happened

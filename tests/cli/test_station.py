@@ -127,7 +127,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
     assert f"{api}/docs" in output
-    assert "design calibration in force for 11 sensors; demo keys created" in output
+    assert "commissioned 11 sensors; demo keys created" in output
     assert "commissioning the simulated cell (seed 0): 11 sensors" in output
     assert "commissioned 11 sensors in" in output
     assert keys["quality"] in output and str(keys_file) in output
