@@ -255,6 +255,7 @@ def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> di
             t.join()
         rate = sum(done) / (time.perf_counter() - start)
         server_cpu, client_cpu = _tree_cpu_s(pid) - server_cpu, time.process_time() - client_cpu
+    _settle(url)
     return {
         "p50_ms": 1000 * latencies[len(latencies) // 2],
         "p99_ms": 1000 * latencies[int(len(latencies) * 0.99) - 1],
@@ -358,7 +359,20 @@ def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
         t.start()
     for t in threads:
         t.join()
-    return sum(done) / (time.perf_counter() - start)
+    rate = sum(done) / (time.perf_counter() - start)
+    _settle(url)
+    return rate
+
+
+def _settle(url: str) -> None:
+    """After a run, outside its timing: SQLite's WAL copied into the database and emptied,
+    so that the next run (the API's server checkpoints in a background thread, on its own
+    CPU) does not pay for this one's writes."""
+    if url.startswith("sqlite"):
+        import sqlite3
+
+        with sqlite3.connect(url.removeprefix("sqlite:///"), timeout=30) as connection:
+            connection.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall()
 
 
 def _fill_year(url: str, kind: str) -> tuple[str, str]:

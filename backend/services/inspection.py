@@ -227,9 +227,13 @@ class _Cache:
 
 
 _WRITING = "hvi.ingest.writing"
-#: How often a writer of one process polls the lock file another process holds: at most
-#: this long after it is let go (SQLite's own busy handler sleeps 1, 2, 5, 10 ... ms).
-_FILE_LOCK_POLL_S = 0.0005
+#: How often a writer of one process polls the lock file another process holds: every
+#: 0.1 ms for the first 5 ms (a turn is about 2 ms, and each poll's delay is the file's
+#: idle time: at 8 clients on 2 workers 0.1 ms gave 320 products/s, 0.5 ms 269, 2 ms 236),
+#: then every 1 ms. SQLite's own busy handler sleeps 1, 2, 5, 10 ... ms.
+_FILE_LOCK_POLL_S = 0.0001
+_FILE_LOCK_FAST_S = 0.005
+_FILE_LOCK_SLOW_POLL_S = 0.001
 
 
 class _WriterHold:
@@ -256,16 +260,18 @@ class _WriterHold:
                 )
                 self.cache.writer_file = fd
                 weakref.finalize(self.cache, os.close, fd)
+        fast_until = time.monotonic() + _FILE_LOCK_FAST_S
         while True:
             try:
                 fcntl.flock(self.cache.writer_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 self.file_held = True
                 return True
             except BlockingIOError:
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                if now > deadline:
                     self.cache.writer.release()
                     return False
-                time.sleep(_FILE_LOCK_POLL_S)
+                time.sleep(_FILE_LOCK_POLL_S if now < fast_until else _FILE_LOCK_SLOW_POLL_S)
 
     def release(self) -> None:
         if self.file_held and self.cache.writer_file is not None:

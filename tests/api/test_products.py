@@ -327,3 +327,16 @@ def test_a_body_error_names_the_field_and_writes_nothing(
     assert response.json()["field"] == "readings[2].p_sensor_mm[1]"
     good = post(client, keys["plc"], "SN1", body(cell), idem="k-bad")
     assert good.status_code == 201 and "Idempotent-Replayed" not in good.headers
+
+
+def test_ingests_of_one_process_take_turns_on_sqlite_and_overlap_on_postgresql(
+    client: TestClient, keys: dict[str, str], cell: Truth
+) -> None:
+    for k in range(3):
+        assert post(client, keys["plc"], f"T{k}", body(cell)).status_code == 201
+    limiter = client.app.state.ingest_limiter  # type: ignore[attr-defined]
+    if client.app.state.engine.dialect.name == "sqlite":  # type: ignore[attr-defined]
+        assert limiter.total_tokens == 1  # one writer at a time: one ingest thread
+        assert limiter.borrowed_tokens == 0  # and it is let go after each product
+    else:
+        assert limiter is None  # anyio's default pool

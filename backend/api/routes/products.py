@@ -9,11 +9,14 @@ another body is 409.
 from __future__ import annotations
 
 import email.message
+import functools
 import json
 from collections.abc import Callable, Coroutine
 from datetime import datetime
 from typing import Annotated, Any
 
+import anyio
+import anyio.to_thread
 import msgspec
 from fastapi import APIRouter, Depends, Header, Path, Request, Response, status
 from fastapi.exceptions import RequestValidationError
@@ -22,7 +25,6 @@ from pydantic import BaseModel, Field, ValidationError
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
-from starlette.concurrency import run_in_threadpool
 
 from backend.api.deps import KeyCheck, PlcKey, ReaderCaller, SessionDep
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict, Vec3
@@ -157,7 +159,7 @@ async def post_measurements(
     # inspection, the commit -- runs in one hop to a worker thread, in one session (one
     # transaction): a product costs one hand-off between the event loop and the threads
     # instead of one for each dependency.
-    return await run_in_threadpool(
+    work = functools.partial(
         _post_measurements,
         request.app.state.sessionmaker,
         check,
@@ -166,6 +168,26 @@ async def post_measurements(
         request.headers.get("content-type"),
         idempotency_key,
     )
+    return await anyio.to_thread.run_sync(work, limiter=_ingest_limiter(request))
+
+
+#: Ingests one server process runs at once, by store (others: anyio's default, 40).
+#: SQLite lets one writer in at a time, so a second ingest thread of a process only
+#: contends for the process's GIL and lengthens the writer's turn, which every process
+#: waits for (``bench/api.py``, 8 clients, 2 workers: 1 thread 392 products/s, 2 350,
+#: 40 280; 1 worker: 209, 188, 176). PostgreSQL's writers overlap (1 worker: 1 thread 105
+#: products/s, 40 151).
+INGEST_THREADS = {"sqlite": 1}
+
+
+def _ingest_limiter(request: Request) -> anyio.CapacityLimiter | None:
+    """The app's limiter of concurrent ingests (made at the first ingest, on the loop)."""
+    state = request.app.state
+    if not hasattr(state, "ingest_limiter"):
+        threads = INGEST_THREADS.get(state.engine.dialect.name)
+        state.ingest_limiter = None if threads is None else anyio.CapacityLimiter(threads)
+    limiter: anyio.CapacityLimiter | None = state.ingest_limiter
+    return limiter
 
 
 def _post_measurements(
