@@ -50,6 +50,10 @@ ADDRESS_ENV = "HVI_CELL_ADDRESS"
 AUTHKEY_ENV = "HVI_CELL_AUTHKEY"
 #: How often the cell process checks that its parent (``hvi serve``) is still there, s.
 PARENT_CHECK_S = 1.0
+#: How long a worker waits for the cell's answer to one call, s (the slowest, an image
+#: capture, takes about 1 s; calls queue on the cell's lock behind each other). Past it
+#: the call is a :class:`CellUnavailableError` (503): the cell may still carry it out.
+CELL_CALL_TIMEOUT_S = 60.0
 
 
 class CellUnavailableError(ServiceError):
@@ -98,8 +102,8 @@ class CellProxy(BaseProxy):
     """The cell of another process, as the routes use a :class:`CellService`.
 
     Every method and property is one call over the manager's connection (one per thread);
-    a broken or refused connection raises :class:`CellUnavailableError`, any error the cell
-    raised is re-raised as is.
+    a broken or refused connection, or no answer within :data:`CELL_CALL_TIMEOUT_S`,
+    raises :class:`CellUnavailableError`, any error the cell raised is re-raised as is.
     """
 
     _exposed_ = (
@@ -131,6 +135,15 @@ class CellProxy(BaseProxy):
                 self._connect()
                 connection = self._tls.connection
             connection.send((self._id, method, args, {}))
+            if not connection.poll(CELL_CALL_TIMEOUT_S):
+                # A late answer would be read as the next call's: this connection is done.
+                self._tls.__dict__.pop("connection", None)
+                connection.close()
+                raise CellUnavailableError(
+                    f"the cell's process did not answer {method} within "
+                    f"{CELL_CALL_TIMEOUT_S:g} s, retry later",
+                    "cell",
+                )
             kind, result = connection.recv()
         except (OSError, EOFError) as exc:
             self._tls.__dict__.pop("connection", None)

@@ -312,3 +312,38 @@ def test_a_local_cell_is_the_app_s_own_without_a_cell_process(
     assert client.post("/api/v1/cell/move", json=SCAN_POSE, headers=tech).status_code == 200
     cell = client.app.state.cell  # type: ignore[attr-defined]
     assert type(cell) is CellService and cell.moves == 1
+
+
+def test_a_cell_call_past_its_timeout_is_unavailable_and_the_next_call_is_answered(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from backend.services import cell_host
+
+    script = (
+        "import sys, time\n"
+        f"sys.path.insert(0, {str(Path.cwd())!r})\n"
+        "from backend.services.cell_host import hosted_cell\n"
+        "with hosted_cell() as host:\n"
+        "    print(host.address, host.authkey, flush=True)\n"
+        "    time.sleep(120)\n"
+    )
+    host = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert host.stdout is not None
+        address, authkey = host.stdout.readline().split()
+        cell = cell_host.connect_cell(address, authkey)
+        assert cell.mode == "simulated"
+        monkeypatch.setattr(cell_host, "CELL_CALL_TIMEOUT_S", 0.001)  # an image takes ~1 s
+        with pytest.raises(CellUnavailableError, match="did not answer capture_image within"):
+            cell.capture_image("S01")
+        monkeypatch.setattr(cell_host, "CELL_CALL_TIMEOUT_S", 60.0)
+        # A new connection: the late image is not taken for this call's answer.
+        assert cell.state()["mode"] == "simulated"
+        assert cell.moves == 0
+    finally:
+        host.send_signal(signal.SIGINT)  # hosted_cell's exit stops the cell, removes the socket
+        try:
+            host.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            host.kill()
+            host.wait()
