@@ -37,6 +37,7 @@ from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.frontend.conftest import free_port
 from tests.services.test_sessions_robot import plan
+from tests.utils.processes import children, cmdline
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -54,20 +55,6 @@ class Served:
     process: subprocess.Popen[bytes]
     workers: list[int]
     cell_pid: int
-
-
-def _children(pid: int) -> list[int]:
-    found: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        found += [int(c) for c in (task / "children").read_text().split()]
-    return found
-
-
-def _cmdline(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except FileNotFoundError:
-        return b""
 
 
 def _alive(pid: int) -> bool:
@@ -117,7 +104,7 @@ def served(tmp_path: Path) -> Iterator[Served]:
         while True:
             try:
                 if httpx.get(f"{api}/health", timeout=2).status_code == 200:
-                    workers = [c for c in _children(process.pid) if b"spawn_main" in _cmdline(c)]
+                    workers = [c for c in children(process.pid) if b"spawn_main" in cmdline(c)]
                     if len(workers) == 2:
                         break
             except httpx.HTTPError:
@@ -125,7 +112,7 @@ def served(tmp_path: Path) -> Iterator[Served]:
             assert process.poll() is None and time.monotonic() < deadline, "serve did not start"
             time.sleep(0.2)
         # The cell process is forked from serve: its command line is serve's own.
-        (cell_pid,) = [c for c in _children(process.pid) if _cmdline(c) == _cmdline(process.pid)]
+        (cell_pid,) = [c for c in children(process.pid) if cmdline(c) == cmdline(process.pid)]
         yield Served(api, {"X-API-Key": key}, process, workers, cell_pid)
         process.send_signal(signal.SIGTERM)
         assert process.wait(timeout=30) == 0

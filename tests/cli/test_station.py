@@ -22,6 +22,7 @@ from backend.cli import app
 from db.migrate import head_revision, upgrade
 from db.models import ActivationEvent, ApiKey, Calibration, Product
 from db.session import make_engine, make_sessionmaker
+from tests.utils.processes import children, cmdline
 
 runner = CliRunner()
 
@@ -161,13 +162,6 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     assert second["Product"] > first["Product"]
 
 
-def _children(pid: int) -> list[int]:
-    found: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        found += [int(c) for c in (task / "children").read_text().split()]
-    return found
-
-
 def test_serve_runs_the_workers_asked_for(tmp_path: Path) -> None:
     database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
     upgrade(database_url)
@@ -184,11 +178,7 @@ def test_serve_runs_the_workers_asked_for(tmp_path: Path) -> None:
         assert health["status"] == "ok"
         deadline = time.monotonic() + 30
         while True:
-            workers = [
-                c
-                for c in _children(process.pid)
-                if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()
-            ]
+            workers = [c for c in children(process.pid) if b"spawn_main" in cmdline(c)]
             if len(workers) == 2 or time.monotonic() > deadline:
                 break
             time.sleep(0.2)
