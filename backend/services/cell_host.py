@@ -11,6 +11,7 @@ A worker's cell routes then call the cell through a :class:`CellProxy`
 (:func:`connect_cell`): each call is one request over the socket, its arguments and answer
 pickled (numpy arrays and images come back equal), and an error the cell raises comes
 back as the same exception, message and field, so the API answers the same 404/409/422.
+A cell process that dies is started again by ``serve`` (:func:`hosted_cell`).
 
 Two things stay in the worker: :meth:`CellProxy.ensure_station` imports the cell's
 station (fetched over the socket) with the request's own database session, and a cell
@@ -234,26 +235,49 @@ def hosted_cell() -> Iterator[Host]:
     (for the worker processes started inside the block); stop it and remove its socket after.
 
     The process is forked (the server has started no thread yet), so it is not one of the
-    ``spawn``-started uvicorn workers and needs no import of the API.
+    ``spawn``-started uvicorn workers and needs no import of the API. A cell process that
+    dies is started again (a fresh simulated cell) at the same address within
+    :data:`PARENT_CHECK_S`: each worker's next cell call is 503 (its connection went with the
+    old process), the one after reconnects (``routes/cell.py`` drops its proxy on a 503).
     """
     folder = Path(tempfile.mkdtemp(prefix="hvi-cell-"))  # 0700: the socket is ours alone
     address = str(folder / "cell.sock")
     authkey = secrets.token_hex(32)
-    manager = CellManager(address, authkey.encode(), ctx=multiprocessing.get_context("fork"))
     before = {name: os.environ.get(name) for name in (ADDRESS_ENV, AUTHKEY_ENV)}
-    try:
+    stopping = threading.Event()
+    current: list[CellManager] = []
+
+    def start() -> CellManager:
+        Path(address).unlink(missing_ok=True)
+        manager = CellManager(address, authkey.encode(), ctx=multiprocessing.get_context("fork"))
         manager.start(_start_host, (os.getpid(),))
-        process = manager._process  # type: ignore[attr-defined]
+        return manager
+
+    def supervise() -> None:
+        while not stopping.wait(PARENT_CHECK_S):
+            process = getattr(current[-1], "_process", None)
+            if process is not None and not process.is_alive() and not stopping.is_set():
+                current.append(start())
+
+    supervisor = threading.Thread(target=supervise, name="cell-supervisor", daemon=True)
+    try:
+        current.append(start())
+        process = current[-1]._process  # type: ignore[attr-defined]
         os.environ[ADDRESS_ENV], os.environ[AUTHKEY_ENV] = address, authkey
+        supervisor.start()
         yield Host(int(process.pid), address, authkey)
     finally:
+        stopping.set()
+        if supervisor.is_alive():
+            supervisor.join()
         for name, value in before.items():
             if value is None:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
-        if getattr(manager, "_process", None) is not None:
-            manager.shutdown()
+        for manager in current:
+            if getattr(manager, "_process", None) is not None:
+                manager.shutdown()
         shutil.rmtree(folder, ignore_errors=True)
 
 

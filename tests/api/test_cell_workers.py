@@ -269,27 +269,40 @@ def test_the_cell_answers_as_a_one_worker_app_does(
     assert runs[0] == runs[1] and runs[0]["done"] == 200 and runs[0]["error"] is None
 
 
-def test_a_dead_cell_process_answers_503_and_the_rest_of_the_api_goes_on(served: Served) -> None:
+def test_a_dead_cell_process_answers_503_then_serve_starts_a_new_one(served: Served) -> None:
     api, tech = served.api, served.tech
+    assert _fresh("POST", f"{api}/cell/move", headers=tech, json=SCAN_POSE).status_code == 200
     for _ in range(6):
-        assert _fresh("GET", f"{api}/cell/state").status_code == 200
+        assert _fresh("GET", f"{api}/cell/state").json()["moves"] == 1
     os.kill(served.cell_pid, signal.SIGKILL)
     deadline = time.monotonic() + 10
     while _alive(served.cell_pid):
         assert time.monotonic() < deadline
         time.sleep(0.05)
-    for _ in range(8):
-        for method, path, kwargs in [
-            ("GET", "/cell/state", {}),
-            ("POST", "/cell/move", {"json": SCAN_POSE}),
-            ("POST", "/cell/connect", {}),
-        ]:
-            answer = _fresh(method, api + path, headers=tech, **kwargs)
-            assert answer.status_code == 503, answer.text
+    # Each worker's next cell call finds its connection gone: 503, retry later (and the
+    # rest of the API goes on); then the cell process serve started again answers, a
+    # fresh cell, on every worker.
+    unavailable, answered_in_a_row = 0, 0
+    deadline = time.monotonic() + 20
+    while answered_in_a_row < 8:
+        assert time.monotonic() < deadline, "no new cell process answered"
+        answer = _fresh("GET", f"{api}/cell/state")
+        if answer.status_code == 503:
+            unavailable += 1
+            answered_in_a_row = 0
             assert answer.headers["Retry-After"].isdigit()
             assert answer.json()["field"] == "cell"
             assert "retry later" in answer.json()["error"]
-    assert _fresh("GET", f"{api}/health").status_code == 200
+            assert _fresh("GET", f"{api}/health").status_code == 200
+            time.sleep(0.1)
+        else:
+            assert answer.status_code == 200, answer.text
+            assert answer.json()["moves"] == 0  # the new cell's
+            answered_in_a_row += 1
+    assert unavailable >= 1
+    new_cells = [c for c in children(served.process.pid) if c != served.cell_pid]
+    assert any(cmdline(c) == cmdline(served.process.pid) for c in new_cells)
+    assert _fresh("POST", f"{api}/cell/move", headers=tech, json=SCAN_POSE).status_code == 200
 
 
 def test_a_local_cell_is_the_app_s_own_without_a_cell_process(

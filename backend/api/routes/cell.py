@@ -32,7 +32,7 @@ from backend.api.errors import RETRY_AFTER_S
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict
 from backend.engine.frames import as_nested_list, parse_pose
 from backend.services.cell import MAX_EXTRA_SCANS, MAX_ROBOT_SCANS, Cell, CellService
-from backend.services.cell_host import CellUnavailableError, connect_cell
+from backend.services.cell_host import CellProxy, CellUnavailableError, connect_cell
 from backend.settings import Settings
 
 
@@ -46,6 +46,10 @@ class _CellRoute(APIRoute):
             try:
                 return await handler(request)
             except CellUnavailableError as exc:
+                # The next call connects again: to the cell process ``serve`` restarts.
+                with _cell_lock:
+                    if isinstance(getattr(request.app.state, "cell", None), CellProxy):
+                        request.app.state.cell = None
                 return JSONResponse(
                     exc.as_json(), status_code=503, headers={"Retry-After": RETRY_AFTER_S}
                 )
