@@ -19,9 +19,8 @@ from typing import Any
 import httpx
 from sqlalchemy import func, select
 
-from backend.services import calibrations
 from backend.services.keys import create_key
-from backend.services.stations import get_sensor, import_station, spec_from_yaml
+from backend.services.stations import import_station, spec_from_yaml
 from db.models import PointMeasurement, Product
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.services.station_builder import (
@@ -32,6 +31,7 @@ from tests.services.station_builder import (
     station_yaml,
     truth,
 )
+from tests.utils.seed import put_in_force
 
 
 def _free_port() -> int:
@@ -63,13 +63,9 @@ def _seed(url: str) -> str:
     t = truth()
     poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
     with transaction(make_sessionmaker(engine)) as session:
-        station = import_station(session, spec_from_yaml(station_yaml()))
+        import_station(session, spec_from_yaml(station_yaml()))
         for name in (FLEXIBLE, *STATIONARY):
-            made = calibrations.record_calibration(
-                session, get_sensor(session, station.id, name), poses[name].tolist(),
-                inputs={}, result={}, residuals=[], residual_rms=None, warnings=[], who="t",
-            )  # fmt: skip
-            calibrations.activate(session, made.id, "t", "seed")
+            put_in_force(session, "test_cell", name, poses[name], who="t", reason="seed")
         key = create_key(session, "plc")[1]
     engine.dispose()
     return key

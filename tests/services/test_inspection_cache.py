@@ -37,6 +37,7 @@ from tests.services.station_builder import (
     station_yaml,
     truth,
 )
+from tests.utils.seed import put_in_force
 
 DEVIATION = {"P01": (0.3, -0.2, 0.1), "P03": (-0.5, 0.25, 0.7)}
 
@@ -44,13 +45,9 @@ DEVIATION = {"P01": (0.3, -0.2, 0.1), "P03": (-0.5, 0.25, 0.7)}
 def _seed(session: Session) -> None:
     t = truth()
     poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
-    station = import_station(session, spec_from_yaml(station_yaml()))
+    import_station(session, spec_from_yaml(station_yaml()))
     for name in (FLEXIBLE, *STATIONARY):
-        made = calibrations.record_calibration(
-            session, get_sensor(session, station.id, name), poses[name].tolist(),
-            inputs={}, result={}, residuals=[], residual_rms=None, warnings=[], who="t",
-        )  # fmt: skip
-        calibrations.activate(session, made.id, "t", "truth")
+        put_in_force(session, "test_cell", name, poses[name], who="t", reason="truth")
 
 
 @pytest.fixture
@@ -100,15 +97,11 @@ def test_a_calibration_activated_by_another_process_is_used_by_the_next_product(
     assert _points(before)["P01"] == pytest.approx(truth().nominal["P01"] + [0.3, -0.2, 0.1])
     shift = transform_from_xyzabc([0.0, 0.0, 2.0, 0.0, 0.0, 0.0])  # 2 mm along the tool z
     with transaction(other) as session:
-        station = get_station(session, "test_cell")
-        moved = calibrations.record_calibration(
-            session, get_sensor(session, station.id, FLEXIBLE),
-            (truth().T_flange_sensor @ shift).tolist(), inputs={}, result={}, residuals=[],
-            residual_rms=None, warnings=[], who="t",
-        )  # fmt: skip
-        calibrations.activate(session, moved.id, "t", "moved")
+        moved = put_in_force(
+            session, "test_cell", FLEXIBLE, truth().T_flange_sensor @ shift, who="t", reason="moved"
+        )
     after = _ingest(api, "B")
-    assert after["calibration_ids"][FLEXIBLE] == moved.id != before["calibration_ids"][FLEXIBLE]
+    assert after["calibration_ids"][FLEXIBLE] == moved != before["calibration_ids"][FLEXIBLE]
     change = np.linalg.norm(_points(after)["P01"] - _points(before)["P01"])
     assert change == pytest.approx(2.0, abs=1e-6)  # a rigid 2 mm move of the sensor frame
     assert _points(after)["P03"] == pytest.approx(_points(before)["P03"], abs=1e-9)
@@ -149,17 +142,12 @@ def test_a_row_id_reused_after_a_rollback_is_not_answered_from_the_cache(url: st
     shifts = []
     for dz in (5.0, 9.0):
         with factory() as session:  # made, used, then rolled back (never committed)
-            station = get_station(session, "test_cell")
-            made = calibrations.record_calibration(
-                session, get_sensor(session, station.id, FLEXIBLE),
-                (truth().T_flange_sensor @ transform_from_xyzabc([0, 0, dz, 0, 0, 0])).tolist(),
-                inputs={}, result={}, residuals=[], residual_rms=None, warnings=[], who="t",
-            )  # fmt: skip
-            calibrations.activate(session, made.id, "t", "try")
+            T = truth().T_flange_sensor @ transform_from_xyzabc([0, 0, dz, 0, 0, 0])
+            made = put_in_force(session, "test_cell", FLEXIBLE, T, who="t", reason="try")
             body = inspection.ingest_product(
                 session, "test_cell", f"R{dz}", 1, None, _product("R"), {}
             ).body
-            shifts.append((made.id, _points(body)["P01"]))
+            shifts.append((made, _points(body)["P01"]))
             session.rollback()
     engine.dispose()
     # On SQLite the second calibration takes the first one's id; its pose must be its own.
