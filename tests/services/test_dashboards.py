@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from datetime import timedelta
 
 import numpy as np
@@ -12,20 +11,11 @@ from statsmodels.stats.diagnostic import lilliefors
 
 from backend.services import cmm, dashboards
 from backend.services.errors import InvalidError
-from db.session import make_engine, make_sessionmaker
 from tests.services.station_builder import POINTS
 from tests.services.store_builder import START, insert_products, stored_station
 
 N, P = 12, 6
 TOLERANCES = [p[3] for p in POINTS]
-
-
-@pytest.fixture
-def session(migrated_url: str) -> Iterator[Session]:
-    engine = make_engine(migrated_url)
-    with make_sessionmaker(engine)() as s:
-        yield s
-    engine.dispose()
 
 
 @pytest.fixture

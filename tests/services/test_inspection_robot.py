@@ -10,7 +10,6 @@ robot says, and the stationary points do not move.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -35,17 +34,8 @@ from backend.services.stations import (
     spec_from_config,
 )
 from backend.station.config import load_station
-from db.session import make_engine, make_sessionmaker
 
 SHIFT_MM = np.array([1.0, 0.0, 0.0])
-
-
-@pytest.fixture
-def session(migrated_url: str) -> Iterator[Session]:
-    engine = make_engine(migrated_url)
-    with make_sessionmaker(engine)() as s:
-        yield s
-    engine.dispose()
 
 
 def _robot_calibration(config: Any, T_flange_sensor: np.ndarray) -> RobotCalibration:
