@@ -37,7 +37,7 @@ from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.frontend.conftest import free_port
 from tests.services.test_sessions_robot import plan
-from tests.utils.processes import children, cmdline
+from tests.utils.processes import children, cmdline, start_serve, uvicorn_workers
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -91,20 +91,14 @@ def _migrated_with_key(path: Path) -> tuple[str, str]:
 def served(tmp_path: Path) -> Iterator[Served]:
     url, key = _migrated_with_key(tmp_path / "served.db")
     port = free_port()
-    process = subprocess.Popen(
-        [sys.executable, "-m", "backend", "serve", "--port", str(port), "--workers", "2"],
-        env={**os.environ, "DATABASE_URL": url},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    process = start_serve(url, port, workers=2)
     api = f"http://127.0.0.1:{port}/api/v1"
     try:
         deadline = time.monotonic() + 90
         while True:
             try:
                 if httpx.get(f"{api}/health", timeout=2).status_code == 200:
-                    workers = [c for c in children(process.pid) if b"spawn_main" in cmdline(c)]
+                    workers = uvicorn_workers(process.pid)
                     if len(workers) == 2:
                         break
             except httpx.HTTPError:

@@ -22,7 +22,7 @@ from backend.cli import app
 from db.migrate import head_revision, upgrade
 from db.models import ActivationEvent, ApiKey, Calibration, Product
 from db.session import make_engine, make_sessionmaker
-from tests.utils.processes import children, cmdline
+from tests.utils.processes import start_serve, uvicorn_workers
 
 runner = CliRunner()
 
@@ -166,19 +166,13 @@ def test_serve_runs_the_workers_asked_for(tmp_path: Path) -> None:
     database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
     upgrade(database_url)
     port = _free_port()
-    process = subprocess.Popen(
-        [sys.executable, "-m", "backend", "serve", "--port", str(port), "--workers", "2"],
-        env={**os.environ, "DATABASE_URL": database_url},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    process = start_serve(database_url, port, workers=2)
     try:
         health = _get_json(f"http://127.0.0.1:{port}/api/v1/health", time.monotonic() + 60)
         assert health["status"] == "ok"
         deadline = time.monotonic() + 30
         while True:
-            workers = [c for c in children(process.pid) if b"spawn_main" in cmdline(c)]
+            workers = uvicorn_workers(process.pid)
             if len(workers) == 2 or time.monotonic() > deadline:
                 break
             time.sleep(0.2)
