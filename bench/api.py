@@ -268,13 +268,14 @@ def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> di
 def _driver_rows(
     point_ids: list[int], cal_id: int, raw: str
 ) -> tuple[tuple[Any, ...], list[tuple[Any, ...]], list[tuple[Any, ...]]]:
-    """A product row, its 58 point rows and its 58 ``point_daily`` rows: the columns the
-    API writes, with the request body as the product's ``raw``, as the API stores it."""
+    """A product row, its 58 point rows and its 58 ``point_daily`` rows (but their shard,
+    the product's): the columns the API writes, with the request body as the product's
+    ``raw``, as the API stores it."""
     now = datetime.now(UTC)
     product = (now, now, True, "[]", "{}", "{}", raw, "0" * 64)
     values = (1.0,) * 15
     points = [(pid, now, cal_id, *values, True) for pid in point_ids]
-    daily = [(pid, day_of(now), 0, 1, 0, *(0.1,) * 12) for pid in sorted(point_ids)]
+    daily = [(pid, day_of(now), 1, 0, *(0.1,) * 12) for pid in sorted(point_ids)]  # no shard
     return product, points, daily
 
 
@@ -348,7 +349,7 @@ def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
                     (f"{tag}{n:07d}", "0" * 64, product_id, product[1]),
                 )
                 shard = daily_shard(kind, product_id)  # as ingest: the product's own shard
-                cursor.executemany(daily_sql, [(p, d, shard, *rest) for p, d, _, *rest in daily])
+                cursor.executemany(daily_sql, [(p, d, shard, *rest) for p, d, *rest in daily])
             connection.commit()
             done[k] += 1
         connection.close()
