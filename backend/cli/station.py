@@ -1,11 +1,12 @@
 """``hvi serve``, ``hvi migrate`` and ``hvi run``: start the station's processes.
 
 ``hvi run`` migrates the store, prepares the demo (``backend.services.demo``: the station,
-design calibrations, a PLC and a quality key), starts the REST API and the wizard, and once
-the API answers its health route, the simulated line posting products to it. ``hvi serve``
-runs one API worker process per CPU unless told otherwise; with more than one, it also runs
-the process holding the cell that every worker's ``/cell`` routes drive
-(:mod:`backend.services.cell_host`) and stops it when the workers have stopped.
+its sensors commissioned on the simulated cell, a PLC, a quality and a technician key),
+starts the REST API and the wizard, and once the API answers its health route, the
+simulated line posting products to it. ``hvi serve`` runs one API worker process per CPU
+unless told otherwise; with more than one, it also runs the process holding the cell that
+every worker's ``/cell`` routes drive (:mod:`backend.services.cell_host`) and stops it
+when the workers have stopped.
 """
 
 from __future__ import annotations
