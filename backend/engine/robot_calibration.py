@@ -459,6 +459,47 @@ class RobotCalibration:
             raise InputError("a reported flange pose is a 4x4 matrix", "T_reported")
         return self.corrected_flange_poses(T[None], near_deg)[0]
 
+    def T_base_flange_at(
+        self,
+        T_reported: FloatArray,
+        joints_deg: FloatArray | Sequence[Sequence[float] | None] | None = None,
+    ) -> FloatArray:
+        """The one rule for where the flange really is: the calibrated forward kinematics
+        of the joints the controller reported with the pose, else (no joints) of the joints
+        the nominal inverse kinematics puts at the reported pose.
+
+        ``T_reported`` is one pose (4, 4) or N poses (N, 4, 4); ``joints_deg`` is ``None``
+        (no joints for any pose), the joints of one pose (6,), of every pose (N, 6), or a
+        sequence of N entries each (6,) or ``None``. Answers the shape of ``T_reported``.
+        """
+        T = np.asarray(T_reported, dtype=float)
+        single = T.shape == (4, 4)
+        T_all = T[None] if single else T
+        if T_all.ndim != 3 or T_all.shape[1:] != (4, 4) or not np.all(np.isfinite(T_all)):
+            raise InputError("reported flange poses must be a finite (N, 4, 4) array", "T_reported")
+        n = len(T_all)
+        if joints_deg is None:
+            per_pose: list[Any] = [None] * n
+        elif isinstance(joints_deg, np.ndarray) and joints_deg.dtype != object:
+            Q = np.asarray(joints_deg, dtype=float)
+            per_pose = list(Q[None] if Q.ndim == 1 else Q)
+        else:
+            per_pose = list(joints_deg)
+            if single and len(per_pose) == 6 and all(isinstance(v, (int, float)) for v in per_pose):
+                per_pose = [per_pose]
+        if len(per_pose) != n:
+            raise InputError("one set of joints (or none) per reported pose", "joints_deg")
+        out = np.empty_like(T_all)
+        given = [i for i, q in enumerate(per_pose) if q is not None]
+        solved = [i for i, q in enumerate(per_pose) if q is None]
+        if given:
+            out[given] = self.flange_poses_from_joints(
+                np.array([per_pose[i] for i in given], dtype=float)
+            )
+        if solved:
+            out[solved] = self.corrected_flange_poses(T_all[solved])
+        return out[0] if single else out
+
     def as_json(self) -> dict[str, Any]:
         """JSON-safe calibration (``result["robot"]`` of a ``kind="robot"`` calibration)."""
         return {

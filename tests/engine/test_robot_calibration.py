@@ -255,3 +255,37 @@ def test_plan_respects_the_limits_and_beats_a_random_plan(plan) -> None:  # type
     with pytest.raises(InputError) as info:
         plan_scans(NOMINAL, X0, SPHERES, (n, d), 250.0, n_scans=5)
     assert info.value.field == "n_scans"
+
+
+def test_flange_pose_rule_joints_else_inverse_kinematics() -> None:
+    """``T_base_flange_at``: the calibrated forward kinematics of the reported joints, else
+    of the nominal inverse kinematics of the reported pose; per pose when mixed."""
+    chain = replace(NOMINAL, zero_offsets_deg=NOMINAL.zero_offsets_deg + 0.05)
+    robot = RobotCalibration(
+        nominal=NOMINAL,
+        chain=chain,
+        T_flange_sensor=np.eye(4),
+        sphere_centres_base_mm={},
+        kept=[],
+        dropped=[],
+        singular_values=np.ones(1),
+        condition_number=1.0,
+        residuals_mm=np.zeros(0),
+        residual_rms_mm=0.0,
+        expected_flange_error_mm=0.0,
+    )
+    Q = np.array([[10.0, -80.0, 95.0, 5.0, 40.0, 20.0], [-15.0, -70.0, 100.0, -10.0, 35.0, 0.0]])
+    T_rep = NOMINAL.flange_poses(Q)
+    truth = chain.flange_poses(Q)
+    np.testing.assert_allclose(robot.T_base_flange_at(T_rep, Q), truth, atol=1e-9)
+    np.testing.assert_allclose(robot.T_base_flange_at(T_rep[0], Q[0]), truth[0], atol=1e-9)
+    # Without joints the nominal inverse kinematics recovers them (A5 >= 0 branch).
+    np.testing.assert_allclose(robot.T_base_flange_at(T_rep), truth, atol=1e-6)
+    mixed = robot.T_base_flange_at(T_rep, [None, list(Q[1])])
+    np.testing.assert_allclose(mixed, truth, atol=1e-6)
+    # Joints differ from the pose's own: the joints win (the rule's first branch).
+    moved = robot.T_base_flange_at(T_rep[0], Q[1])
+    np.testing.assert_allclose(moved, truth[1], atol=1e-9)
+    with pytest.raises(InputError) as err:
+        robot.T_base_flange_at(T_rep, [None])
+    assert err.value.field == "joints_deg"
