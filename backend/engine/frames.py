@@ -23,7 +23,11 @@ from scipy.spatial.transform import Rotation
 
 from backend.engine.errors import InputError
 
+#: The engine's one array type: float64 arrays, millimetres and radians or degrees as named.
 FloatArray = NDArray[np.float64]
+
+#: A point's coordinate names, in the order of its columns (``x_mm``, ``y_mm``, ``z_mm``).
+AXES = ("x", "y", "z")
 
 #: Largest ``max|R^T R - I|`` accepted in an input rotation before it is refused.
 #: Published or rounded matrices (the paper's section 4.2 hand-eye) sit near 1e-4; they are
