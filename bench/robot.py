@@ -27,7 +27,8 @@ import numpy as np
 
 from backend.engine.handeye import solve_flexible
 from backend.engine.kinematics import chain_from_config
-from backend.engine.robot_calibration import identify_robot, plan_scans, random_work_joints
+from backend.engine.robot_calibration import identify_robot, random_work_joints
+from backend.engine.robot_scan_plan import plan_scans
 from backend.sim.cell import CellTruth
 from backend.sim.robot import KinematicModel, robot_accuracy
 from backend.sim.study import sphere_centres

@@ -49,7 +49,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import as_nested_list
-from backend.engine.robot_calibration import ScanPlan
+from backend.engine.robot_scan_plan import ScanPlan
 from backend.services import calibrations, sessions, stations
 from backend.services.cell import profile_json
 from backend.services.keys import authenticate, create_key

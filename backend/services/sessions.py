@@ -12,7 +12,7 @@ its inputs are kept for review.
 
 A ``robot`` session (beyond the paper, issue 9) calibrates the robot itself jointly with
 the hand-eye: it takes a scan plan (:func:`plan_robot_scans`, the engine's
-:func:`~backend.engine.robot_calibration.plan_scans`: joint sets over both standard
+:func:`~backend.engine.robot_scan_plan.plan_scans`: joint sets over both standard
 spheres, with the condition number and the flange accuracy to expect), robot scans
 (joint angles, sphere, and the sphere centre in the sensor frame or the stripe it is
 fitted from), and solves with the certified distance of the two sphere centres
@@ -35,12 +35,8 @@ from backend.engine.contract import solve
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, as_nested_list, parse_pose
 from backend.engine.kinematics import SerialChain, chain_from_config
-from backend.engine.robot_calibration import (
-    RobotCalibration,
-    RobotScan,
-    identify_robot,
-    plan_scans,
-)
+from backend.engine.robot_calibration import RobotCalibration, RobotScan, identify_robot
+from backend.engine.robot_scan_plan import plan_scans
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
@@ -302,7 +298,7 @@ def plan_robot_scans(
 ) -> SessionInput:
     """Plan a robot session's scans and keep the plan with the session.
 
-    The engine's :func:`~backend.engine.robot_calibration.plan_scans` chooses ``n_scans``
+    The engine's :func:`~backend.engine.robot_scan_plan.plan_scans` chooses ``n_scans``
     joint sets over the station's spheres within the robot's reach and the flexible
     sensor's working distance, maximising the observability of the identification; the
     plan says the condition number and the flange accuracy to expect before any scan.

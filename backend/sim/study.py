@@ -15,7 +15,7 @@ frame by Eq. 5's penalty) and ``"default"`` (the project's most accurate solvers
 captures and products are the same for both.
 
 Beyond the paper (issue 9), method ``"robot"`` calibrates the robot itself: a scan plan of
-both spheres (:func:`backend.engine.robot_calibration.plan_scans`), the scans
+both spheres (:func:`backend.engine.robot_scan_plan.plan_scans`), the scans
 (:func:`backend.station.captures.capture_robot_scans`) and the joint identification of the
 arm, the hand-eye and the sphere centres with the certified centre distance
 (:func:`backend.engine.robot_calibration.identify_robot`). Unification (Eq. 1) then uses the
@@ -44,9 +44,9 @@ from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import (
     RobotCalibration,
     identify_robot,
-    plan_scans,
     random_work_joints,
 )
+from backend.engine.robot_scan_plan import plan_scans
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.engine.stationary import StationaryResult, solve_stationary
 from backend.engine.unification import work_from_flexible, work_from_stationary

@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
-from backend.engine.robot_calibration import RobotScan, ScanPlan
+from backend.engine.robot_calibration import RobotScan
+from backend.engine.robot_scan_plan import ScanPlan
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.station.driver import StationDriver
 

@@ -1,4 +1,7 @@
-"""Robot calibration from sphere scans (issue 9): identification, identifiability, plan."""
+"""Robot calibration from sphere scans: identification, identifiability, the flange-pose rule.
+
+The scans are the 40-scan plan of the station (``robot_plan``, tests/engine/conftest.py).
+"""
 
 from __future__ import annotations
 
@@ -11,15 +14,15 @@ from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray
 from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import (
+    IdentificationModel,
+    IdentificationProblem,
     RobotCalibration,
     RobotScan,
-    _Model,
-    _Problem,
-    _subspace,
+    identifiable_subspace,
     identify_robot,
-    plan_scans,
     random_work_joints,
 )
+from backend.engine.robot_scan_plan import ScanPlan
 from backend.sim.cell import SimParams
 from backend.sim.robot import KinematicModel, RobotErrors, robot_accuracy
 from backend.station.captures import capture_robot_scans
@@ -36,22 +39,8 @@ SPHERES = [
 PAIR = ("sphere1", "sphere2")
 
 
-@pytest.fixture(scope="module")
-def plan():  # type: ignore[no-untyped-def]
-    return plan_scans(
-        NOMINAL,
-        X0,
-        SPHERES,
-        FLEX.laser_plane.as_tuple(),
-        FLEX.standoff_mm,
-        40,
-        seed=1,
-        n_candidates=300,
-    )
-
-
 def synthetic_scans(
-    plan_joints: FloatArray, spheres: list[str], u_true: FloatArray, model: _Model
+    plan_joints: FloatArray, spheres: list[str], u_true: FloatArray, model: IdentificationModel
 ) -> list[RobotScan]:
     """Noise-free scans of a model at parameters ``u_true``: the sensor-frame centres."""
     chain, T_fs, centres, kappa = model.unpack(u_true)
@@ -67,25 +56,27 @@ def synthetic_scans(
     return scans
 
 
-def test_noise_free_identification_recovers_the_identifiable_combinations(plan) -> None:  # type: ignore[no-untyped-def]
+def test_noise_free_identification_recovers_the_identifiable_combinations(
+    robot_plan: ScanPlan,
+) -> None:
     centres0 = np.array([s[1] for s in SPHERES])
-    model = _Model(NOMINAL, X0, PAIR, centres0, compliance=True)
-    Q = plan.joints_deg
-    idx = np.array([PAIR.index(s) for s in plan.spheres])
+    model = IdentificationModel(NOMINAL, X0, PAIR, centres0, compliance=True)
+    Q = robot_plan.joints_deg
+    idx = np.array([PAIR.index(s) for s in robot_plan.spheres])
     distance = float(np.linalg.norm(centres0[0] - centres0[1]))
     rng = np.random.default_rng(7)
     z_true = rng.normal(0.0, 0.3, 40)
     # A truth inside the identifiable subspace at the nominal, errors of a real robot's
     # size. The subspace depends (weakly) on the measured centres, which depend on the
     # truth: a few fixed-point rounds make the truth lie in the subspace of its own scans.
-    scans = synthetic_scans(Q, plan.spheres, np.zeros(model.size), model)
+    scans = synthetic_scans(Q, robot_plan.spheres, np.zeros(model.size), model)
     for _ in range(4):
         c = np.array([s.centre_sensor_mm for s in scans])
-        problem = _Problem(model, Q, idx, c, distance, 5.0)
-        _, V, rank = _subspace(problem.jacobian(np.zeros(model.size)), 1e-3)
+        problem = IdentificationProblem(model, Q, idx, c, distance, 5.0)
+        _, V, rank = identifiable_subspace(problem.jacobian(np.zeros(model.size)), 1e-3)
         basis = V[:, :rank]
         u_true = basis @ z_true[:rank]
-        scans = synthetic_scans(Q, plan.spheres, u_true, model)
+        scans = synthetic_scans(Q, robot_plan.spheres, u_true, model)
     z_true = z_true[:rank]
     _, _, centres_true, _ = model.unpack(u_true)
     true_distance = float(np.linalg.norm(centres_true[0] - centres_true[1]))
@@ -119,11 +110,11 @@ def test_noise_free_identification_recovers_the_identifiable_combinations(plan) 
     assert cal.dropped and any("sphere" in d for d in cal.dropped)
 
 
-def test_simulated_cell_identification_within_bound(plan) -> None:  # type: ignore[no-untyped-def]
+def test_simulated_cell_identification_within_bound(robot_plan: ScanPlan) -> None:
     driver = SimDriver(STATION, 2)
     skipped: list[int] = []
-    scans = capture_robot_scans(driver, plan, skipped)
-    assert len(scans) >= len(plan.spheres) - 2
+    scans = capture_robot_scans(driver, robot_plan, skipped)
+    assert len(scans) >= len(robot_plan.spheres) - 2
     distance = driver.cell.certified_sphere_distance_mm(*PAIR)
     cal = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR)
     assert cal.residual_rms_mm < 0.04
@@ -152,10 +143,10 @@ def test_simulated_cell_identification_within_bound(plan) -> None:  # type: igno
     np.testing.assert_allclose(again.corrected_flange_poses(T), cal.corrected_flange_poses(T))
 
 
-def test_geometry_alone_leaves_the_compliance(plan) -> None:  # type: ignore[no-untyped-def]
+def test_geometry_alone_leaves_the_compliance(robot_plan: ScanPlan) -> None:
     params = replace(SimParams(), robot=replace(RobotErrors(), joint_noise_deg=0.0))
     driver = SimDriver(STATION, 2, params)
-    scans = capture_robot_scans(driver, plan)
+    scans = capture_robot_scans(driver, robot_plan)
     distance = driver.cell.certified_sphere_distance_mm(*PAIR)
     rigid = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR, compliance=False)
     full = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR)
@@ -224,37 +215,6 @@ def test_bad_arguments_name_their_field() -> None:
     with pytest.raises(InputError) as info:
         RobotCalibration.from_json({"nominal": NOMINAL.as_json()})
     assert info.value.field == "T_flange_sensor"
-
-
-def test_plan_respects_the_limits_and_beats_a_random_plan(plan) -> None:  # type: ignore[no-untyped-def]
-    lo, hi = NOMINAL.limits_deg[:, 0], NOMINAL.limits_deg[:, 1]
-    assert np.all(plan.joints_deg >= lo) and np.all(plan.joints_deg <= hi)
-    assert set(plan.spheres) == set(PAIR)
-    # The planned centres sit at the stand-off, the stripe cutting at h/R in [0.3, 0.8].
-    n, d = FLEX.laser_plane.as_tuple()
-    h = (plan.centre_sensor_mm @ n - d) / 25.0
-    assert np.all((h >= 0.3 - 1e-9) & (h <= 0.8 + 1e-9))
-    np.testing.assert_allclose(plan.T_base_flange, NOMINAL.flange_poses(plan.joints_deg))
-    random = plan_scans(
-        NOMINAL,
-        X0,
-        SPHERES,
-        FLEX.laser_plane.as_tuple(),
-        FLEX.standoff_mm,
-        40,
-        seed=1,
-        n_candidates=300,
-        greedy=False,
-    )
-    assert plan.condition_number < 0.7 * random.condition_number
-    assert plan.noise_amplification > random.noise_amplification
-    assert plan.expected_flange_error_mm < random.expected_flange_error_mm
-    with pytest.raises(InputError) as info:
-        plan_scans(NOMINAL, X0, SPHERES[:1], (n, d), 250.0)
-    assert info.value.field == "spheres"
-    with pytest.raises(InputError) as info:
-        plan_scans(NOMINAL, X0, SPHERES, (n, d), 250.0, n_scans=5)
-    assert info.value.field == "n_scans"
 
 
 def test_flange_pose_rule_joints_else_inverse_kinematics() -> None:

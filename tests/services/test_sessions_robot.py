@@ -26,7 +26,7 @@ from backend.engine.frames import (
     transform_points,
 )
 from backend.engine.kinematics import chain_from_config
-from backend.engine.robot_calibration import ScanPlan, plan_scans
+from backend.engine.robot_scan_plan import ScanPlan, plan_scans
 from backend.services import calibrations, sessions
 from backend.services.errors import ConflictError, InvalidError
 from backend.services.stations import get_sensor, get_station, import_station, spec_from_config
