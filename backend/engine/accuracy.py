@@ -26,15 +26,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from scipy.special import ndtr
 
 from backend.engine.compensation import check_products, compensate, offsets_from_products
 from backend.engine.errors import InputError
+from backend.engine.frames import AXES, FloatArray
 
-FloatArray = NDArray[np.float64]
-
-AXES = ("x", "y", "z")
 #: Table 1's deviation bins: (lo, hi, lo_closed, hi_closed, label), |d| in mm.
 DEVIATION_BINS = (
     (0.0, 0.1, True, True, "[0, 0.1]"),

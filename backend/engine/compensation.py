@@ -9,11 +9,9 @@ compensated by adding it (Eq. 25).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray
 
 
 def check_products(values: object, field: str, shape: tuple[int, ...] | None = None) -> FloatArray:

@@ -30,12 +30,10 @@ from numpy.typing import NDArray
 
 from backend.engine.accuracy import evaluate_accuracy
 from backend.engine.errors import InputError
-from backend.engine.frames import as_nested_list, parse_pose, parse_vector
+from backend.engine.frames import FloatArray, as_nested_list, parse_pose, parse_vector
 from backend.engine.handeye import HandEyeResult, solve_flexible
 from backend.engine.stationary import solve_stationary
 from backend.engine.workpiece import solve_321, solve_rps
-
-FloatArray = NDArray[np.float64]
 
 KINDS = ("flexible", "stationary", "workpiece", "accuracy")
 #: When both sides of the laser plane are tried, a side is "clearly" better only if its

@@ -22,8 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray
 
 
 @dataclass(frozen=True)

@@ -48,11 +48,10 @@ from scipy.stats import f as f_distribution
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
+    FloatArray,
     orthonormalize,
     transform_from_rt,
 )
-
-FloatArray = NDArray[np.float64]
 
 METHODS = ("default", "paper")
 MOTIONS = ("translation", "rotation")

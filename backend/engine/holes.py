@@ -56,8 +56,7 @@ from backend.engine.ellipse import (
     sampson_distances,
 )
 from backend.engine.errors import InputError
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 50, 1e-12)
 

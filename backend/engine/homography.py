@@ -10,11 +10,9 @@ reference [19]), which keeps ``A`` well conditioned when pixels run into the tho
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray
 
 #: A point set whose smaller spread is below this fraction of its larger one is collinear.
 COLLINEAR_RATIO = 1e-3

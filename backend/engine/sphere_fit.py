@@ -36,8 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray
 
 #: Distance of the plane from the sensor origin (mm) above which the far side is taken.
 SIDE_FROM_ORIGIN_MIN_MM = 1.0

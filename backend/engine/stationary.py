@@ -29,13 +29,16 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
-from backend.engine.frames import invert, orthonormalize, rotation_between_deg, transform_from_rt
+from backend.engine.frames import (
+    FloatArray,
+    invert,
+    orthonormalize,
+    rotation_between_deg,
+    transform_from_rt,
+)
 from backend.engine.homography import homography_from_points
-
-FloatArray = NDArray[np.float64]
 
 METHODS = ("default", "paper")
 

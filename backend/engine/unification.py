@@ -8,12 +8,7 @@ T_base_sensor P_s``. Points are arrays whose last axis is (x, y, z), mm.
 
 from __future__ import annotations
 
-import numpy as np
-from numpy.typing import NDArray
-
-from backend.engine.frames import transform_points
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray, transform_points
 
 
 def base_from_flexible(

@@ -33,9 +33,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from backend.engine.errors import InputError
-from backend.engine.frames import orthonormalize, transform_from_rt
-
-FloatArray = NDArray[np.float64]
+from backend.engine.frames import FloatArray, orthonormalize, transform_from_rt
 
 METHODS = ("penalty", "so3")
 #: The axes each 3-2-1 point fixes (section 2.2).
