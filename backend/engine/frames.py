@@ -14,6 +14,7 @@ Conventions (``docs/conventions.md``, ``../shared/CONTRACT.md``):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -156,14 +157,37 @@ def rotation_between_deg(R_a: FloatArray, R_b: FloatArray) -> float:
     return rotation_angle_deg(R_a.T @ R_b)
 
 
-def rotation_from_rotvec(rotvec_rad: FloatArray) -> FloatArray:
-    """Rodrigues: rotation from an axis-angle vector (radians)."""
-    theta = float(np.linalg.norm(rotvec_rad))
+def exp_so3(omega: FloatArray | Sequence[float]) -> FloatArray:
+    """Rodrigues, ``Exp(omega) = I + sin(th)/th W + (1 - cos(th))/th^2 W^2`` with
+    ``W = [omega]x``, ``th = |omega|`` (radians): the rotation of an axis-angle vector.
+
+    Written with ``1 - cos(th) = 2 sin^2(th/2)``, which stays accurate for the tiny steps
+    of a Gauss-Newton iteration near convergence, where ``1 - cos`` cancels; ``W^2`` is
+    ``omega omega^T - th^2 I``. In scalars: the solvers call it once per step on a 3x3
+    rotation, where NumPy's per-call cost would exceed the arithmetic.
+    """
+    x, y, z = omega.tolist() if isinstance(omega, np.ndarray) else (float(v) for v in omega)
+    xx, yy, zz = x * x, y * y, z * z
+    theta = math.sqrt(xx + yy + zz)
     if theta < 1e-15:
-        return np.eye(3) + skew(rotvec_rad)
-    k = rotvec_rad / theta
-    K = skew(k)
-    return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * (K @ K)
+        a, b = 1.0, 0.5
+    else:
+        a = math.sin(theta) / theta
+        b = 2.0 * (math.sin(0.5 * theta) / theta) ** 2
+    xy, xz, yz = b * x * y, b * x * z, b * y * z
+    ax, ay, az = a * x, a * y, a * z
+    return np.array(
+        [
+            [1.0 - b * (yy + zz), xy - az, xz + ay],
+            [xy + az, 1.0 - b * (xx + zz), yz - ax],
+            [xz - ay, yz + ax, 1.0 - b * (xx + yy)],
+        ]
+    )
+
+
+def rotation_from_rotvec(rotvec_rad: FloatArray | Sequence[float]) -> FloatArray:
+    """Rotation (3, 3) from an axis-angle vector (radians): :func:`exp_so3`."""
+    return exp_so3(rotvec_rad)
 
 
 def rotvec_from_rotation(R: FloatArray) -> FloatArray:

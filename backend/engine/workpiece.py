@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from backend.engine.errors import InputError
-from backend.engine.frames import FloatArray, orthonormalize, transform_from_rt
+from backend.engine.frames import FloatArray, exp_so3, orthonormalize, transform_from_rt
 
 METHODS = ("penalty", "so3")
 #: The axes each 3-2-1 point fixes (section 2.2).
@@ -205,21 +205,6 @@ def _condition_jacobian(y: FloatArray, sel: _Selection) -> FloatArray:
     return np.concatenate((sel.sign * y.take(sel.cross), sel.unit), axis=1)
 
 
-def _exp_so3(omega: FloatArray) -> FloatArray:
-    """Rodrigues, ``Exp(omega) = I + sin(th)/th W + (1 - cos(th))/th^2 W^2`` with
-    ``W = [omega]x``, ``th = |omega|``; written with ``1 - cos(th) = 2 sin^2(th/2)``,
-    which stays accurate for the small steps near convergence."""
-    x, y, z = float(omega[0]), float(omega[1]), float(omega[2])
-    theta = math.sqrt(x * x + y * y + z * z)
-    if theta < 1e-15:
-        a, b = 1.0, 0.5
-    else:
-        a = math.sin(theta) / theta
-        b = 2.0 * (math.sin(0.5 * theta) / theta) ** 2
-    W = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return _EYE3 + a * W + b * (W @ W)
-
-
 _EYE3 = np.eye(3)
 
 
@@ -245,7 +230,7 @@ def _solve_so3(T0, p_base, p_work, sel: _Selection, J0=None, iterations: int = 5
         F = (y + t - p_work).take(sel.flat)  # Eq. 3, as _conditions
         J = J0 if k == 0 and J0 is not None else _condition_jacobian(y, sel)
         step = _newton_step(J, F) if square else _gauss_newton_step(J, F)
-        R, t = _exp_so3(step[:3]) @ R, t + step[3:]
+        R, t = exp_so3(step[:3]) @ R, t + step[3:]
         size = math.sqrt(float(step @ step))
         tol = 1e-15 * (1.0 + math.sqrt(float(t @ t)))
         rho = size / previous if k > 0 else 1.0  # no contraction seen yet

@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
     abc_from_rotation,
     as_nested_list,
+    exp_so3,
     invert,
     orthonormalize,
     parse_pose,
@@ -111,6 +113,29 @@ def test_rotvec_at_180_degrees() -> None:
     rotvec = np.array([0.0, 0.6, 0.8]) * np.pi
     R = rotation_from_rotvec(rotvec)
     assert np.allclose(rotation_from_rotvec(rotvec_from_rotation(R)), R, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "angle_rad",
+    [0.0, 1e-300, 1e-20, 1e-16, 1e-15, 1e-12, 1e-8, 1e-4, 0.3, 2.0, np.pi - 1e-6, np.pi],
+)
+def test_exp_so3_matches_scipy_from_tiny_to_half_turn(angle_rad: float) -> None:
+    rng = np.random.default_rng(int(1e3 * angle_rad) + 1)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        omega = axis / np.linalg.norm(axis) * angle_rad
+        R = exp_so3(omega)
+        expected = Rotation.from_rotvec(omega).as_matrix()
+        np.testing.assert_allclose(R, expected, rtol=0.0, atol=1e-15)
+        # Relative accuracy where 1 - cos(th) would cancel: the antisymmetric part is
+        # sin(th)/th [omega]x, the symmetric off-diagonal part (1 - cos(th))/th^2 w_i w_j.
+        if angle_rad > 0.0:
+            sym = 0.5 * (R + R.T) - np.diag(np.diag(R))
+            expected_sym = 0.5 * (expected + expected.T) - np.diag(np.diag(expected))
+            np.testing.assert_allclose(sym, expected_sym, rtol=1e-12, atol=1e-300)
+            np.testing.assert_allclose(0.5 * (R - R.T), 0.5 * (expected - expected.T), rtol=1e-14)
+    assert np.array_equal(rotation_from_rotvec(omega), R)
+    assert np.array_equal(exp_so3(list(omega)), R)
 
 
 def test_quaternion_is_scalar_first_and_positive() -> None:
