@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from backend.engine import handeye
+from backend.engine import handeye, handeye_paper
 from backend.engine.accuracy import evaluate_accuracy
 from backend.engine.compensation import offsets_from_products
 from backend.engine.frames import invert, transform_from_rt, transform_points
@@ -84,7 +84,7 @@ def naive_joint(d: SphereScans) -> np.ndarray:
     R, t, x = d.T_base_flange[:, :3, :3], d.T_base_flange[:, :3, 3], d.centres_sensor_mm
     trans = [i for i, m in enumerate(d.motions) if m == "translation"]
     W = np.eye(3 * len(x))
-    R_F = handeye.paper_rotation(R[trans[0]], t[trans], x[trans])
+    R_F = handeye_paper.paper_rotation(R[trans[0]], t[trans], x[trans])
     T_F, C = handeye.translation_and_centre(R, t, x, R_F, W)
     R_F, T_F, _ = handeye._gauss_newton(R, t, x, R_F, T_F, C, W)
     return transform_from_rt(R_F, T_F)

@@ -16,21 +16,19 @@ from backend.engine.frames import (
     transform_points,
 )
 from backend.engine.handeye import (
+    METHODS,
     PAPER_RISK,
-    paper_rotation,
-    paper_translation,
     probability_farther,
     robot_error_test,
     solve_flexible,
 )
+from backend.engine.handeye_paper import paper_rotation, paper_translation
 from tests.utils.synthetic import (
     random_rotation,
     rotation_error_deg,
     sphere_scans,
     translation_error_mm,
 )
-
-METHODS = ["paper", "default"]
 
 
 def scans_from_poses(T_base_flange, T_flange_sensor, centre_base):
@@ -103,26 +101,28 @@ def test_noisy_scans_stay_within_bounds(method, bound_mm, bound_deg) -> None:
             assert error_deg < 3.0 * np.linalg.norm(result.std_rotation_deg)
 
 
-def _errors(seeds, **options) -> tuple[np.ndarray, list[str]]:
-    """Translation errors (seeds, 2) of the paper's method and the default, and what the
-    default returned on each seed."""
-    errors, solutions = [], []
+def _errors(seeds, **options) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Translation errors (seeds,) of each method, and what the default returned on each
+    seed."""
+    errors: dict[str, list[float]] = {method: [] for method in METHODS}
+    solutions = []
     for seed in seeds:
         data = sphere_scans(seed, **options)
-        row = []
         for method in METHODS:
             result = solve_flexible(
                 data.T_base_flange, data.centres_sensor_mm, data.motions, method
             )
-            row.append(translation_error_mm(result.T_flange_sensor, data.T_flange_sensor))
-        solutions.append(result.solution)
-        errors.append(row)
-    return np.array(errors), solutions
+            errors[method].append(
+                translation_error_mm(result.T_flange_sensor, data.T_flange_sensor)
+            )
+            if method == "default":
+                solutions.append(result.solution)
+    return {method: np.array(e) for method, e in errors.items()}, solutions
 
 
 def test_default_beats_the_paper_where_the_robot_is_ideal() -> None:
     errors, solutions = _errors(range(12), centre_noise_mm=0.03, repeatability_mm=0.02)
-    paper, default = errors[:, 0], errors[:, 1]
+    paper, default = errors["paper"], errors["default"]
     assert np.median(default) <= 0.7 * np.median(paper)
     assert np.all(default <= paper * (1 + 1e-9))  # on each of these seeds
     assert "joint" in solutions and "paper" in solutions
@@ -136,7 +136,7 @@ def test_default_does_not_degrade_with_kinematic_errors() -> None:
         kinematic_length_mm=0.5,
         kinematic_angle_deg=0.05,
     )
-    paper, default = errors[:, 0], errors[:, 1]
+    paper, default = errors["paper"], errors["default"]
     assert np.all(default <= paper * (1 + 1e-9))
     assert np.median(default) <= np.median(paper)
 
