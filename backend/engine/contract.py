@@ -20,7 +20,7 @@ from __future__ import annotations
 import base64
 import binascii
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,7 @@ def solve(kind: str, body: Mapping[str, Any], base_dir: Path | None = None) -> d
         raise InputError(f"unknown command {kind!r}; use one of {list(KINDS)}", "kind")
     if not isinstance(body, Mapping):
         raise InputError("the body must be a JSON object", "")
-    where = _out_of_range_path(body)
+    where = first_number_path(body, _out_of_range)
     if where is not None:
         raise InputError(f"a number beyond +-{MAX_ABS_VALUE:g} (mm, px): not a measurement", where)
     try:
@@ -75,12 +75,13 @@ def solve(kind: str, body: Mapping[str, Any], base_dir: Path | None = None) -> d
     return _json_safe(answer, kind)
 
 
-def _out_of_range_path(value: Any, path: str = "") -> str | None:
-    """Path of the first number whose size no cell can have, else ``None``."""
+def first_number_path(value: Any, bad: Callable[[float], bool], path: str = "") -> str | None:
+    """Path (``"scans[2].T_base_flange[0][3]"``) of the first number of a parsed JSON
+    document for which ``bad`` is true, else ``None``; booleans are not numbers here."""
     if isinstance(value, bool):
         return None
     if isinstance(value, (int, float)):
-        return path if abs(value) > MAX_ABS_VALUE else None
+        return path if bad(value) else None
     if isinstance(value, Mapping):
         items: Any = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
     elif isinstance(value, list):
@@ -88,10 +89,15 @@ def _out_of_range_path(value: Any, path: str = "") -> str | None:
     else:
         return None
     for where, item in items:
-        found = _out_of_range_path(item, where)
+        found = first_number_path(item, bad, where)
         if found is not None:
             return found
     return None
+
+
+def _out_of_range(value: float) -> bool:
+    """A number whose size no cell can have (mm, px)."""
+    return abs(value) > MAX_ABS_VALUE
 
 
 # --- field readers --------------------------------------------------------------------

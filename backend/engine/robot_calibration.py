@@ -212,27 +212,40 @@ def _deflected_poses(
     return chain.chain_poses(q)
 
 
+@dataclass
 class IdentificationProblem:
-    """Residuals and Jacobians of one scan set (or of candidate poses)."""
+    """Residuals and Jacobians of one scan set (or of candidate poses).
 
-    def __init__(
-        self,
-        model: IdentificationModel,
-        Q_deg: FloatArray,
-        sphere_index: NDArrayInt,
-        centres_sensor: FloatArray,
-        distance: float | None,
-        distance_weight: float,
-    ) -> None:
-        self.model = model
-        self.Q = Q_deg
-        self.idx = sphere_index
-        self.c = centres_sensor
-        self.distance = distance
-        self.w = distance_weight
+    Attributes
+    ----------
+    model : IdentificationModel
+    Q : ndarray, shape (N, 6)
+        Joints of the scans, deg.
+    idx : ndarray of int, shape (N,)
+        The sphere (index into ``model.spheres``) each scan looks at.
+    c : ndarray, shape (N, 3)
+        Sphere centres fitted in the sensor frame, mm.
+    distance : float or None
+        Certified distance of the two sphere centres, mm (``None``: not used).
+    w : float
+        Weight of the distance residual against the scans'.
+    G : ndarray, shape (N, 6, 3) or None
+        :func:`gravity_terms` of the scans' joints, with compliance.
+    """
+
+    model: IdentificationModel
+    Q: FloatArray
+    idx: NDArrayInt
+    c: FloatArray
+    distance: float | None
+    w: float
+    G: FloatArray | None = field(init=False)
+
+    def __post_init__(self) -> None:
+        nominal = self.model.nominal
         self.G = (
-            gravity_terms(model.nominal, np.radians(Q_deg + model.nominal.zero_offsets_deg))
-            if model.compliance
+            gravity_terms(nominal, np.radians(self.Q + nominal.zero_offsets_deg))
+            if self.model.compliance
             else None
         )
 
