@@ -10,8 +10,9 @@ For each vector (feature point x axis) over the n products:
 - Lilliefors' test of normality of the n per-product deviations (the paper's refs. 22-23),
   with the p-value from statsmodels' simulated table (``pvalmethod="table"``: 10^7
   simulations, p clipped to [0.001, 0.99]). The statistic is computed for all vectors at
-  once; it equals ``statsmodels.stats.diagnostic.lilliefors`` (the tests check that);
-  the per-call route costs about 0.2 ms a vector, too slow for 174 vectors in 50 ms.
+  once; it equals ``statsmodels.stats.diagnostic.lilliefors`` (the tests check that),
+  whose per-call route is too slow for every vector of a product series
+  (``docs/engine.md``).
 
 Values within 1e-9 mm (deviations) or 1e-12 (r) of a bin edge are binned as if on it, so
 that a deviation meant to be 0.3 mm, computed as 0.30000000000000004, lands in (0.2, 0.3].

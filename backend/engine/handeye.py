@@ -88,8 +88,8 @@ PAPER_RISK_ROBOT_ERROR = 0.01
 #: Level of the F test "the robot's pose error dominates the noise": the joint fit's
 #: residual variance against the translation set's, where a smooth robot error cancels.
 #: Strict, because the test assumes noise alike in every direction and a laser-line
-#: sensor's is not (its centre's out-of-plane coordinate is the noisiest): on a set with
-#: stripe noise alone F reached 7.8, the 0.01 critical value being 7.6.
+#: sensor's is not (its centre's out-of-plane coordinate is the noisiest; docs/engine.md
+#: gives the F a set with stripe noise alone reached at the 0.01 level).
 ROBOT_ERROR_LEVEL = 0.001
 #: A scan whose robust weight is below this lies more than 11 robust standard deviations
 #: (3.5 / sqrt(0.1)) off the others: a bad scan, not the robot's pose error, and the

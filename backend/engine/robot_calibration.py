@@ -1,4 +1,4 @@
-"""Robot calibration from sphere scans (beyond the paper; issue 9).
+"""Robot calibration from sphere scans (beyond the paper; docs/robot_calibration.md).
 
 The paper (section 4.3) leaves 2-4 mm of deviation after its global calibration, mostly the
 robot's absolute accuracy, and removes it with per-point CMM offsets (Eq. 24-25). Here the
@@ -378,7 +378,7 @@ def position_std(
 
 @dataclass(frozen=True)
 class RobotCalibration:
-    """The identified robot with its hand-eye (issue 9).
+    """The identified robot with its hand-eye.
 
     Attributes
     ----------
