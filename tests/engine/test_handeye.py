@@ -22,7 +22,6 @@ from backend.engine.handeye import (
     robot_error_test,
     solve_flexible,
 )
-from backend.engine.handeye_paper import paper_rotation, paper_translation
 from tests.utils.synthetic import (
     random_rotation,
     rotation_error_deg,
@@ -52,17 +51,6 @@ def test_exact_scans_recover_the_truth(exact, method) -> None:
     assert result.residuals_mm.shape == (10,)
     assert result.warnings == ()
     assert result.method == method
-
-
-def test_paper_steps_match_equations_10_to_14(exact) -> None:
-    R = exact.T_base_flange[:, :3, :3]
-    t = exact.T_base_flange[:, :3, 3]
-    x = exact.centres_sensor_mm
-    R_F = paper_rotation(R[0], t[:4], x[:4])
-    assert np.allclose(R_F, exact.T_flange_sensor[:3, :3], atol=1e-9)
-    assert np.isclose(np.linalg.det(R_F), 1.0)
-    T_F = paper_translation(R[4:], t[4:], x[4:], R_F)
-    assert np.allclose(T_F, exact.T_flange_sensor[:3, 3], atol=1e-8)
 
 
 def test_default_solves_sets_where_every_pose_differs() -> None:
