@@ -43,19 +43,14 @@ import numpy as np
 from sqlalchemy import create_engine, text
 
 from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
-from backend.services import calibrations, dashboards
+from backend.services import dashboards
 from backend.services.keys import create_key
 from backend.services.rollups import DAILY_SHARDS, daily_shard, daily_upsert_sql, day_of
-from backend.services.stations import (
-    get_sensor,
-    import_station,
-    points_of,
-    sensors_of,
-    spec_from_config,
-)
+from backend.services.stations import import_station, points_of, spec_from_config
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
+from tests.utils.seed import put_all_in_force
 
 CLIENTS = 8
 LATENCY_POSTS = 300
@@ -129,19 +124,9 @@ def _seed(url: str) -> tuple[str, str]:
     engine = make_engine(url)
     with transaction(make_sessionmaker(engine)) as session:
         station = import_station(session, spec_from_config(config))
-        for sensor in sensors_of(session, station.id):
-            made = calibrations.record_calibration(
-                session,
-                get_sensor(session, station.id, sensor.name),
-                poses[sensor.name].tolist(),
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
-                who="bench",
-            )
-            calibrations.activate(session, made.id, "bench", "design pose")
+        put_all_in_force(
+            session, station.id, lambda name: poses[name], who="bench", reason="design pose"
+        )
         key = create_key(session, "plc")[1]
     engine.dispose()
     return key, config.name

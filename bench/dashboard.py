@@ -39,14 +39,14 @@ import uvicorn
 from playwright.sync_api import Page, sync_playwright
 
 from backend.api.main import create_app
-from backend.services import calibrations
 from backend.services.keys import create_key
-from backend.services.stations import import_station, points_of, sensors_of, spec_from_config
+from backend.services.stations import import_station, points_of, spec_from_config
 from backend.settings import REPO_ROOT, Settings
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.utils.seed import put_all_in_force
 
 PRODUCTS = 100_000
 CMM_EVERY = 20
@@ -80,23 +80,14 @@ def _build(path: Path) -> None:
     made_at = datetime.now(UTC) - timedelta(days=100)
     with transaction(make_sessionmaker(engine)) as session:
         station = import_station(session, spec_from_config(config))
-        poses = {s.name: s.design_pose() for s in config.sensors}
-        calibration_of_sensor = {}
-        for sensor in sensors_of(session, station.id):
-            cal = calibrations.record_calibration(
-                session,
-                sensor,
-                poses[sensor.name].tolist(),
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
-                who="bench",
-            )
-            cal.created_at = made_at
-            calibrations.activate(session, cal.id, "bench", "design pose")
-            calibration_of_sensor[sensor.id] = cal.id
+        calibration_of_sensor = put_all_in_force(
+            session,
+            station.id,
+            lambda name: config.sensor(name).design_pose(),
+            who="bench",
+            reason="design pose",
+            made_at=made_at,
+        )
         points = points_of(session, station.id)
         station_id = station.id
         calibration_of_point = [calibration_of_sensor[p.sensor_id] for p in points]

@@ -12,19 +12,20 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import schemathesis
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, settings
 
 from backend.api.main import create_app
-from backend.services import calibrations
 from backend.services.keys import create_key
-from backend.services.stations import get_station, sensors_of
+from backend.services.stations import get_station
 from backend.settings import Settings
 from db.migrate import upgrade
 from db.session import transaction
 from tests.services.station_builder import station_yaml
+from tests.utils.seed import put_all_in_force
 
 _DIR = Path(tempfile.mkdtemp(prefix="hvi-fuzz-"))
 URL = f"sqlite:///{_DIR / 'fuzz.db'}"
@@ -46,19 +47,8 @@ def seeded_store() -> Iterator[None]:
         )
         assert response.status_code == 201
     with transaction(APP.state.sessionmaker) as session:
-        for sensor in sensors_of(session, get_station(session, "test_cell").id):
-            made = calibrations.record_calibration(
-                session,
-                sensor,
-                [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
-                who="fuzz",
-            )
-            calibrations.activate(session, made.id, "fuzz", "seed")
+        station_id = get_station(session, "test_cell").id
+        put_all_in_force(session, station_id, lambda _: np.eye(4), who="fuzz", reason="seed")
     yield
     APP.state.engine.dispose()
 

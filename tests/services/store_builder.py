@@ -11,11 +11,11 @@ import numpy as np
 from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
-from backend.services import calibrations
 from backend.services.rollups import add_to_daily
 from backend.services.stations import import_station, points_of, sensors_of, spec_from_yaml
 from db.models import FeaturePoint, PointMeasurement, Product, Station
 from tests.services.station_builder import station_yaml
+from tests.utils.seed import record_pose
 
 START = datetime(2026, 3, 1, tzinfo=UTC)
 
@@ -23,19 +23,10 @@ START = datetime(2026, 3, 1, tzinfo=UTC)
 def stored_station(session: Session) -> tuple[Station, list[FeaturePoint], dict[int, int]]:
     """The synthetic station with one identity calibration per sensor (not active)."""
     station = import_station(session, spec_from_yaml(station_yaml()))
-    cal_of_sensor = {}
-    for sensor in sensors_of(session, station.id):
-        cal_of_sensor[sensor.id] = calibrations.record_calibration(
-            session,
-            sensor,
-            np.eye(4).tolist(),
-            inputs={},
-            result={},
-            residuals=[],
-            residual_rms=None,
-            warnings=[],
-            who="t",
-        ).id
+    cal_of_sensor = {
+        sensor.id: record_pose(session, sensor, np.eye(4), who="t").id
+        for sensor in sensors_of(session, station.id)
+    }
     return station, points_of(session, station.id), cal_of_sensor
 
 

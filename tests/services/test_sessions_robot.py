@@ -33,6 +33,7 @@ from backend.services.stations import get_sensor, get_station, import_station, s
 from backend.sim.cell import CellTruth, SimParams, SimulatedCell
 from backend.station.config import load_station
 from db.session import make_engine, make_sessionmaker
+from tests.utils.seed import record_pose
 
 STATION = load_station()
 SEED = 5
@@ -177,17 +178,7 @@ def _flexible_poses(robot: Any | None, T_flange_sensor: FloatArray) -> FloatArra
 def test_eq23_takes_the_calibrated_robots_flange_pose(session: Session) -> None:
     t = truth()
     flex = _sensor(session, "flex")
-    plain = calibrations.record_calibration(
-        session,
-        flex,
-        t.T_flange_flex.tolist(),
-        inputs={},
-        result={},
-        residuals=[],
-        residual_rms=None,
-        warnings=[],
-        who="test",
-    )
+    plain = record_pose(session, flex, t.T_flange_flex, who="test")
     calibrations.activate(session, plain.id, "test", "the true hand-eye, nominal robot")
     uncorrected = _stationary(session, target_capture(with_joints=True))
     assert "flange_correction" not in uncorrected.inputs
@@ -265,16 +256,5 @@ def test_robot_sessions_refuse_what_they_cannot_use(session: Session) -> None:
     with pytest.raises(ConflictError):
         sessions.add_input(session, run.id, "sphere_scan", {}, None)
     with pytest.raises(InvalidError) as info:
-        calibrations.record_calibration(
-            session,
-            _sensor(session, SENSOR),
-            np.eye(4).tolist(),
-            inputs={},
-            result={},
-            residuals=[],
-            residual_rms=None,
-            warnings=[],
-            who="test",
-            kind="robot",
-        )
+        record_pose(session, _sensor(session, SENSOR), np.eye(4), who="test", kind="robot")
     assert info.value.field == "kind"
