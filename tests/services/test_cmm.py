@@ -67,21 +67,21 @@ def test_parse_dfq_compact_value_lines() -> None:
         cmm.parse_dfq(f"{header}\n{line}\n")
 
 
-def test_parse_dfq_refusals_name_the_line() -> None:
+@pytest.mark.parametrize(
+    ("text", "field", "says"),
+    [
+        ("K2002/1 P01.x\nK0001/1 abc\nK0014 S\n", "line 2", "not a number"),
+        ("K2002/1 P01.q\n", "line 1", "is not <point>.<axis>"),
+        ("K2002/1 P01.x\nK0001/1 nan\nK0014 S\n", "line 2", "NaN"),
+        ("K2002/1 P01.x\nK0001/1 1.0\nK0014 S\n", "line 2", "lacks an axis"),
+        ("hello\n", "line 1", "not a K-field line"),
+    ],
+)
+def test_parse_dfq_refusals_name_the_line(text: str, field: str, says: str) -> None:
     with pytest.raises(InvalidError) as refused:
-        cmm.parse_dfq("K2002/1 P01.x\nK0001/1 abc\nK0014 S\n")
-    assert refused.value.field == "line 2"
-    with pytest.raises(InvalidError) as refused:
-        cmm.parse_dfq("K2002/1 P01.q\n")
-    assert refused.value.field == "line 1"
-    with pytest.raises(InvalidError) as refused:
-        cmm.parse_dfq("K2002/1 P01.x\nK0001/1 nan\nK0014 S\n")
-    assert "NaN" in refused.value.message
-    with pytest.raises(InvalidError) as refused:
-        cmm.parse_dfq("K2002/1 P01.x\nK0001/1 1.0\nK0014 S\n")
-    assert "lacks an axis" in refused.value.message
-    with pytest.raises(InvalidError):
-        cmm.parse_dfq("hello\n")
+        cmm.parse_dfq(text)
+    assert refused.value.field == field
+    assert says in refused.value.message
 
 
 def test_parse_csv() -> None:

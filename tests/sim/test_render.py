@@ -19,8 +19,8 @@ K = np.array([[1000.0, 0.0, 100.0], [0.0, 1000.0, 80.0], [0.0, 0.0, 1.0]])
 FRONT = transform_from_rt(np.eye(3), [0.0, 0.0, 100.0])  # face 100 mm ahead, 10 px/mm
 
 
-def _render(holes, outline, T=FRONT, dist=None, size=(200, 160), **kw):
-    return render_target_image(K, dist, T, np.asarray(holes, float), size, outline, 0, **kw)
+def _render(holes, outline, T=FRONT, dist=None, size=(200, 160), seed=0, **kw):
+    return render_target_image(K, dist, T, np.asarray(holes, float), size, outline, seed, **kw)
 
 
 def test_pixel_centre_convention_and_area_coverage() -> None:
@@ -73,29 +73,9 @@ def test_blur_vignetting_noise() -> None:
     cx, cy = 99.5, 79.5
     assert flat[80, 100] == pytest.approx(200.0 * (1 - 0.4 * (0.25 / (cx**2 + cy**2))), abs=0.6)
     assert flat[0, 0] == pytest.approx(200.0 * 0.6, abs=0.6)
-    noisy = render_target_image(
-        K,
-        None,
-        FRONT,
-        np.array([[30.0, 30.0, 1.0]]),
-        (200, 160),
-        outline,
-        5,
-        plate_level=150.0,
-        noise_sigma=4.0,
-    )
-    again = render_target_image(
-        K,
-        None,
-        FRONT,
-        np.array([[30.0, 30.0, 1.0]]),
-        (200, 160),
-        outline,
-        5,
-        plate_level=150.0,
-        noise_sigma=4.0,
-    )
-    np.testing.assert_array_equal(noisy, again)
+    noise = {"seed": 5, "plate_level": 150.0, "noise_sigma": 4.0}
+    noisy = _render([[30.0, 30.0, 1.0]], outline, **noise)
+    np.testing.assert_array_equal(noisy, _render([[30.0, 30.0, 1.0]], outline, **noise))
     assert float(np.std(noisy[:40, :40].astype(float))) == pytest.approx(4.0, rel=0.15)
     edge = np.array([[-50.0, -50.0], [0.0, -50.0], [0.0, 50.0], [-50.0, 50.0]])
     blurred = _render([[30.0, 30.0, 1.0]], edge, background=0.0, plate_level=200.0, blur_px=2.0)
