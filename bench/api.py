@@ -23,7 +23,6 @@ from __future__ import annotations
 import http.client
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -38,7 +37,6 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-import httpx
 import numpy as np
 from sqlalchemy import create_engine, text
 
@@ -51,6 +49,7 @@ from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.utils.seed import put_all_in_force
+from tests.utils.servers import free_port, wait_healthy
 
 CLIENTS = 8
 LATENCY_POSTS = 300
@@ -132,12 +131,6 @@ def _seed(url: str) -> tuple[str, str]:
     return key, config.name
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _tree_cpu_s(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` and its live descendants (Linux)."""
     total = 0.0
@@ -154,7 +147,7 @@ def _tree_cpu_s(pid: int) -> float:
 
 @contextmanager
 def _server(url: str, workers: int) -> Iterator[tuple[str, int, int]]:
-    port = _free_port()
+    port = free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "backend.api.main:create_app", "--factory",
          "--port", str(port), "--log-level", "warning", "--workers", str(workers)],
@@ -162,16 +155,7 @@ def _server(url: str, workers: int) -> Iterator[tuple[str, int, int]]:
     )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(f"{base}/api/v1/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("server did not start")
-            time.sleep(0.1)
+        wait_healthy(f"{base}/api/v1")
         yield base, port, process.pid
     finally:
         process.terminate()

@@ -22,10 +22,8 @@ Medians of 5. Target (issue 8): each view under 1 s.
 
 from __future__ import annotations
 
-import socket
 import sqlite3
 import statistics
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -35,7 +33,6 @@ from typing import Any
 
 import httpx
 import numpy as np
-import uvicorn
 from playwright.sync_api import Page, sync_playwright
 
 from backend.api.main import create_app
@@ -47,6 +44,7 @@ from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
 from tests.utils.seed import put_all_in_force
+from tests.utils.servers import serve
 
 PRODUCTS = 100_000
 CMM_EVERY = 20
@@ -211,29 +209,13 @@ def _store() -> Path:
     return STORE
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 @contextmanager
 def _server(url: str) -> Iterator[tuple[str, Any]]:
     app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
-    port = _free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    while not server.started:
-        time.sleep(0.02)
     try:
-        yield f"http://127.0.0.1:{port}", app
+        for base in serve(app):
+            yield base, app
     finally:
-        server.should_exit = True
-        thread.join(timeout=10.0)
         app.state.engine.dispose()
 
 

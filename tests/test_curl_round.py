@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.frontend.conftest import free_port
+from tests.utils.servers import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 

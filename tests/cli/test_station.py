@@ -15,22 +15,18 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
 from typer.testing import CliRunner
 
 from backend.cli import app
 from db.migrate import head_revision, upgrade
 from db.models import ActivationEvent, ApiKey, Calibration, Product
-from db.session import make_engine, make_sessionmaker
 from tests.utils.processes import start_serve, uvicorn_workers
+from tests.utils.servers import free_port
+from tests.utils.store import row_counts
 
 runner = CliRunner()
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+#: The tables counted after each start of ``hvi run``.
+COUNTED = (ApiKey, Calibration, ActivationEvent, Product)
 
 
 def test_help_lists_the_commands() -> None:
@@ -83,26 +79,14 @@ def _ctrl_c(process: subprocess.Popen[str]) -> str:
     return output
 
 
-def _store_counts(database_url: str) -> dict[str, int]:
-    engine = make_engine(database_url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            return {
-                model.__name__: int(session.scalar(select(func.count()).select_from(model)) or 0)
-                for model in (ApiKey, Calibration, ActivationEvent, Product)
-            }
-    finally:
-        engine.dispose()
-
-
 def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -> None:
-    port = _free_port()
+    port = free_port()
     database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
     env = {
         **os.environ,
         "DATABASE_URL": database_url,
         "HVI_API_PORT": str(port),
-        "HVI_WIZARD_PORT": str(_free_port()),
+        "HVI_WIZARD_PORT": str(free_port()),
         "HVI_LINE_EVERY": "0.5",
     }
     api = f"http://127.0.0.1:{port}/api/v1"
@@ -135,7 +119,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     assert f"http://127.0.0.1:{port}/dashboard" in output
     with socket.socket() as sock:
         assert sock.connect_ex(("127.0.0.1", port)) != 0, "the API outlived hvi run"
-    first = _store_counts(database_url)
+    first = row_counts(database_url, *COUNTED)
     assert first["ApiKey"] == 3
     # The hand-eye, the robot calibration that replaced it, and 10 stationary sensors.
     assert first["Calibration"] == first["ActivationEvent"] == 12
@@ -157,7 +141,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     assert "demo store: ready from an earlier run" in output
     assert "commissioning" not in output
     assert dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line) == keys
-    second = _store_counts(database_url)
+    second = row_counts(database_url, *COUNTED)
     assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (3, 12, 12)
     assert second["Product"] > first["Product"]
 
@@ -165,7 +149,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
 def test_serve_runs_the_workers_asked_for(tmp_path: Path) -> None:
     database_url = f"sqlite:///{tmp_path / 'hvi.db'}"
     upgrade(database_url)
-    port = _free_port()
+    port = free_port()
     process = start_serve(database_url, port, workers=2)
     try:
         health = _get_json(f"http://127.0.0.1:{port}/api/v1/health", time.monotonic() + 60)

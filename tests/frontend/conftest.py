@@ -7,16 +7,12 @@ without ``/usr/bin/chromium`` FAILS the browser tests (``make test`` installs it
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 from playwright.sync_api import Browser, Page, sync_playwright
 
 from backend.api.main import create_app
@@ -24,17 +20,14 @@ from backend.settings import REPO_ROOT, Settings
 from db.migrate import upgrade
 from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
 
+# free_port is imported from here by the wizard's and the cell workers' tests.
+from tests.utils.servers import free_port as free_port
+from tests.utils.servers import serve
+
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "dashboard"
 #: Generous: two shared cores, Chromium rendering WebGL in software, and plotly.js (3.5 MB)
 #: parsed in the background after sign-in took over 30 s once under a load average of 8.
 TIMEOUT_MS = 90_000
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 @dataclass
@@ -46,26 +39,6 @@ class LiveServer:
 
     def client(self, key: str) -> httpx.Client:
         return httpx.Client(base_url=self.url, headers={"X-API-Key": key}, timeout=60.0)
-
-
-def serve(app: Any) -> Iterator[str]:
-    """Serve ``app`` on a free 127.0.0.1 port until the generator is closed."""
-    port = free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30.0
-    while not server.started:
-        if not thread.is_alive() or time.monotonic() > deadline:
-            raise RuntimeError("the API server did not start")
-        time.sleep(0.02)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(timeout=10.0)
 
 
 @pytest.fixture(scope="module")

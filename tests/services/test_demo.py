@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import delete, func, select
+from sqlalchemy import delete, select
 
 from backend.api.main import create_app
 from backend.cli.line import run_line
@@ -32,8 +32,11 @@ from db.models import (
     SessionInput,
 )
 from db.session import make_engine, make_sessionmaker, transaction
+from tests.utils.store import row_counts
 
 STATION = "paper_cell"
+#: The tables a second prepare on a commissioned store must leave as they are.
+COUNTED = (Calibration, ActivationEvent, CalibrationSession, SessionInput)
 #: Points of 58 a commissioned line's product must read OK: 56-58 measured on the first
 #: 20 products (seed 0; 3-5 with the design poses in force, 51-57 without the robot
 #: calibration), the rest NOK as the simulated parts' CMM results are.
@@ -76,18 +79,6 @@ def store_copy(commissioned: Commissioned, tmp_path: Path) -> str:
     for name in ("hvi.db", "demo-keys.txt"):
         shutil.copy2(commissioned.directory / name, tmp_path / name)
     return f"sqlite:///{tmp_path / 'hvi.db'}"
-
-
-def _counts(url: str) -> dict[str, int]:
-    engine = make_engine(url)
-    try:
-        with make_sessionmaker(engine)() as session:
-            return {
-                model.__name__: int(session.scalar(select(func.count()).select_from(model)) or 0)
-                for model in (Calibration, ActivationEvent, CalibrationSession, SessionInput)
-            }
-    finally:
-        engine.dispose()
 
 
 def test_a_fresh_store_is_commissioned_by_the_engine_from_captured_data(
@@ -171,12 +162,12 @@ def test_a_fresh_store_is_commissioned_by_the_engine_from_captured_data(
 
 
 def test_a_second_prepare_creates_nothing(store_copy: str) -> None:
-    before = _counts(store_copy)
+    before = row_counts(store_copy, *COUNTED)
     progress: list[str] = []
     again = _prepare(store_copy, progress)
     assert not again.imported and again.calibrated == () and not again.keys_created
     assert progress == []
-    assert _counts(store_copy) == before
+    assert row_counts(store_copy, *COUNTED) == before
 
 
 def test_only_sensors_without_a_calibration_in_force_are_commissioned(store_copy: str) -> None:
