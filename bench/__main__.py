@@ -1,4 +1,5 @@
-"""Run every benchmark module in ``bench/`` (or those named on the command line).
+"""Run every benchmark module in ``bench/`` (or those named on the command line):
+``python -m bench [NAME ...]``; ``--help`` lists the names.
 
 Each module prints its own table; timings are medians over repeats, beside a baseline
 measured in the same run, since these machines are shared and noisy.
@@ -15,7 +16,11 @@ from pathlib import Path
 
 def main(names: list[str]) -> None:
     here = Path(__file__).resolve().parent
-    available = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name != "common")
+    # This runner itself (__main__) is no benchmark.
+    available = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name[0] != "_")
+    if {"-h", "--help"} & set(names):
+        print(f"{__doc__}\nbenchmarks: {' '.join(available)}")
+        return
     chosen = names or available
     unknown = sorted(set(chosen) - set(available))
     if unknown:

@@ -215,14 +215,8 @@ def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> di
                 done[k] += 1
             connection.close()
 
-        threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
         server_cpu, client_cpu = _tree_cpu_s(pid), time.process_time()
-        start = time.perf_counter()
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        rate = sum(done) / (time.perf_counter() - start)
+        rate = _clients_rate(worker, done)
         server_cpu, client_cpu = _tree_cpu_s(pid) - server_cpu, time.process_time() - client_cpu
     _settle(url)
     return {
@@ -323,15 +317,21 @@ def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
             done[k] += 1
         connection.close()
 
+    rate = _clients_rate(worker, done)
+    _settle(url)
+    return rate
+
+
+def _clients_rate(worker: Callable[[int], None], done: list[int]) -> float:
+    """``worker(k)`` run by each of the ``CLIENTS`` threads at once, ``done[k]`` counting
+    what it did; the products per second of them all, from their start to the last's end."""
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
     start = time.perf_counter()
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    rate = sum(done) / (time.perf_counter() - start)
-    _settle(url)
-    return rate
+    return sum(done) / (time.perf_counter() - start)
 
 
 def _settle(url: str) -> None:
