@@ -20,6 +20,9 @@ from backend.api.main import create_app
 from backend.settings import Settings
 from db.migrate import upgrade
 
+# The builders' own checks (tests/utils/bodies.py) report as the tests' asserts do.
+pytest.register_assert_rewrite("tests.utils")
+
 CI_POSTGRES_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 POSTGRES_HINT = (
     "PostgreSQL tests skipped: set DATABASE_URL=postgresql+psycopg://USER@HOST:5432/DB "

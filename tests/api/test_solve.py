@@ -8,13 +8,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from backend.api.main import create_app
 from backend.settings import Settings
-from tests.utils.bodies import accuracy_body, flexible_body, stationary_body, workpiece_body
+from tests.utils.bodies import VALID_SOLVES, accuracy_body, stationary_body, valid_solve
 
 
 @pytest.fixture(scope="module")
@@ -33,35 +32,12 @@ def post(api: TestClient, kind: str, body: Any) -> tuple[int, Any]:
     return response.status_code, response.json()
 
 
-def test_flexible(api: TestClient) -> None:
-    body, data = flexible_body(seed=1)
-    status, answer = post(api, "flexible", body)
+@pytest.mark.parametrize("case", VALID_SOLVES)
+def test_valid_bodies_are_solved(api: TestClient, case: str) -> None:
+    kind, body, check = valid_solve(case)
+    status, answer = post(api, kind, body)
     assert status == 200
-    assert np.allclose(answer["T_flange_sensor"], data.T_flange_sensor, atol=1e-6)
-    assert len(answer["residuals_mm"]) == len(body["scans"])
-
-
-def test_stationary(api: TestClient) -> None:
-    body, c = stationary_body(seed=2, pixel_noise=0.1)
-    status, answer = post(api, "stationary", body)
-    assert status == 200
-    assert np.linalg.norm(np.array(answer["T_base_sensor"])[:3, 3] - c.T_base_sensor[:3, 3]) < 1.0
-    assert 0.05 < answer["reprojection_rms_px"]["stationary"] < 0.2
-
-
-def test_workpiece(api: TestClient) -> None:
-    body, T_work_base = workpiece_body(seed=3)
-    status, answer = post(api, "workpiece", body)
-    assert status == 200
-    assert np.allclose(answer["T_work_base"], T_work_base, atol=1e-8)
-
-
-def test_accuracy(api: TestClient) -> None:
-    body, _ = accuracy_body(seed=4, n_products=30, n_points=58)
-    status, answer = post(api, "accuracy", body)
-    assert status == 200
-    assert sum(b["count"] for b in answer["deviation_bins"]) == 174
-    assert len(answer["offsets_mm"]) == 58
+    check(answer)
 
 
 @pytest.mark.parametrize(

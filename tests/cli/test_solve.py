@@ -8,12 +8,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
-from tests.utils.bodies import accuracy_body, flexible_body, stationary_body, workpiece_body
+from tests.utils.bodies import VALID_SOLVES, stationary_body, valid_solve
 
 runner = CliRunner()
 
@@ -26,33 +25,12 @@ def run(tmp_path: Path, kind: str, body: Any, name: str = "body.json") -> tuple[
     return result.exit_code, json.loads(result.stdout)
 
 
-def test_flexible(tmp_path: Path) -> None:
-    body, data = flexible_body(seed=1, method="paper")
-    code, answer = run(tmp_path, "flexible", body)
+@pytest.mark.parametrize("case", VALID_SOLVES)
+def test_valid_files_are_solved(tmp_path: Path, case: str) -> None:
+    kind, body, check = valid_solve(case)
+    code, answer = run(tmp_path, kind, body)
     assert code == 0
-    assert np.allclose(answer["T_flange_sensor"], data.T_flange_sensor, atol=1e-6)
-    assert answer["method"] == "paper"
-
-
-def test_stationary(tmp_path: Path) -> None:
-    body, c = stationary_body(seed=1)
-    code, answer = run(tmp_path, "stationary", body)
-    assert code == 0
-    assert np.allclose(answer["T_base_sensor"], c.T_base_sensor, atol=1e-6)
-
-
-def test_workpiece(tmp_path: Path) -> None:
-    body, T_work_base = workpiece_body(seed=1)
-    code, answer = run(tmp_path, "workpiece", body)
-    assert code == 0
-    assert np.allclose(answer["T_work_base"], T_work_base, atol=1e-8)
-
-
-def test_accuracy(tmp_path: Path) -> None:
-    body, _ = accuracy_body(seed=1, n_products=10, n_points=6)
-    code, answer = run(tmp_path, "accuracy", body)
-    assert code == 0
-    assert len(answer["per_vector"]) == 18
+    check(answer)
 
 
 def test_image_paths_are_relative_to_the_file(tmp_path: Path) -> None:

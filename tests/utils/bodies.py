@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -98,3 +99,67 @@ def accuracy_body(
     if offsets:
         body["offsets_mm"] = (-bias).tolist()
     return body, bias
+
+
+#: A valid body of a kind and the check its answer must pass.
+Solve = tuple[str, dict[str, Any], Callable[[dict[str, Any]], None]]
+
+
+def valid_solve(case: str) -> Solve:
+    """One of :data:`VALID_SOLVES`: ``(kind, body, check)``, the same whichever door
+    (``POST /api/v1/solve/{kind}`` or ``hvi solve KIND FILE``) takes the body."""
+    if case.startswith("flexible"):
+        method = case.removeprefix("flexible").strip("_") or None
+        body, scans = flexible_body(seed=1, method=method)
+
+        def check(answer: dict[str, Any]) -> None:
+            np.testing.assert_allclose(answer["T_flange_sensor"], scans.T_flange_sensor, atol=1e-6)
+            assert len(answer["residuals_mm"]) == len(body["scans"])
+            assert answer["method"] == (method or "default")
+
+        return "flexible", body, check
+    if case == "stationary":
+        body, c = stationary_body(seed=1)
+
+        def check(answer: dict[str, Any]) -> None:
+            np.testing.assert_allclose(answer["T_base_sensor"], c.T_base_sensor, atol=1e-6)
+
+        return "stationary", body, check
+    if case == "stationary_noisy":
+        body, c = stationary_body(seed=2, pixel_noise=0.1)
+
+        def check(answer: dict[str, Any]) -> None:
+            error = np.array(answer["T_base_sensor"])[:3, 3] - c.T_base_sensor[:3, 3]
+            assert np.linalg.norm(error) < 1.0
+            assert 0.05 < answer["reprojection_rms_px"]["stationary"] < 0.2
+
+        return "stationary", body, check
+    if case == "workpiece":
+        body, T_work_base = workpiece_body(seed=1)
+
+        def check(answer: dict[str, Any]) -> None:
+            np.testing.assert_allclose(answer["T_work_base"], T_work_base, atol=1e-8)
+
+        return "workpiece", body, check
+    if case == "accuracy":
+        body, _ = accuracy_body(seed=4, n_products=30, n_points=58)
+
+        def check(answer: dict[str, Any]) -> None:
+            # One deviation per point and axis.
+            assert sum(b["count"] for b in answer["deviation_bins"]) == 58 * 3
+            assert len(answer["per_vector"]) == 58 * 3
+            assert len(answer["offsets_mm"]) == 58
+
+        return "accuracy", body, check
+    raise KeyError(case)
+
+
+#: The cases of :func:`valid_solve` (built when a test asks, not when it is collected).
+VALID_SOLVES = (
+    "flexible",
+    "flexible_paper",
+    "stationary",
+    "stationary_noisy",
+    "workpiece",
+    "accuracy",
+)
