@@ -4,10 +4,18 @@ from __future__ import annotations
 
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
 from sqlalchemy import inspect
 
 from db.base import Base
-from db.migrate import current_revision, downgrade, head_revision, revisions, upgrade
+from db.migrate import (
+    MIGRATIONS_DIR,
+    current_revision,
+    downgrade,
+    head_revision,
+    revisions,
+    upgrade,
+)
 from db.session import make_engine
 
 
@@ -21,9 +29,13 @@ def _tables(url: str) -> set[str]:
 
 def test_revisions_form_one_line_to_the_head() -> None:
     chain = revisions()
+    # Every file of versions/ is in the line, in the order of its number, each revision
+    # stepping down to the one before it.
+    assert chain == sorted(p.stem for p in (MIGRATIONS_DIR / "versions").glob("[0-9]*.py"))
+    script = ScriptDirectory(str(MIGRATIONS_DIR))
+    assert [script.get_revision(r).down_revision for r in chain] == [None, *chain[:-1]]
     assert chain[0] == "0001_core"
     assert chain[-1] == head_revision()
-    assert len(chain) == len(set(chain))
 
 
 def test_each_revision_steps_down_and_up_again(database_url: str) -> None:

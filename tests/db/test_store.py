@@ -7,6 +7,7 @@ from datetime import UTC, datetime
 import pytest
 from sqlalchemy import inspect, text
 from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
 
 from db.migrate import current_revision, head_revision, upgrade
 from db.models import ActiveCalibration, Calibration, Product, Sensor, Station
@@ -40,10 +41,7 @@ def test_migration_creates_every_table(migrated_url: str) -> None:
     engine.dispose()
 
 
-def _station_with_sensor(session: object) -> tuple[Station, Sensor]:
-    from sqlalchemy.orm import Session
-
-    assert isinstance(session, Session)
+def _station_with_sensor(session: Session) -> tuple[Station, Sensor]:
     station = Station(name="s", config={})
     session.add(station)
     session.flush()
