@@ -90,4 +90,6 @@ def test_answers_carry_no_nan(api: TestClient) -> None:
     response = api.post("/api/v1/solve/accuracy", json=body)
     assert response.status_code == 200
     json.loads(response.text, parse_constant=lambda c: pytest.fail(f"{c} in answer"))
-    assert all(v["lilliefors_p"] is None for v in response.json()["per_vector"])
+    per_vector = response.json()["per_vector"]
+    assert len(per_vector) == 2 * 3  # two points, three axes
+    assert all(v["lilliefors_p"] is None for v in per_vector)

@@ -31,6 +31,7 @@ def test_same_seed_same_cell_and_products() -> None:
     for x, y in zip(ra.readings, rb.readings, strict=True):
         np.testing.assert_array_equal(x.p_sensor_mm, y.p_sensor_mm)
     ca, cb = a.cmm_measure("S-1", 4), b.cmm_measure("S-1", 4)
+    assert list(ca) == list(cb) == [p.name for p in STATION.points]
     assert all(np.array_equal(ca[k], cb[k]) for k in ca)
     other = a.cmm_measure("S-2", 4)
     assert not np.allclose(other["P01"], ca["P01"])
