@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
 from backend.engine.frames import (
+    FloatArray,
     invert,
     orthonormalize,
     rotation_from_abc,
@@ -26,8 +26,6 @@ from backend.engine.frames import (
     transform_from_xyzabc,
     transform_points,
 )
-
-FloatArray = NDArray[np.float64]
 
 #: Standard DH rows (a mm, alpha deg, d mm, theta offset deg) of a KR16-class arm.
 KR16_DH = np.array(
