@@ -71,6 +71,17 @@ def _start_run(env: dict[str, str]) -> subprocess.Popen[str]:
     )
 
 
+def _stop_run(process: subprocess.Popen[str]) -> None:
+    """After a failure: ctrl-c first, as ``hvi run`` stops the servers it started (each in a
+    session of its own, which killing its group would leave running), then kill the rest."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+
+
 def _ctrl_c(process: subprocess.Popen[str]) -> str:
     process.send_signal(signal.SIGINT)
     output, _ = process.communicate(timeout=30)
@@ -109,8 +120,7 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
         assert len(product["calibration_ids"]) == 11
         output = _ctrl_c(process)
     finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
+        _stop_run(process)
     assert f"{api}/docs" in output
     assert "commissioned 11 sensors; demo keys created" in output
     assert "commissioning the simulated cell (seed 0): 11 sensors" in output
@@ -129,15 +139,15 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     # after the products it posted (a replayed serial would be refused with 409).
     process = _start_run(env)
     try:
+        # Ready from the store, but the line's next product takes its time on loaded cores.
         _get_json(
             f"{api}/products/SIM000-{first['Product']:06d}?station=paper_cell",
-            time.monotonic() + 60,
+            time.monotonic() + 120,
             quality,
         )
         output = _ctrl_c(process)
     finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
+        _stop_run(process)
     assert "demo store: ready from an earlier run" in output
     assert "commissioning" not in output
     assert dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line) == keys
