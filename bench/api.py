@@ -23,7 +23,6 @@ from __future__ import annotations
 import http.client
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -38,24 +37,19 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
-import httpx
 import numpy as np
 from sqlalchemy import create_engine, text
 
 from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
-from backend.services import calibrations, dashboards
+from backend.services import dashboards
 from backend.services.keys import create_key
 from backend.services.rollups import DAILY_SHARDS, daily_shard, daily_upsert_sql, day_of
-from backend.services.stations import (
-    get_sensor,
-    import_station,
-    points_of,
-    sensors_of,
-    spec_from_config,
-)
+from backend.services.stations import import_station, points_of, spec_from_config
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
+from tests.utils.seed import put_all_in_force
+from tests.utils.servers import free_port, wait_healthy
 
 CLIENTS = 8
 LATENCY_POSTS = 300
@@ -129,28 +123,12 @@ def _seed(url: str) -> tuple[str, str]:
     engine = make_engine(url)
     with transaction(make_sessionmaker(engine)) as session:
         station = import_station(session, spec_from_config(config))
-        for sensor in sensors_of(session, station.id):
-            made = calibrations.record_calibration(
-                session,
-                get_sensor(session, station.id, sensor.name),
-                poses[sensor.name].tolist(),
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
-                who="bench",
-            )
-            calibrations.activate(session, made.id, "bench", "design pose")
+        put_all_in_force(
+            session, station.id, lambda name: poses[name], who="bench", reason="design pose"
+        )
         key = create_key(session, "plc")[1]
     engine.dispose()
     return key, config.name
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _tree_cpu_s(pid: int) -> float:
@@ -169,7 +147,7 @@ def _tree_cpu_s(pid: int) -> float:
 
 @contextmanager
 def _server(url: str, workers: int) -> Iterator[tuple[str, int, int]]:
-    port = _free_port()
+    port = free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "backend.api.main:create_app", "--factory",
          "--port", str(port), "--log-level", "warning", "--workers", str(workers)],
@@ -177,16 +155,7 @@ def _server(url: str, workers: int) -> Iterator[tuple[str, int, int]]:
     )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(f"{base}/api/v1/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("server did not start")
-            time.sleep(0.1)
+        wait_healthy(f"{base}/api/v1")
         yield base, port, process.pid
     finally:
         process.terminate()
@@ -246,14 +215,8 @@ def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> di
                 done[k] += 1
             connection.close()
 
-        threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
         server_cpu, client_cpu = _tree_cpu_s(pid), time.process_time()
-        start = time.perf_counter()
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        rate = sum(done) / (time.perf_counter() - start)
+        rate = _clients_rate(worker, done)
         server_cpu, client_cpu = _tree_cpu_s(pid) - server_cpu, time.process_time() - client_cpu
     _settle(url)
     return {
@@ -354,15 +317,21 @@ def _baseline(url: str, kind: str, raw: str, full: bool) -> float:
             done[k] += 1
         connection.close()
 
+    rate = _clients_rate(worker, done)
+    _settle(url)
+    return rate
+
+
+def _clients_rate(worker: Callable[[int], None], done: list[int]) -> float:
+    """``worker(k)`` run by each of the ``CLIENTS`` threads at once, ``done[k]`` counting
+    what it did; the products per second of them all, from their start to the last's end."""
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
     start = time.perf_counter()
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    rate = sum(done) / (time.perf_counter() - start)
-    _settle(url)
-    return rate
+    return sum(done) / (time.perf_counter() - start)
 
 
 def _settle(url: str) -> None:
