@@ -39,11 +39,11 @@ from backend.engine.handeye import solve_flexible
 from backend.engine.stationary import solve_stationary, target_pose
 from backend.engine.workpiece import solve_321
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.sim.robot import RobotErrors
 from backend.sim.study import sphere_centres
 from backend.station.captures import capture_sphere_scans
 from backend.station.config import load_station
-from backend.station.sim_driver import SimDriver
 from tests.utils.synthetic import (
     DIST_FLEX,
     DIST_STAT,

@@ -29,11 +29,11 @@ from backend.engine.handeye import solve_flexible
 from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import identify_robot, plan_scans, random_work_joints
 from backend.sim.cell import CellTruth
+from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel, robot_accuracy
 from backend.sim.study import sphere_centres
 from backend.station.captures import capture_robot_scans, capture_sphere_scans
 from backend.station.config import load_station
-from backend.station.sim_driver import SimDriver
 
 SEEDS = (0, 1, 2, 3, 4)
 N_SCANS = 60

@@ -65,11 +65,11 @@ from backend.engine.stationary import target_pose_from_image_points
 from backend.services import stations
 from backend.services.errors import ConflictError, NotFoundError
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel
 from backend.station.config import StationConfig, load_station
 from backend.station.driver import StationDriver
 from backend.station.file_driver import FileDriver
-from backend.station.sim_driver import SimDriver
 from db.models import Station
 
 #: Shifts (base frame, mm) of the extra scans beyond the taught ones, in order of use.

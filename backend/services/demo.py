@@ -4,7 +4,7 @@ Idempotent, run on every start: the default (paper) station is imported if missi
 sensor with no calibration in force is *commissioned* on the simulated cell of seed
 :data:`LINE_SEED` (the cell the simulated line measures), as a technician commissions a
 real station with the wizard, through the station's own capture procedures
-(:mod:`backend.station.captures` on a :class:`~backend.station.sim_driver.SimDriver`) and
+(:mod:`backend.station.captures` on a :class:`~backend.sim.driver.SimDriver`) and
 calibration sessions (:mod:`backend.services.sessions`), never from the simulator's truth:
 
 1. the flexible sensor's hand-eye ``T_flange_sensor`` from the sphere's ten taught scans
@@ -54,6 +54,7 @@ from backend.services import calibrations, sessions, stations
 from backend.services.cell import profile_json
 from backend.services.keys import authenticate, create_key
 from backend.settings import REPO_ROOT
+from backend.sim.driver import SimDriver
 from backend.sim.study import ROBOT_SCANS, find_target_holes
 from backend.station.captures import (
     capture_robot_scans,
@@ -61,7 +62,6 @@ from backend.station.captures import (
     capture_stationary,
 )
 from backend.station.config import StationConfig, load_station
-from backend.station.sim_driver import SimDriver
 from db.models import ApiKey, Calibration, Product, Station
 
 #: The audited reason of the calibrations the demo commissions.

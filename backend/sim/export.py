@@ -31,6 +31,7 @@ from backend.engine import contract
 from backend.engine.frames import FloatArray, as_nested_list
 from backend.engine.unification import base_from_stationary
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.station.captures import (
     PointCapture,
     capture_product,
@@ -39,7 +40,6 @@ from backend.station.captures import (
 )
 from backend.station.config import StationConfig, load_station
 from backend.station.file_driver import FileRecorder
-from backend.station.sim_driver import SimDriver
 
 
 def _profile_json(profile: FloatArray) -> list[list[float] | None]:

@@ -52,6 +52,7 @@ from backend.engine.stationary import StationaryResult, solve_stationary
 from backend.engine.unification import work_from_flexible, work_from_stationary
 from backend.engine.workpiece import solve_321
 from backend.sim.cell import CellTruth, SimParams
+from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel, robot_accuracy
 from backend.station.captures import (
     PointCapture,
@@ -64,7 +65,6 @@ from backend.station.captures import (
 )
 from backend.station.config import StationConfig, load_station
 from backend.station.driver import StationDriver
-from backend.station.sim_driver import SimDriver
 
 METHODS = ("paper", "default")
 #: The 3-2-1 solver each method uses: the paper's penalty (Eq. 5) or the engine's SO(3) one.

@@ -1,7 +1,7 @@
 """The ``StationDriver`` protocol: everything the station asks of a cell.
 
 Nothing above the driver knows whether it talks to the simulated cell
-(:class:`backend.station.sim_driver.SimDriver`), to captures recorded on a real cell
+(:class:`backend.sim.driver.SimDriver`), to captures recorded on a real cell
 (:class:`backend.station.file_driver.FileDriver`) or to a robot controller.
 
 Frames and units as in the contract (``docs/conventions.md``): poses ``T_base_flange`` are

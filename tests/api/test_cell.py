@@ -18,10 +18,10 @@ from backend.engine.frames import as_nested_list, invert, transform_points
 from backend.engine.kinematics import chain_from_config
 from backend.services.cell import CellService, RobotScanRun
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.station.captures import capture_robot_scans, capture_sphere_scans
 from backend.station.config import load_station
 from backend.station.file_driver import FileRecorder
-from backend.station.sim_driver import SimDriver
 from tests.api.conftest import auth
 from tests.services.test_sessions_robot import plan
 

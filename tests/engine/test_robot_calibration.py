@@ -21,10 +21,10 @@ from backend.engine.robot_calibration import (
     random_work_joints,
 )
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel, RobotErrors, robot_accuracy
 from backend.station.captures import capture_robot_scans
 from backend.station.config import load_station
-from backend.station.sim_driver import SimDriver
 
 STATION = load_station()
 NOMINAL = chain_from_config(STATION.robot)

@@ -10,6 +10,7 @@ import pytest
 from backend.engine.frames import rotation_between_deg
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.sim.cell import CellTruth, SimParams
+from backend.sim.driver import SimDriver
 from backend.sim.render import true_hole_centres_px
 from backend.sim.study import (
     CellCalibration,
@@ -27,7 +28,6 @@ from backend.station.captures import (
     capture_stationary,
 )
 from backend.station.config import StationConfig, load_station
-from backend.station.sim_driver import SimDriver
 
 FULL = load_station().with_image_scale(0.25)
 #: Three stationary sensors (the RPS ones) are enough to check the chain, and faster.

@@ -20,10 +20,10 @@ from backend.engine.handeye import solve_flexible
 from backend.engine.sphere_fit import SphereFitOptions, sphere_centre_from_profile
 from backend.sim.cell import SimParams
 from backend.sim.design import KR16_2, Planner
+from backend.sim.driver import SimDriver
 from backend.sim.robot import RobotErrors
 from backend.station.captures import capture_sphere_scans
 from backend.station.config import load_station
-from backend.station.sim_driver import SimDriver
 from tests.utils.synthetic import translation_error_mm
 
 STATION = load_station()

@@ -12,6 +12,7 @@ import pytest
 from backend.engine.errors import InputError
 from backend.engine.frames import transform_from_xyzabc
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.station.captures import (
     PointCapture,
     SphereScan,
@@ -28,7 +29,6 @@ from backend.station.file_driver import (
     read_profile_csv,
     write_profile_csv,
 )
-from backend.station.sim_driver import SimDriver
 
 STATION = load_station().with_image_scale(0.25)
 PARAMS = replace(SimParams(), image_supersample=4)

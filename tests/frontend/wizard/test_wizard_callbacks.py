@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 import viser
 
+from backend.sim.driver import SimDriver
 from backend.station.captures import capture_sphere_scans, capture_stationary
 from backend.station.file_driver import FileRecorder
-from backend.station.sim_driver import SimDriver
 from frontend.wizard.app import Wizard, holes_overlay, stripe_plot
 from tests.frontend.conftest import free_port
 from tests.frontend.wizard.conftest import (

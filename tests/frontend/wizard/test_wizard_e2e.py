@@ -16,7 +16,7 @@ import numpy as np
 from playwright.sync_api import Browser, Locator, Page, expect
 
 from backend.engine.frames import invert, rotation_angle_deg
-from backend.station.sim_driver import SimDriver
+from backend.sim.driver import SimDriver
 from tests.frontend.wizard.conftest import DESIGN_REASON, SCREENSHOTS, STATION, Station
 
 #: Long steps (ten target captures) on two loaded cores.

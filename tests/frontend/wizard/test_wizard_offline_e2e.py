@@ -10,9 +10,9 @@ import httpx
 import numpy as np
 from playwright.sync_api import Page, expect
 
+from backend.sim.driver import SimDriver
 from backend.station.captures import capture_sphere_scans
 from backend.station.file_driver import FileRecorder
-from backend.station.sim_driver import SimDriver
 from tests.frontend.wizard.conftest import PARAMS, SEED, STATION, Station
 from tests.frontend.wizard.test_wizard_e2e import STEP_TIMEOUT_MS, _button, _field, _shot
 

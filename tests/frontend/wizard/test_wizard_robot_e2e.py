@@ -12,7 +12,7 @@ import httpx
 import numpy as np
 from playwright.sync_api import Page, expect
 
-from backend.station.sim_driver import SimDriver
+from backend.sim.driver import SimDriver
 from tests.frontend.wizard.conftest import SCREENSHOTS, STATION, Station
 from tests.frontend.wizard.test_wizard_e2e import STEP_TIMEOUT_MS, _button, _field
 

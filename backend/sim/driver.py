@@ -1,7 +1,8 @@
 """The simulated cell behind the :class:`~backend.station.driver.StationDriver` protocol.
 
-The station's default driver: a :class:`backend.sim.cell.SimulatedCell` drawn from a seed.
-The part in the fixture is loaded with :meth:`SimDriver.load_product` (the simulated PLC).
+The simulator's driver: a :class:`backend.sim.cell.SimulatedCell` drawn from a seed, the one
+the command line and the app factory choose by default. The part in the fixture is loaded
+with :meth:`SimDriver.load_product` (the simulated PLC).
 """
 
 from __future__ import annotations
