@@ -25,6 +25,7 @@ from backend.services.cell import CellService
 from backend.services.keys import create_key
 from backend.settings import Settings
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.station.config import StationConfig, load_station
 from db.migrate import upgrade
 from db.session import transaction
@@ -44,7 +45,7 @@ def recalibrate(station: StationConfig, params: SimParams, directory: Path) -> d
     url = f"sqlite:///{directory / 'hvi.db'}"
     upgrade(url)
     app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
-    app.state.cell = CellService.simulated(seed=SEED, station=station, params=params)
+    app.state.cell = CellService(SimDriver(station, SEED, params), "simulated", SimDriver)
     with transaction(app.state.sessionmaker) as session:
         key = create_key(session, "technician", name="bench")[1]
     server = uvicorn.Server(

@@ -25,7 +25,9 @@ from backend.api.routes import (
     solve,
     stations,
 )
+from backend.services.cell import Simulator
 from backend.settings import Settings, get_settings
+from backend.sim.driver import SimDriver
 from db.session import make_engine, make_sessionmaker
 
 API_PREFIX = "/api/v1"
@@ -48,8 +50,9 @@ async def _lifespan(_app: FastAPI) -> AsyncIterator[None]:
     yield
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """The station's REST API for ``settings`` (default: from the environment)."""
+def create_app(settings: Settings | None = None, simulator: Simulator = SimDriver) -> FastAPI:
+    """The station's REST API for ``settings`` (default: from the environment); its cell
+    (``/cell``) is simulated by ``simulator`` unless a cell process holds it."""
     settings = settings or get_settings()
     app = FastAPI(
         title="Hybrid visual inspection station",
@@ -64,6 +67,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.engine = make_engine(settings.database_url, checkpoint_in_background=True)
     app.state.sessionmaker = make_sessionmaker(app.state.engine)
+    app.state.simulator = simulator
     install_error_handlers(app)
     app.add_middleware(BodyGuard, max_bytes=settings.max_body_bytes)
 

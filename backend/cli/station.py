@@ -63,8 +63,9 @@ def serve(
     with contextlib.ExitStack() as stack:
         if workers > 1:
             from backend.services.cell_host import hosted_cell
+            from backend.sim.driver import SimDriver
 
-            cell = stack.enter_context(hosted_cell())
+            cell = stack.enter_context(hosted_cell(SimDriver))
             typer.echo(f"the cell: process {cell.pid}, shared by the {workers} workers")
         uvicorn.run(
             "backend.api.main:create_app",
@@ -135,13 +136,14 @@ def _line_process(store: DemoStore) -> Process:
 def _prepare_demo() -> DemoStore:
     """Import, calibrate and make keys for the demo (``backend.services.demo``)."""
     from backend.services import demo
+    from backend.sim.driver import SimDriver
     from db.session import make_engine, make_sessionmaker, transaction
 
     url = get_settings().database_url
     engine = make_engine(url)
     try:
         with transaction(make_sessionmaker(engine)) as session:
-            store = demo.prepare(session, demo.keys_path(url))
+            store = demo.prepare(session, demo.keys_path(url), SimDriver)
     finally:
         engine.dispose()
     done = [

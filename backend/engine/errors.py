@@ -8,8 +8,8 @@ command line can exit 2 and the REST API answer 422 with ``{"error", "field"}``.
 from __future__ import annotations
 
 
-class InputError(ValueError):
-    """Input the engine cannot solve, with the contract field it concerns.
+class FieldError(Exception):
+    """A failure that names the input at fault (the engine's, and the services' refusals).
 
     Parameters
     ----------
@@ -27,3 +27,7 @@ class InputError(ValueError):
     def as_json(self) -> dict[str, str]:
         """The contract's error body ``{"error": ..., "field": ...}``."""
         return {"error": self.message, "field": self.field}
+
+
+class InputError(FieldError, ValueError):
+    """Input the engine cannot solve, with the contract field it concerns."""

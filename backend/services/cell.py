@@ -41,6 +41,7 @@ import tempfile
 import threading
 import time
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, Protocol, Self
@@ -60,17 +61,20 @@ from backend.engine.frames import (
     xyzabc_from_transform,
 )
 from backend.engine.holes import hole_centres_from_image
+from backend.engine.kinematics import chain_from_config
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.engine.stationary import target_pose_from_image_points
 from backend.services import stations
 from backend.services.errors import ConflictError, NotFoundError
-from backend.sim.cell import SimParams
-from backend.sim.driver import SimDriver
-from backend.sim.robot import KinematicModel
 from backend.station.config import StationConfig, load_station
 from backend.station.driver import StationDriver
 from backend.station.file_driver import FileDriver
 from db.models import Station
+
+#: Makes the driver of a simulated cell drawn from a seed, ``(station, seed) -> driver``:
+#: the simulator's (:class:`backend.sim.driver.SimDriver`), which the app factory and the
+#: command line choose; the services never import the simulator.
+Simulator = Callable[[StationConfig, int], StationDriver]
 
 #: Shifts (base frame, mm) of the extra scans beyond the taught ones, in order of use.
 EXTRA_SCAN_SHIFTS_MM = (
@@ -204,9 +208,15 @@ class CellService:
     driver : StationDriver
     mode : str
         ``"simulated"`` or ``"offline"`` (a replayed recording), as the wizard shows it.
+    simulator : Simulator, optional
+        What :meth:`use_simulated` switches to; without one the cell cannot switch back to
+        a simulated cell.
     """
 
-    def __init__(self, driver: StationDriver, mode: str = "simulated") -> None:
+    def __init__(
+        self, driver: StationDriver, mode: str = "simulated", simulator: Simulator | None = None
+    ) -> None:
+        self._simulator = simulator
         self._lock = threading.RLock()
         self._recording_dir: tempfile.TemporaryDirectory[str] | None = None
         self._runs: dict[int, RobotScanRun] = {}
@@ -215,16 +225,16 @@ class CellService:
 
     @classmethod
     def simulated(
-        cls, seed: int = 0, station: StationConfig | None = None, params: SimParams | None = None
+        cls, simulator: Simulator, seed: int = 0, station: StationConfig | None = None
     ) -> Self:
-        """The default: the simulated paper cell drawn from ``seed``."""
-        return cls(SimDriver(station or load_station(), seed, params), "simulated")
+        """The default: the simulated cell of ``station`` (the paper's) drawn from ``seed``."""
+        return cls(simulator(station or load_station(), seed), "simulated", simulator)
 
     def _set_driver(self, driver: StationDriver, mode: str) -> None:
         self.driver = driver
         self.mode = mode
         self.moves = 0
-        self._nominal = KinematicModel.from_config(driver.station.robot)
+        self._nominal = chain_from_config(driver.station.robot)
         self._joints = np.asarray(driver.station.robot.home_deg, dtype=float)
         self._T_base_flange: FloatArray | None = None
         if mode == "simulated":
@@ -235,13 +245,13 @@ class CellService:
         return self.driver.station
 
     # --- modes -----------------------------------------------------------------------
-    def use_simulated(
-        self, seed: int = 0, station: StationConfig | None = None, params: SimParams | None = None
-    ) -> None:
+    def use_simulated(self, seed: int = 0, station: StationConfig | None = None) -> None:
         """Switch to a simulated cell (the station's configuration unless ``station``)."""
+        if self._simulator is None:
+            raise ConflictError("this cell has no simulator to switch to", "cell")
         self._refuse_while_running()
         with self._lock:
-            self._set_driver(SimDriver(station or self.station, seed, params), "simulated")
+            self._set_driver(self._simulator(station or self.station, seed), "simulated")
             self._drop_recording()
 
     def use_recording(self, data: bytes) -> int:

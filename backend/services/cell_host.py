@@ -11,7 +11,8 @@ A worker's cell routes then call the cell through a :class:`CellProxy`
 (:func:`connect_cell`): each call is one request over the socket, its arguments and answer
 pickled (numpy arrays and images come back equal), and an error the cell raises comes
 back as the same exception, message and field, so the API answers the same 404/409/422.
-A cell process that dies is started again by ``serve`` (:func:`hosted_cell`).
+A cell process that dies is started again by ``serve`` (:func:`hosted_cell`). The cell is
+simulated, by the simulator ``serve`` passes (the services never import it).
 
 Two things stay in the worker: :meth:`CellProxy.ensure_station` imports the cell's
 station (fetched over the socket) with the request's own database session, and a cell
@@ -43,7 +44,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import FloatArray
-from backend.services.cell import CellService, RobotScanRun, ensure_station
+from backend.services.cell import CellService, RobotScanRun, Simulator, ensure_station
 from backend.services.errors import ServiceError
 from backend.station.config import StationConfig
 
@@ -86,10 +87,10 @@ def _the_cell() -> HostedCell:
     return _hosted
 
 
-def _start_host(parent_pid: int) -> None:
+def _start_host(parent_pid: int, simulator: Simulator) -> None:
     """In the cell process, before it serves: the cell, and the watch on its parent."""
     global _hosted
-    _hosted = HostedCell.simulated()
+    _hosted = HostedCell.simulated(simulator)
 
     def watch() -> None:
         while os.getppid() == parent_pid:
@@ -230,9 +231,10 @@ class Host:
 
 
 @contextmanager
-def hosted_cell() -> Iterator[Host]:
-    """Run the cell process while the block runs, its address and authkey in the environment
-    (for the worker processes started inside the block); stop it and remove its socket after.
+def hosted_cell(simulator: Simulator) -> Iterator[Host]:
+    """Run the cell process (a simulated cell by ``simulator``) while the block runs, its
+    address and authkey in the environment (for the worker processes started inside the
+    block); stop it and remove its socket after.
 
     The process is forked (the server has started no thread yet), so it is not one of the
     ``spawn``-started uvicorn workers and needs no import of the API. A cell process that
@@ -250,7 +252,7 @@ def hosted_cell() -> Iterator[Host]:
     def start() -> CellManager:
         Path(address).unlink(missing_ok=True)
         manager = CellManager(address, authkey.encode(), ctx=multiprocessing.get_context("fork"))
-        manager.start(_start_host, (os.getpid(),))
+        manager.start(_start_host, (os.getpid(), simulator))
         return manager
 
     def supervise() -> None:

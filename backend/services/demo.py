@@ -4,28 +4,25 @@ Idempotent, run on every start: the default (paper) station is imported if missi
 sensor with no calibration in force is *commissioned* on the simulated cell of seed
 :data:`LINE_SEED` (the cell the simulated line measures), as a technician commissions a
 real station with the wizard, through the station's own capture procedures
-(:mod:`backend.station.captures` on a :class:`~backend.sim.driver.SimDriver`) and
+(:mod:`backend.station.captures` on the driver of the simulator ``hvi run`` passes in) and
 calibration sessions (:mod:`backend.services.sessions`), never from the simulator's truth:
 
 1. the flexible sensor's hand-eye ``T_flange_sensor`` from the sphere's ten taught scans
    (section 3.1, Eq. 6-14, the contract's default method);
-2. with two standard spheres, the robot calibration (issue 9, ``kind="robot"``): a scan
-   plan of both spheres from that hand-eye, its scans and the joint identification with
-   the spheres' certified distance, as ``hvi sim study`` runs it;
+2. with two standard spheres, the robot calibration (``kind="robot"``,
+   ``docs/robot_calibration.md``): a scan plan of both spheres from that hand-eye, its
+   scans and the joint identification with the spheres' certified distance, as
+   ``hvi sim study`` runs it;
 3. each stationary sensor's ``T_base_sensor`` from one capture of the two-sided hole
    target at its calibration pose (section 3.2, Eq. 15-23: the holes found in both images
-   by :func:`backend.engine.holes.hole_centres_from_image`, kept as their centres since the
-   twenty images would add 15 MB to the store, solved against the hand-eye and robot
+   by :func:`backend.station.captures.find_target_holes`, kept as their centres since the
+   twenty images would swell the store, solved against the hand-eye and robot
    calibration in force at the capture's recorded joints).
 
 Each solve is recorded as a calibration with its inputs, residuals and warnings and put in
 force with the audited reason :data:`COMMISSION_REASON`; one line of progress per step
-goes to ``progress`` (stdout by default: ``hvi run`` shows it). 19-43 s on a 2-core
-machine at load 4 (median 25 s; the robot calibration 2-5 s of it), most of it the
-simulator rendering the twenty target images. The line's products then
-read as their CMM results do: of the first 20 (seed 0), 1148 of 1160 points OK, the
-same count as by the CMM (68 with the design poses in force, 1077 without the robot
-calibration); hybrid against CMM within 0.5 mm on 99.9 % of the 3480 vectors.
+goes to ``progress`` (stdout by default: ``hvi run`` shows it). How long it takes and how
+the line's products then read: ``docs/architecture.md``, "Processes".
 
 A PLC key (for the simulated line), a quality key (its CMM samples, and the dashboard's
 sign-in) and a technician key (the wizard's sign-in) are created once and kept in a keys
@@ -41,7 +38,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from sqlalchemy import func, select
@@ -54,15 +51,16 @@ from backend.services import calibrations, sessions, stations
 from backend.services.cell import profile_json
 from backend.services.keys import authenticate, create_key
 from backend.settings import REPO_ROOT
-from backend.sim.driver import SimDriver
-from backend.sim.study import ROBOT_SCANS, find_target_holes
 from backend.station.captures import (
+    ROBOT_SCANS,
     capture_robot_scans,
     capture_sphere_scans,
     capture_stationary,
+    find_target_holes,
 )
 from backend.station.config import StationConfig, load_station
-from db.models import ApiKey, Calibration, Product, Station
+from backend.station.driver import StationDriver
+from db.models import ApiKey, Calibration, Product, Sensor, Station
 
 #: The audited reason of the calibrations the demo commissions.
 COMMISSION_REASON = "commissioning of the simulated cell (hvi run)"
@@ -77,6 +75,19 @@ LINE_SEED = 0
 LINE_SERIAL_PREFIX = f"SIM{LINE_SEED:03d}-"
 #: Where :func:`prepare` says how the commissioning goes, one line a step.
 Progress = Callable[[str], None]
+
+
+class CommissioningDriver(StationDriver, Protocol):
+    """A cell's driver that also tells the certified centre distance of two of its
+    standard spheres (the robot calibration's scale), mm."""
+
+    def certified_sphere_distance_mm(self, first: str, second: str) -> float: ...
+
+
+#: Makes the driver of the simulated cell the demo commissions, ``(station, seed) ->
+#: driver``: the simulator's (:class:`backend.sim.driver.SimDriver`), which ``hvi run``
+#: passes; the services never import the simulator.
+Simulator = Callable[[StationConfig, int], CommissioningDriver]
 
 
 @dataclass(frozen=True)
@@ -169,7 +180,7 @@ def _warned(calibration: Calibration) -> str:
 
 
 def _commission_hand_eye(
-    session: Session, station: str, driver: SimDriver, progress: Progress
+    session: Session, station: str, driver: StationDriver, progress: Progress
 ) -> Calibration:
     """The flexible sensor's hand-eye (section 3.1, Eq. 9-14): the sphere's taught scans,
     their stripes in a ``flexible`` session, solved by the contract (default method)."""
@@ -209,9 +220,9 @@ def _plan_of(body: dict[str, Any]) -> ScanPlan:
 
 
 def _commission_robot(
-    session: Session, station: str, driver: SimDriver, progress: Progress
+    session: Session, station: str, driver: CommissioningDriver, progress: Progress
 ) -> Calibration:
-    """The robot with the hand-eye (issue 9), as ``hvi sim study`` does: a scan plan of
+    """The robot with the hand-eye, as ``hvi sim study`` does: a scan plan of
     both spheres from the hand-eye in force, the scans (sphere centres fitted to the
     stripes), identified in a ``robot`` session with the spheres' certified distance."""
     started = time.perf_counter()
@@ -226,7 +237,7 @@ def _commission_robot(
         }
         sessions.add_robot_scan(session, run.id, body)
     first, second = driver.station.spheres[:2]
-    distance = driver.cell.certified_sphere_distance_mm(first.name, second.name)
+    distance = driver.certified_sphere_distance_mm(first.name, second.name)
     (made,) = sessions.solve_session(session, run.id, WHO, distance)
     _activate(session, made)
     progress(
@@ -242,7 +253,7 @@ def _commission_robot(
 def _commission_stationary(
     session: Session,
     station: str,
-    driver: SimDriver,
+    driver: StationDriver,
     sensors: Sequence[str],
     progress: Progress,
 ) -> list[Calibration]:
@@ -282,21 +293,17 @@ def _commission_stationary(
 
 
 def _commission(
-    session: Session, station_id: int, config: StationConfig, progress: Progress
+    session: Session, missing: Sequence[Sensor], driver: CommissioningDriver, progress: Progress
 ) -> tuple[str, ...]:
-    """Commission each sensor that has no calibration in force on the simulated cell of
-    seed :data:`LINE_SEED`, as the wizard would: the hand-eye (with the robot when the
-    station has two spheres) first, then the stationary sensors against it."""
-    sensors = stations.sensors_of(session, station_id)
-    missing = [s for s in sensors if calibrations.active_calibration_id(session, s.id) is None]
-    if not missing:
-        return ()
+    """Commission the ``missing`` sensors (those without a calibration in force) on the
+    simulated cell of seed :data:`LINE_SEED`, as the wizard would: the hand-eye (with the
+    robot when the station has two spheres) first, then the stationary sensors against it."""
+    config = driver.station
     started = time.perf_counter()
     progress(
         f"commissioning the simulated cell (seed {LINE_SEED}): {len(missing)} sensors "
         "without a calibration in force"
     )
-    driver = SimDriver(config, LINE_SEED)
     made: list[str] = []
     for sensor in missing:
         if sensor.kind == "flexible":
@@ -315,6 +322,7 @@ def _commission(
 def prepare(
     session: Session,
     keys_file: Path,
+    simulator: Simulator,
     config: StationConfig | None = None,
     progress: Progress | None = None,
 ) -> DemoStore:
@@ -329,6 +337,9 @@ def prepare(
         written last, inside it).
     keys_file : Path
         Where the demo keys are read from and, when made, written (mode 0600).
+    simulator : Simulator
+        Makes the simulated cell the sensors are commissioned on (only if one lacks a
+        calibration in force).
     config : StationConfig, optional
         The station; the simulator's default (paper) cell if omitted.
     progress : callable, optional
@@ -340,7 +351,12 @@ def prepare(
         stations.import_station(session, stations.spec_from_config(config))
         imported = True
     station = stations.get_station(session, config.name)
-    calibrated = _commission(session, station.id, config, progress or _say)
+    sensors = stations.sensors_of(session, station.id)
+    missing = [s for s in sensors if calibrations.active_calibration_id(session, s.id) is None]
+    calibrated: tuple[str, ...] = ()
+    if missing:
+        driver = simulator(config, LINE_SEED)
+        calibrated = _commission(session, missing, driver, progress or _say)
     keys, created = _ensure_keys(session, keys_file)
     posted = session.scalar(
         select(func.count())

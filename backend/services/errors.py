@@ -2,19 +2,13 @@
 
 from __future__ import annotations
 
+from backend.engine.errors import FieldError
 
-class ServiceError(Exception):
+
+class ServiceError(FieldError):
     """A refused request: ``message`` for people, ``field`` naming the input at fault."""
 
     status_code = 400
-
-    def __init__(self, message: str, field: str = "") -> None:
-        super().__init__(message)
-        self.message = message
-        self.field = field
-
-    def as_json(self) -> dict[str, str]:
-        return {"error": self.message, "field": self.field}
 
 
 class NotFoundError(ServiceError):

@@ -10,8 +10,8 @@ contract (:func:`backend.engine.contract.solve`), so the stored inputs are exact
 ``hvi solve`` run would take. A solve makes new, inactive calibrations; the session and
 its inputs are kept for review.
 
-A ``robot`` session (beyond the paper, issue 9) calibrates the robot itself jointly with
-the hand-eye: it takes a scan plan (:func:`plan_robot_scans`, the engine's
+A ``robot`` session (beyond the paper, ``docs/robot_calibration.md``) calibrates the
+robot itself jointly with the hand-eye: it takes a scan plan (:func:`plan_robot_scans`, the engine's
 :func:`~backend.engine.robot_calibration.plan_scans`: joint sets over both standard
 spheres, with the condition number and the flange accuracy to expect), robot scans
 (joint angles, sphere, and the sphere centre in the sensor frame or the stripe it is
@@ -45,6 +45,7 @@ from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
 from backend.services.stations import get_sensor, get_station, sensors_of
+from backend.station.captures import ROBOT_SCANS
 from backend.station.config import StationConfig, station_from_dict
 from db.models import Calibration, CalibrationSession, SessionInput, Station
 
@@ -222,25 +223,26 @@ def _flange_pose_at(
     """The flange pose a target capture was taken at, for Eq. 23.
 
     Without a robot calibration in force: the pose the controller reported. With one: the
-    calibrated robot model's forward kinematics of the joints the capture recorded, else
-    of the joints the nominal inverse kinematics puts at the reported pose
-    (:meth:`~backend.engine.robot_calibration.RobotCalibration.corrected_flange_pose`).
-    Also answers what the stored inputs keep of the correction.
+    robot model's rule,
+    :meth:`~backend.engine.robot_calibration.RobotCalibration.T_base_flange_at` (the
+    calibrated forward kinematics of the joints the capture recorded, else of the joints
+    the nominal inverse kinematics puts at the reported pose). Also answers what the
+    stored inputs keep of the correction.
     """
     reported = capture["T_base_flange"]
     if robot is None:
         return reported, {}
     T_reported = parse_pose(reported, f"{field}.T_base_flange")
     joints = capture.get("joints_deg")
-    if joints is not None:
-        T = robot.flange_poses_from_joints(np.asarray(joints, dtype=float)[None])[0]
-        source = "recorded joints"
-    else:
-        try:
-            T = robot.corrected_flange_pose(T_reported)
-        except InputError as exc:
-            raise _prefixed(exc, field) from exc
-        source = "nominal inverse kinematics of the reported pose"
+    try:
+        T = robot.T_base_flange_at(
+            T_reported, None if joints is None else np.asarray(joints, dtype=float)
+        )
+    except InputError as exc:
+        raise _prefixed(exc, field) from exc
+    source = (
+        "nominal inverse kinematics of the reported pose" if joints is None else "recorded joints"
+    )
     return as_nested_list(T), {
         "T_base_flange_reported": as_nested_list(T_reported),
         "flange_correction": source,
@@ -296,7 +298,7 @@ def _robot_run(session: Session, session_id: int) -> tuple[CalibrationSession, S
 def plan_robot_scans(
     session: Session,
     session_id: int,
-    n_scans: int = 60,
+    n_scans: int = ROBOT_SCANS,
     seed: int = 0,
     calibration_id: int | None = None,
 ) -> SessionInput:

@@ -72,3 +72,7 @@ class SimDriver:
     def unload_product(self) -> None:
         """Empty the fixture."""
         self.cell.unload_product()
+
+    def certified_sphere_distance_mm(self, first: str, second: str) -> float:
+        """The distance of two standard spheres' centres as their certificate gives it, mm."""
+        return self.cell.certified_sphere_distance_mm(first, second)

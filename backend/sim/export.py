@@ -30,7 +30,7 @@ import yaml
 from backend.engine import contract
 from backend.engine.frames import FloatArray, as_nested_list
 from backend.engine.unification import base_from_stationary
-from backend.sim.cell import SimParams
+from backend.sim.cell import PointReading, SimParams
 from backend.sim.driver import SimDriver
 from backend.station.captures import (
     PointCapture,
@@ -62,14 +62,7 @@ def product_json(serial: str, readings: list[PointCapture]) -> dict[str, Any]:
     return {
         "serial": serial,
         "readings": [
-            {
-                "point": r.point,
-                "sensor": r.sensor,
-                "p_sensor_mm": [float(v) for v in r.p_sensor_mm],
-                "T_base_flange": None
-                if r.T_base_flange is None
-                else as_nested_list(r.T_base_flange),
-            }
+            PointReading(r.point, r.sensor, r.p_sensor_mm, r.T_base_flange).as_json()
             for r in readings
         ],
     }

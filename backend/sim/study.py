@@ -14,8 +14,8 @@ The calibration runs once per method: ``"paper"`` (Eq. 9-14 and 19 exactly, the 
 frame by Eq. 5's penalty) and ``"default"`` (the project's most accurate solvers); the
 captures and products are the same for both.
 
-Beyond the paper (issue 9), method ``"robot"`` calibrates the robot itself: a scan plan of
-both spheres (:func:`backend.engine.robot_calibration.plan_scans`), the scans
+Beyond the paper (``docs/robot_calibration.md``), method ``"robot"`` calibrates the robot
+itself: a scan plan of both spheres (:func:`backend.engine.robot_calibration.plan_scans`), the scans
 (:func:`backend.station.captures.capture_robot_scans`) and the joint identification of the
 arm, the hand-eye and the sphere centres with the certified centre distance
 (:func:`backend.engine.robot_calibration.identify_robot`). Unification (Eq. 1) then uses the
@@ -32,14 +32,12 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from backend.engine.accuracy import evaluate_accuracy
 from backend.engine.compensation import offsets_from_products
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, rotation_between_deg
 from backend.engine.handeye import HandEyeResult, solve_flexible
-from backend.engine.holes import hole_centres_from_image
 from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import (
     RobotCalibration,
@@ -53,24 +51,25 @@ from backend.engine.unification import work_from_flexible, work_from_stationary
 from backend.engine.workpiece import solve_321
 from backend.sim.cell import CellTruth, SimParams
 from backend.sim.driver import SimDriver
-from backend.sim.robot import KinematicModel, robot_accuracy
+from backend.sim.robot import robot_accuracy
 from backend.station.captures import (
+    ROBOT_SCANS,
     PointCapture,
     SphereScan,
     StationaryCapture,
+    TargetHoles,
     capture_product,
     capture_robot_scans,
     capture_sphere_scans,
     capture_stationary,
+    find_target_holes,
 )
 from backend.station.config import StationConfig, load_station
-from backend.station.driver import StationDriver
+from backend.station.driver import DriverProxy, StationDriver
 
 METHODS = ("paper", "default")
 #: The 3-2-1 solver each method uses: the paper's penalty (Eq. 5) or the engine's SO(3) one.
 WORKPIECE_METHOD = {"paper": "penalty", "default": "so3", "robot": "so3"}
-#: Scans of the robot calibration (issue 9).
-ROBOT_SCANS = 60
 
 #: Table 1 of the paper (174 vectors, 30 products after compensation).
 PAPER_TABLE_1 = {
@@ -79,55 +78,28 @@ PAPER_TABLE_1 = {
 }
 
 
-class JointLog:
+class JointLog(DriverProxy):
     """A driver that also records the joints at every flange pose it reports.
 
     A reported ``T_base_flange`` does not tell which wrist branch the controller took
     (a KRC's ``$POS_ACT`` carries it in its Status/Turn bits); the robot calibration's
-    corrected pose depends on it. Delegates everything to ``driver``.
+    corrected pose depends on it. Passes everything to ``driver``.
     """
 
     def __init__(self, driver: StationDriver) -> None:
-        self.driver = driver
+        super().__init__(driver)
         self._joints: dict[bytes, FloatArray] = {}
-
-    @property
-    def station(self) -> StationConfig:
-        return self.driver.station
-
-    def move_to_pose(self, T_base_flange: FloatArray) -> None:
-        self.driver.move_to_pose(T_base_flange)
-
-    def move_to_joints(self, joints_deg: FloatArray) -> None:
-        self.driver.move_to_joints(joints_deg)
 
     def read_flange_pose(self) -> FloatArray:
         T = self.driver.read_flange_pose()
         self._joints[np.ascontiguousarray(T, dtype=float).tobytes()] = self.driver.read_joints()
         return T
 
-    def read_joints(self) -> FloatArray:
-        return self.driver.read_joints()
-
-    def capture_profile(self, sensor: str) -> FloatArray:
-        return self.driver.capture_profile(sensor)
-
-    def capture_image(self, sensor: str) -> NDArray[np.uint8]:
-        return self.driver.capture_image(sensor)
-
-    def measure_point(self, point: str) -> FloatArray:
-        return self.driver.measure_point(point)
-
-    def joints_of(self, T_base_flange: FloatArray) -> FloatArray | None:
-        """Joints (N, 6) recorded with each of the reported poses (N, 4, 4); None if any
-        pose was not reported through this driver."""
-        rows = []
-        for T in np.asarray(T_base_flange, dtype=float):
-            q = self._joints.get(np.ascontiguousarray(T).tobytes())
-            if q is None:
-                return None
-            rows.append(q)
-        return np.array(rows)
+    def joints_of(self, T_base_flange: FloatArray) -> list[list[float] | None]:
+        """The joints (6 floats, deg) recorded with each of the reported poses
+        (N, 4, 4); ``None`` for a pose not reported through this driver."""
+        keys = [np.ascontiguousarray(T).tobytes() for T in np.asarray(T_base_flange, dtype=float)]
+        return [None if k not in self._joints else self._joints[k].tolist() for k in keys]
 
 
 @dataclass(frozen=True)
@@ -137,7 +109,7 @@ class CellCalibration:
     method: str
     flexible: HandEyeResult
     stationary: dict[str, StationaryResult]
-    #: The robot calibration (issue 9): corrected flange poses and its joint hand-eye.
+    #: The robot calibration: corrected flange poses and its joint hand-eye.
     robot: RobotCalibration | None = None
     #: The joints the controller stood at for a reported flange pose (the wrist branch a
     #: pose alone does not tell), when they were read.
@@ -151,24 +123,16 @@ class CellCalibration:
 
     def corrected_flange_poses(self, T_base_flange: FloatArray) -> FloatArray:
         """Reported flange poses (N, 4, 4) as the calibration sees them (unchanged
-        without a robot calibration)."""
+        without a robot calibration): the robot model's one rule,
+        :meth:`~backend.engine.robot_calibration.RobotCalibration.T_base_flange_at`, with
+        the joints logged at each pose."""
         if self.robot is None:
             return T_base_flange
         joints = None if self.joints_log is None else self.joints_log.joints_of(T_base_flange)
-        if joints is None:
-            return self.robot.corrected_flange_poses(T_base_flange)
-        return self.robot.flange_poses_from_joints(joints)
+        return self.robot.T_base_flange_at(T_base_flange, joints)
 
     def T_base_sensor(self, sensor: str) -> FloatArray:
         return self.stationary[sensor].T_base_sensor
-
-
-@dataclass(frozen=True)
-class TargetHoles:
-    """Hole centres (raw pixels) found in one stationary capture's two images."""
-
-    px_flex: FloatArray
-    px_stationary: FloatArray
 
 
 def sphere_centres(station: StationConfig, scans: Sequence[SphereScan]) -> FloatArray:
@@ -183,33 +147,6 @@ def sphere_centres(station: StationConfig, scans: Sequence[SphereScan]) -> Float
             for s in scans
         ]
     )
-
-
-def find_target_holes(
-    station: StationConfig, captures: Sequence[StationaryCapture]
-) -> dict[str, TargetHoles]:
-    """The hole centres of every stationary capture (front face by flex, back by sensor)."""
-    target = station.target
-    flex = station.flexible_sensor
-    out = {}
-    for capture in captures:
-        sensor = station.sensor(capture.sensor)
-        px_flex = hole_centres_from_image(
-            capture.flex_image,
-            flex.K_array(),
-            flex.dist_array(),
-            target.holes_front_mm,
-            "flex.image",
-        ).centres_px
-        px_stat = hole_centres_from_image(
-            capture.stationary_image,
-            sensor.K_array(),
-            sensor.dist_array(),
-            target.holes_back_mm,
-            "stationary.image",
-        ).centres_px
-        out[capture.sensor] = TargetHoles(px_flex, px_stat)
-    return out
 
 
 def calibrate(
@@ -358,7 +295,7 @@ def calibrate_robot(
     n_scans: int = ROBOT_SCANS,
     seed: int = 0,
 ) -> tuple[RobotCalibration, dict[str, Any]]:
-    """Plan, scan and identify the robot (issue 9); the calibration and a JSON summary.
+    """Plan, scan and identify the robot; the calibration and a JSON summary.
 
     The plan starts from the design sphere centres and ``T_flange_sensor0`` (the paper's
     flow's hand-eye), choosing from ``10 n_scans`` candidates per sphere (at least 200);
@@ -396,11 +333,10 @@ def calibrate_robot(
     identify_s = time.perf_counter() - started
     truth = driver.cell.truth
     Q = random_work_joints(nominal, 200, seed + 1000)
-    model = KinematicModel.from_config(station.robot)
     before = robot_accuracy(
         truth.robot,
         truth.T_flange_flex,
-        model.flange_poses(Q),
+        nominal.flange_poses(Q),
         T_flange_sensor0,
         Q,
         flex.standoff_mm,
@@ -458,7 +394,7 @@ def run_study(
 ) -> dict[str, Any]:
     """Calibrate, compensate and evaluate a simulated cell; a JSON-safe report.
 
-    Method ``"robot"`` (issue 9) adds the robot calibration to the default method's flow;
+    Method ``"robot"`` adds the robot calibration to the default method's flow;
     its scans are taken after the paper's captures, so the other methods' data are the
     same with or without it.
 

@@ -5,18 +5,21 @@
   flexible sensor takes one laser profile at each.
 - :func:`capture_stationary`: one stationary sensor's data (section 3.2): the robot holds
   the target at the sensor's calibration pose; the flexible sensor images the front face,
-  the stationary sensor the back face.
+  the stationary sensor the back face. :func:`find_target_holes` finds the holes in both
+  images (:func:`backend.engine.holes.hole_centres_from_image`).
 - :func:`capture_product`: one product's raw readings: every stationary point, and every
   flexible point from its taught pose with the reported flange pose.
-- :func:`capture_robot_scans`: the robot calibration's data (issue 9): the robot visits
-  the joints of a :class:`~backend.engine.robot_calibration.ScanPlan`, the flexible sensor
-  takes a profile at each, and the sphere centre is fitted in the sensor frame.
+- :func:`capture_robot_scans`: the robot calibration's data: the robot visits the joints
+  of a :class:`~backend.engine.robot_calibration.ScanPlan` (:data:`ROBOT_SCANS` of them by
+  default), the flexible sensor takes a profile at each, and the sphere centre is fitted
+  in the sensor frame.
 
 Run on the simulated cell, a recording driver, or a replay, they give the same data.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,9 +27,14 @@ from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
+from backend.engine.holes import hole_centres_from_image
 from backend.engine.robot_calibration import RobotScan, ScanPlan
 from backend.engine.sphere_fit import sphere_centre_from_profile
+from backend.station.config import StationConfig
 from backend.station.driver import StationDriver
+
+#: Scans in a robot calibration's plan, by default.
+ROBOT_SCANS = 60
 
 
 @dataclass(frozen=True)
@@ -46,6 +54,14 @@ class StationaryCapture:
     T_base_flange: FloatArray
     flex_image: NDArray[np.uint8]
     stationary_image: NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class TargetHoles:
+    """Hole centres (raw pixels) found in one stationary capture's two images."""
+
+    px_flex: FloatArray
+    px_stationary: FloatArray
 
 
 @dataclass(frozen=True)
@@ -88,6 +104,33 @@ def capture_stationary(driver: StationDriver, sensor: str) -> StationaryCapture:
     return StationaryCapture(sensor, T_base_flange, flex_image, driver.capture_image(sensor))
 
 
+def find_target_holes(
+    station: StationConfig, captures: Sequence[StationaryCapture]
+) -> dict[str, TargetHoles]:
+    """The hole centres of every stationary capture (front face by flex, back by sensor)."""
+    target = station.target
+    flex = station.flexible_sensor
+    out = {}
+    for capture in captures:
+        sensor = station.sensor(capture.sensor)
+        px_flex = hole_centres_from_image(
+            capture.flex_image,
+            flex.K_array(),
+            flex.dist_array(),
+            target.holes_front_mm,
+            "flex.image",
+        ).centres_px
+        px_stat = hole_centres_from_image(
+            capture.stationary_image,
+            sensor.K_array(),
+            sensor.dist_array(),
+            target.holes_back_mm,
+            "stationary.image",
+        ).centres_px
+        out[capture.sensor] = TargetHoles(px_flex, px_stat)
+    return out
+
+
 def capture_product(driver: StationDriver) -> list[PointCapture]:
     """Every feature point of the part in the fixture: stationary ones first (the RPS
     points fix the work frame before the robot moves), then flexible ones in station order."""
@@ -110,7 +153,7 @@ def capture_product(driver: StationDriver) -> list[PointCapture]:
 def capture_robot_scans(
     driver: StationDriver, plan: ScanPlan, skipped: list[int] | None = None
 ) -> list[RobotScan]:
-    """Scan the spheres from a robot calibration plan's joints (issue 9).
+    """Scan the spheres from a robot calibration plan's joints.
 
     At each planned joint set the robot moves (``move_to_joints``), the flexible sensor
     takes a laser profile and the sphere centre is fitted to it in the sensor frame

@@ -43,6 +43,14 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+def _unit(vector: Vec3, tolerance: float, what: str, norm_name: str) -> Vec3:
+    """``vector`` if its norm is 1 within ``tolerance``; else a refusal naming ``what``."""
+    norm = float(np.linalg.norm(vector))
+    if abs(norm - 1.0) > tolerance:
+        raise ValueError(f"{what} must be a unit vector, {norm_name} = {norm:.6g}")
+    return vector
+
+
 class JointConfig(_Model):
     """One revolute joint: its fixed origin in the parent link frame, then its axis.
 
@@ -59,10 +67,7 @@ class JointConfig(_Model):
     @field_validator("axis")
     @classmethod
     def _unit_axis(cls, axis: Vec3) -> Vec3:
-        norm = float(np.linalg.norm(axis))
-        if abs(norm - 1.0) > 1e-9:
-            raise ValueError(f"joint axis must be a unit vector, |axis| = {norm:.6g}")
-        return axis
+        return _unit(axis, 1e-9, "joint axis", "|axis|")
 
     @model_validator(mode="after")
     def _ordered_limits(self) -> JointConfig:
@@ -97,10 +102,7 @@ class LaserPlane(_Model):
     @field_validator("normal")
     @classmethod
     def _unit_normal(cls, normal: Vec3) -> Vec3:
-        norm = float(np.linalg.norm(normal))
-        if abs(norm - 1.0) > 1e-6:
-            raise ValueError(f"laser plane normal must be a unit vector, |n| = {norm:.6g}")
-        return normal
+        return _unit(normal, 1e-6, "laser plane normal", "|n|")
 
     def as_tuple(self) -> tuple[FloatArray, float]:
         """``(normal (3,), d)`` as the engine's sphere fit takes it."""

@@ -64,3 +64,37 @@ class StationDriver(Protocol):
         """The feature point ``point`` as its sensor measures it now, ``(3,)`` mm, sensor
         frame (a flexible point from wherever the robot is: move to its taught pose first)."""
         ...
+
+
+class DriverProxy:
+    """A driver that passes every call to ``driver``: the base of drivers that watch
+    another one (:class:`backend.station.file_driver.FileRecorder` records the calls),
+    each overriding the calls it watches."""
+
+    def __init__(self, driver: StationDriver) -> None:
+        self.driver = driver
+
+    @property
+    def station(self) -> StationConfig:
+        return self.driver.station
+
+    def move_to_pose(self, T_base_flange: FloatArray) -> None:
+        self.driver.move_to_pose(T_base_flange)
+
+    def move_to_joints(self, joints_deg: FloatArray) -> None:
+        self.driver.move_to_joints(joints_deg)
+
+    def read_flange_pose(self) -> FloatArray:
+        return self.driver.read_flange_pose()
+
+    def read_joints(self) -> FloatArray:
+        return self.driver.read_joints()
+
+    def capture_profile(self, sensor: str) -> FloatArray:
+        return self.driver.capture_profile(sensor)
+
+    def capture_image(self, sensor: str) -> NDArray[np.uint8]:
+        return self.driver.capture_image(sensor)
+
+    def measure_point(self, point: str) -> FloatArray:
+        return self.driver.measure_point(point)

@@ -47,7 +47,7 @@ from backend.engine.frames import (
     xyzabc_from_transform,
 )
 from backend.station.config import StationConfig, load_station
-from backend.station.driver import StationDriver
+from backend.station.driver import DriverProxy, StationDriver
 
 POSE_TOLERANCE_MM = 0.05
 POSE_TOLERANCE_DEG = 0.01
@@ -241,7 +241,7 @@ class FileDriver:
         raise InputError(f"no reading of {point} recorded at {where}", "point")
 
 
-class FileRecorder:
+class FileRecorder(DriverProxy):
     """A driver that passes every call to ``driver`` and records it in the file layout.
 
     A move starts a new step (``001``, ``002``, ...) holding the reported pose and joints
@@ -250,15 +250,11 @@ class FileRecorder:
     """
 
     def __init__(self, driver: StationDriver, directory: Path | str) -> None:
-        self.driver = driver
+        super().__init__(driver)
         self.directory = Path(directory)
         self._count = 0
         self._folder = self.directory / "steps" / "000"
         self._points: list[tuple[str, FloatArray]] = []
-
-    @property
-    def station(self) -> StationConfig:
-        return self.driver.station
 
     def _new_step(self, joints_deg: FloatArray | None) -> None:
         self._count += 1
@@ -284,12 +280,6 @@ class FileRecorder:
     def move_to_joints(self, joints_deg: FloatArray) -> None:
         self.driver.move_to_joints(joints_deg)
         self._new_step(np.asarray(joints_deg, dtype=float))
-
-    def read_flange_pose(self) -> FloatArray:
-        return self.driver.read_flange_pose()
-
-    def read_joints(self) -> FloatArray:
-        return self.driver.read_joints()
 
     def capture_profile(self, sensor: str) -> FloatArray:
         profile = self.driver.capture_profile(sensor)

@@ -32,7 +32,7 @@ PARAMS = SimParams(image_supersample=2)
 
 @pytest.fixture
 def cell(client: TestClient) -> CellService:
-    service = CellService.simulated(seed=3, station=STATION, params=PARAMS)
+    service = CellService(SimDriver(STATION, 3, PARAMS), "simulated", SimDriver)
     app = client.app
     app.state.cell = service  # type: ignore[attr-defined]
     return service

@@ -317,7 +317,8 @@ def test_a_cell_call_past_its_timeout_is_unavailable_and_the_next_call_is_answer
         "import sys, time\n"
         f"sys.path.insert(0, {str(Path.cwd())!r})\n"
         "from backend.services.cell_host import hosted_cell\n"
-        "with hosted_cell() as host:\n"
+        "from backend.sim.driver import SimDriver\n"
+        "with hosted_cell(SimDriver) as host:\n"
         "    print(host.address, host.authkey, flush=True)\n"
         "    time.sleep(120)\n"
     )

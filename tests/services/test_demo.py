@@ -22,6 +22,7 @@ from backend.services import calibrations, demo
 from backend.services.keys import authenticate
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.settings import Settings
+from backend.sim.driver import SimDriver
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.models import (
@@ -55,7 +56,7 @@ def _prepare(url: str, progress: list[str]) -> demo.DemoStore:
     engine = make_engine(url)
     try:
         with transaction(make_sessionmaker(engine)) as session:
-            return demo.prepare(session, demo.keys_path(url), progress=progress.append)
+            return demo.prepare(session, demo.keys_path(url), SimDriver, progress=progress.append)
     finally:
         engine.dispose()
 
@@ -234,7 +235,7 @@ def test_a_later_start_keeps_the_users_calibration_and_renews_lost_keys(
             calibrations.activate(session, recalibrated.id, "technician", "target recalibration")
         keys_file.unlink()
         with transaction(factory) as session:
-            again = demo.prepare(session, keys_file, progress=[].append)
+            again = demo.prepare(session, keys_file, SimDriver, progress=[].append)
             assert not again.imported and again.calibrated == () and again.keys_created
             assert calibrations.active_calibration_id(session, sensor.id) == recalibrated.id
             # The lost file's keys cannot be handed out again, so they no longer sign in.
@@ -246,7 +247,7 @@ def test_a_later_start_keeps_the_users_calibration_and_renews_lost_keys(
         keys_file.chmod(0o644)
         keys_file.write_text(f"plc={again.keys['plc']}\nquality=hvi_00000000_not-a-key\n")
         with transaction(factory) as session:
-            renewed = demo.prepare(session, keys_file, progress=[].append)
+            renewed = demo.prepare(session, keys_file, SimDriver, progress=[].append)
         assert renewed.keys_created and renewed.keys["plc"] != again.keys["plc"]
         assert stat.S_IMODE(keys_file.stat().st_mode) == 0o600
     finally:

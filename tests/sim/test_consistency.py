@@ -14,18 +14,18 @@ from backend.sim.driver import SimDriver
 from backend.sim.render import true_hole_centres_px
 from backend.sim.study import (
     CellCalibration,
-    TargetHoles,
     calibrate,
-    find_target_holes,
     hybrid_work_points,
     run_study,
     sphere_centres,
 )
 from backend.station.captures import (
     StationaryCapture,
+    TargetHoles,
     capture_product,
     capture_sphere_scans,
     capture_stationary,
+    find_target_holes,
 )
 from backend.station.config import StationConfig, load_station
 

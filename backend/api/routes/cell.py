@@ -74,7 +74,8 @@ _any_key = caller(*READERS, "plc")
 
 def cell_of(request: Request) -> Cell:
     """The app's cell (``app.state.cell``) unless set before: a proxy of the cell process's
-    when ``Settings.cell_address`` is set, else the simulated paper cell of this process."""
+    when ``Settings.cell_address`` is set, else the simulated paper cell of this process
+    (by the simulator the app factory chose, ``app.state.simulator``)."""
     state = request.app.state
     with _cell_lock:
         if getattr(state, "cell", None) is None:
@@ -82,7 +83,7 @@ def cell_of(request: Request) -> Cell:
             state.cell = (
                 connect_cell(settings.cell_address, settings.cell_authkey.get_secret_value())
                 if settings.cell_address
-                else CellService.simulated()
+                else CellService.simulated(state.simulator)
             )
     cell: Cell = state.cell
     return cell

@@ -25,6 +25,7 @@ from backend.services.cell import CellService
 from backend.services.keys import create_key
 from backend.settings import REPO_ROOT, Settings
 from backend.sim.cell import SimParams
+from backend.sim.driver import SimDriver
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import transaction
@@ -78,7 +79,7 @@ def running_station(directory: Path) -> Iterator[Station]:
     url = f"sqlite:///{directory / 'hvi.db'}"
     upgrade(url)
     app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
-    cell = CellService.simulated(seed=SEED, station=STATION, params=PARAMS)
+    cell = CellService(SimDriver(STATION, SEED, PARAMS), "simulated", SimDriver)
     app.state.cell = cell
     with transaction(app.state.sessionmaker) as session:
         keys = {
