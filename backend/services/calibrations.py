@@ -31,7 +31,7 @@ from backend.engine.frames import (
     rotation_angle_deg,
 )
 from backend.engine.robot_calibration import RobotCalibration
-from backend.services.errors import ConflictError, InvalidError, NotFoundError
+from backend.services.errors import ConflictError, InvalidError, found
 from db.models import ActivationEvent, ActiveCalibration, Calibration, Sensor
 
 #: Which pose a calibration of each kind gives.
@@ -85,10 +85,8 @@ def record_calibration(
 
 
 def get_calibration(session: Session, calibration_id: int) -> Calibration:
-    calibration = session.get(Calibration, calibration_id)
-    if calibration is None:
-        raise NotFoundError(f"no calibration {calibration_id}", "calibration_id")
-    return calibration
+    row = session.get(Calibration, calibration_id)
+    return found(row, f"no calibration {calibration_id}", "calibration_id")
 
 
 def robot_calibration_of(calibration: Calibration) -> RobotCalibration | None:

@@ -323,11 +323,10 @@ def prepare(
     session: Session,
     keys_file: Path,
     simulator: Simulator,
-    config: StationConfig | None = None,
     progress: Progress | None = None,
 ) -> DemoStore:
     """Make the store ready for the simulated line and the dashboard (idempotent): the
-    station imported, each sensor without a calibration in force commissioned on the
+    default (paper) station imported, each sensor without a calibration in force commissioned on the
     simulated cell (the module's steps 1-3), the demo keys.
 
     Parameters
@@ -340,12 +339,10 @@ def prepare(
     simulator : Simulator
         Makes the simulated cell the sensors are commissioned on (only if one lacks a
         calibration in force).
-    config : StationConfig, optional
-        The station; the simulator's default (paper) cell if omitted.
     progress : callable, optional
         Told one line per commissioning step; stdout if omitted.
     """
-    config = config or load_station()
+    config = load_station()
     imported = False
     if session.scalar(select(Station.id).where(Station.name == config.name)) is None:
         stations.import_station(session, stations.spec_from_config(config))

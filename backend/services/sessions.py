@@ -43,7 +43,7 @@ from backend.engine.robot_calibration import (
 )
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations
-from backend.services.errors import ConflictError, InvalidError, NotFoundError
+from backend.services.errors import ConflictError, InvalidError, found
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.station.captures import ROBOT_SCANS
 from backend.station.config import StationConfig, station_from_dict
@@ -75,9 +75,7 @@ def create_session(
 
 def get_session(session: Session, session_id: int) -> CalibrationSession:
     row = session.get(CalibrationSession, session_id)
-    if row is None:
-        raise NotFoundError(f"no calibration session {session_id}", "session_id")
-    return row
+    return found(row, f"no calibration session {session_id}", "session_id")
 
 
 def add_input(

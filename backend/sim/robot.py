@@ -51,15 +51,9 @@ class KinematicModel(SerialChain):
 
     @classmethod
     def from_config(cls, robot: RobotConfig) -> KinematicModel:
-        """The nominal model of a station YAML's ``robot`` section."""
-        chain = chain_from_config(robot)
-        return cls(
-            T_parent_joint=chain.T_parent_joint,
-            axes=chain.axes,
-            zero_offsets_deg=chain.zero_offsets_deg,
-            T_link6_flange=chain.T_link6_flange,
-            limits_deg=chain.limits_deg,
-        )
+        """The nominal model of a station YAML's ``robot`` section: the engine's chain,
+        rigid (no compliance)."""
+        return cls(**vars(chain_from_config(robot)))
 
     def rigid(self) -> SerialChain:
         """The geometric chain alone (no compliance)."""
