@@ -17,10 +17,11 @@ from fastapi.testclient import TestClient
 from backend.engine.frames import as_nested_list, invert, transform_points
 from backend.engine.kinematics import chain_from_config
 from backend.services.cell import CellService, RobotScanRun
+from backend.services.errors import ConflictError
 from backend.sim.cell import SimParams
 from backend.sim.driver import SimDriver
 from backend.station.captures import capture_robot_scans, capture_sphere_scans
-from backend.station.config import load_station
+from backend.station.config import StationConfig, load_station
 from backend.station.file_driver import FileRecorder
 from tests.api.conftest import auth
 from tests.services.test_sessions_robot import plan
@@ -60,6 +61,32 @@ def test_state_is_readable_without_a_key_but_not_with_a_wrong_one(
     for role in ("quality", "plc", "technician"):
         assert client.get("/api/v1/cell/state", headers=auth(keys[role])).status_code == 200
     assert client.get("/api/v1/cell/state", headers=auth("nonsense")).status_code == 401
+
+
+def test_the_cell_is_drawn_by_the_simulator_the_app_factory_chose(
+    client: TestClient, keys: dict[str, str]
+) -> None:
+    app = client.app
+    assert app.state.simulator is SimDriver  # type: ignore[attr-defined]
+    made: list[int] = []
+
+    def simulator(station: StationConfig, seed: int) -> SimDriver:
+        made.append(seed)
+        return SimDriver(STATION, seed, PARAMS)
+
+    app.state.simulator = simulator  # type: ignore[attr-defined]
+    app.state.cell = None  # type: ignore[attr-defined]
+    assert client.get("/api/v1/cell/state").json()["mode"] == "simulated"
+    tech = auth(keys["technician"])
+    assert client.post("/api/v1/cell/simulated", json={"seed": 4}, headers=tech).status_code == 200
+    assert made == [0, 4]
+
+
+def test_a_cell_without_a_simulator_cannot_switch_to_one() -> None:
+    cell = CellService(SimDriver(STATION, 3, PARAMS))
+    with pytest.raises(ConflictError, match="no simulator"):
+        cell.use_simulated(1)
+    assert cell.mode == "simulated" and cell.station is STATION
 
 
 def test_writes_need_a_technician(
