@@ -30,11 +30,11 @@ from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import identify_robot, random_work_joints
 from backend.engine.robot_scan_plan import plan_scans
 from backend.sim.cell import CellTruth
+from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel, robot_accuracy
 from backend.sim.study import sphere_centres
 from backend.station.captures import capture_robot_scans, capture_sphere_scans
 from backend.station.config import load_station
-from backend.station.sim_driver import SimDriver
 
 SEEDS = (0, 1, 2, 3, 4)
 N_SCANS = 60

@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
 
-class ServiceError(Exception):
+from backend.engine.errors import FieldError
+
+Row = TypeVar("Row")
+
+
+class ServiceError(FieldError):
     """A refused request: ``message`` for people, ``field`` naming the input at fault."""
 
     status_code = 400
-
-    def __init__(self, message: str, field: str = "") -> None:
-        super().__init__(message)
-        self.message = message
-        self.field = field
-
-    def as_json(self) -> dict[str, str]:
-        return {"error": self.message, "field": self.field}
 
 
 class NotFoundError(ServiceError):
@@ -33,3 +31,10 @@ class InvalidError(ServiceError):
     """Input that is well-formed but wrong: an unknown point or sensor, a missing datum."""
 
     status_code = 422
+
+
+def found(row: Row | None, message: str, field: str) -> Row:
+    """``row`` when the store has it, else :class:`NotFoundError` (``message``, ``field``)."""
+    if row is None:
+        raise NotFoundError(message, field)
+    return row

@@ -10,24 +10,24 @@ import pytest
 from backend.engine.frames import rotation_between_deg
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.sim.cell import CellTruth, SimParams
+from backend.sim.driver import SimDriver
 from backend.sim.render import true_hole_centres_px
 from backend.sim.study import (
     CellCalibration,
-    TargetHoles,
     calibrate,
-    find_target_holes,
     hybrid_work_points,
     run_study,
     sphere_centres,
 )
 from backend.station.captures import (
     StationaryCapture,
+    TargetHoles,
     capture_product,
     capture_sphere_scans,
     capture_stationary,
+    find_target_holes,
 )
 from backend.station.config import StationConfig, load_station
-from backend.station.sim_driver import SimDriver
 
 FULL = load_station().with_image_scale(0.25)
 #: Three stationary sensors (the RPS ones) are enough to check the chain, and faster.
