@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import APIRouter, FastAPI
 
@@ -82,4 +84,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(cell.router)
     app.include_router(api)
     app.include_router(dashboard_page.router)
+    app.openapi = functools.partial(_openapi, app)  # type: ignore[method-assign]
     return app
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's document, with the schemas of the bodies routes read themselves."""
+    if app.openapi_schema is None:
+        app.openapi_schema = products.document_request_bodies(FastAPI.openapi(app))
+    return app.openapi_schema

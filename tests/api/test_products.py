@@ -264,11 +264,11 @@ def test_a_writer_queued_past_the_busy_timeout_is_503(
     client: TestClient, keys: dict[str, str], cell: Truth, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import db.session
-    from backend.services import inspection
+    from backend.services import writer_lock
 
     monkeypatch.setattr(db.session, "SQLITE_BUSY_TIMEOUT_MS", 100)
     app: Any = client.app
-    writer = inspection._cache_of(app.state.engine).writer
+    writer = writer_lock.writer_of(app.state.engine).lock
     writer.acquire()  # another request of this process is writing, and stays
     try:
         response = post(client, keys["plc"], "SN1", body(cell))

@@ -20,18 +20,9 @@ import httpx
 from sqlalchemy import func, select
 
 from backend.services.keys import create_key
-from backend.services.stations import import_station, spec_from_yaml
 from db.models import PointMeasurement, Product
 from db.session import make_engine, make_sessionmaker, transaction
-from tests.services.station_builder import (
-    FLEXIBLE,
-    POINTS,
-    STATIONARY,
-    readings,
-    station_yaml,
-    truth,
-)
-from tests.utils.seed import put_in_force
+from tests.services.station_builder import POINTS, readings, seed_truth, truth
 
 
 def _free_port() -> int:
@@ -60,12 +51,8 @@ def _start(url: str, port: int) -> subprocess.Popen[bytes]:
 
 def _seed(url: str) -> str:
     engine = make_engine(url)
-    t = truth()
-    poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
     with transaction(make_sessionmaker(engine)) as session:
-        import_station(session, spec_from_yaml(station_yaml()))
-        for name in (FLEXIBLE, *STATIONARY):
-            put_in_force(session, "test_cell", name, poses[name], who="t", reason="seed")
+        seed_truth(session, reason="seed")
         key = create_key(session, "plc")[1]
     engine.dispose()
     return key

@@ -163,3 +163,15 @@ def readings(
             p_sensor = transform_points(invert(t.T_base_sensor[sensor]), p_base)
             out.append({"point": name, "p_sensor_mm": [float(v) for v in p_sensor]})  # no sensor
     return out
+
+
+def seed_truth(session: Any, t: Truth | None = None, reason: str = "truth") -> None:
+    """Import the test cell and put ``t``'s poses (default: :func:`truth`) in force."""
+    from backend.services.stations import import_station, spec_from_yaml
+    from tests.utils.seed import put_in_force
+
+    t = t or truth()
+    poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
+    import_station(session, spec_from_yaml(station_yaml()))
+    for name in (FLEXIBLE, *STATIONARY):
+        put_in_force(session, "test_cell", name, poses[name], who="t", reason=reason)

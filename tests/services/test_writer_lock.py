@@ -1,5 +1,5 @@
 """SQLite ingests of several processes queue on the database's writer lock file
-(``inspection.writing``): one writer at a time across engines and processes, a waiter
+(``writer_lock.writing``): one writer at a time across engines and processes, a waiter
 gives up after the busy timeout (the store answers 503), and a killed holder never
 leaves the file locked."""
 
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 
-from backend.services import inspection
+from backend.services import writer_lock
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker
 
@@ -31,9 +31,9 @@ def database(tmp_path: Path) -> str:
     return str(path)
 
 
-def _hold(path: str) -> inspection._WriterHold:
+def _hold(path: str) -> writer_lock.WriterHold:
     engine = make_engine(f"sqlite:///{path}")
-    return inspection._WriterHold(inspection._cache_of(engine), path)
+    return writer_lock.WriterHold(writer_lock.writer_of(engine), path)
 
 
 def test_a_second_engine_waits_for_the_first_writer_and_then_gets_in(database: str) -> None:
@@ -60,10 +60,10 @@ def test_a_killed_holder_leaves_the_file_free(database: str) -> None:
         f"""
         import sys, time
         sys.path.insert(0, {str(Path.cwd())!r})
-        from backend.services import inspection
+        from backend.services import writer_lock
         from db.session import make_engine
         engine = make_engine("sqlite:///{database}")
-        hold = inspection._WriterHold(inspection._cache_of(engine), {database!r})
+        hold = writer_lock.WriterHold(writer_lock.writer_of(engine), {database!r})
         assert hold.acquire(5.0)
         print("held", flush=True)
         time.sleep(60)
@@ -89,20 +89,20 @@ def test_an_ingest_that_cannot_get_the_writer_in_time_is_a_busy_store(
 ) -> None:
     other = _hold(database)
     assert other.acquire(1.0)
-    monkeypatch.setattr(inspection.store, "SQLITE_BUSY_TIMEOUT_MS", 50)
+    monkeypatch.setattr(writer_lock.store, "SQLITE_BUSY_TIMEOUT_MS", 50)
     engine = make_engine(f"sqlite:///{database}")
     try:
         with (
             make_sessionmaker(engine)() as session,
             pytest.raises(PoolTimeoutError, match="busy"),
-            inspection.writing(session),
+            writer_lock.writing(session),
         ):
-            inspection._hold_writer(session, inspection._cache_of(engine))
+            writer_lock.hold_writer(session)
         # The process's own lock was let go with the attempt: the next one waits only for
         # the file.
         other.release()
-        with make_sessionmaker(engine)() as session, inspection.writing(session):
-            inspection._hold_writer(session, inspection._cache_of(engine))
-            assert session.info[inspection._WRITING] is not None
+        with make_sessionmaker(engine)() as session, writer_lock.writing(session):
+            writer_lock.hold_writer(session)
+            assert session.info[writer_lock.WRITING] is not None
     finally:
         engine.dispose()

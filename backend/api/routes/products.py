@@ -11,7 +11,6 @@ from __future__ import annotations
 import email.message
 import functools
 import json
-from collections.abc import Callable, Coroutine
 from datetime import datetime
 from typing import Annotated, Any
 
@@ -19,19 +18,17 @@ import anyio
 import anyio.to_thread
 import msgspec
 from fastapi import APIRouter, Depends, Header, Path, Request, Response, status
+from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
-from fastapi.routing import APIRoute, _effective_route_context_var
+from fastapi.openapi.constants import REF_PREFIX
+from fastapi.openapi.models import OpenAPI
 from pydantic import BaseModel, Field, ValidationError
-from sqlalchemy import select
-from sqlalchemy.exc import IntegrityError
+from pydantic.json_schema import models_json_schema
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.api.deps import KeyCheck, PlcKey, ReaderCaller, SessionDep
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict, Vec3
 from backend.services import inspection
-from backend.services.errors import NotFoundError
-from backend.services.stations import get_station
-from db.models import Product
 
 router = APIRouter(prefix="/products", tags=["products"])
 
@@ -154,11 +151,9 @@ async def post_measurements(
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
     """Inspect one product: unify (Eq. 1-2), 3-2-1 frame, compensate (Eq. 25), judge, store."""
-    # The body is a ``MeasurementsCreate`` (documented so by ``_RawBodyRoute``), parsed by
-    # ``parse_measurements``. Everything that touches the store -- the key's look-up, the
-    # inspection, the commit -- runs in one hop to a worker thread, in one session (one
-    # transaction): a product costs one hand-off between the event loop and the threads
-    # instead of one for each dependency.
+    # Everything that touches the store (the key's check, the inspection, the commit)
+    # runs in one hop to a worker thread, in one session: one hand-off between the event
+    # loop and the threads a product, instead of one for each dependency.
     work = functools.partial(
         _post_measurements,
         request.app.state.sessionmaker,
@@ -173,10 +168,8 @@ async def post_measurements(
 
 #: Ingests one server process runs at once, by store (others: anyio's default, 40).
 #: SQLite lets one writer in at a time, so a second ingest thread of a process only
-#: contends for the process's GIL and lengthens the writer's turn, which every process
-#: waits for (``bench/api.py``, 8 clients, 2 workers: 1 thread 392 products/s, 2 350,
-#: 40 280; 1 worker: 209, 188, 176). PostgreSQL's writers overlap (1 worker: 1 thread 105
-#: products/s, 40 151).
+#: contends for the process's GIL and lengthens the writer's turn every process waits
+#: for (docs/api.md, "How ingest stays fast").
 INGEST_THREADS = {"sqlite": 1}
 
 
@@ -201,47 +194,31 @@ def _post_measurements(
     with factory() as session:
         check.authorize(session)  # 401/403 before the body is looked at, as for any route
         body = parse_measurements(raw, content_type)
-        readings = [
-            inspection.Reading(
-                point=r.point,
-                sensor=r.sensor,
-                p_sensor_mm=r.p_sensor_mm,
-                T_base_flange=(
-                    r.T_base_flange.model_dump()
-                    if isinstance(r.T_base_flange, BaseModel)
-                    else r.T_base_flange
-                ),
-                joints_deg=r.joints_deg,
-            )
-            for r in body.readings
-        ]
-        document = body.model_dump(mode="json")
-        for reading in document["readings"]:
-            if reading["joints_deg"] is None:
-                del reading["joints_deg"]  # a body without joints hashes as it did before
-        for attempt in range(2):
-            try:
-                with inspection.writing(session):
-                    answer = inspection.ingest_product(
-                        session,
-                        body.station,
-                        serial,
-                        body.cycle,
-                        body.measured_at,
-                        readings,
-                        document,
-                        idempotency_key,
-                    )
-                    session.commit()
-                break
-            except IntegrityError:
-                # A concurrent retry stored the product first: answer from it.
-                session.rollback()
-                if attempt == 1:
-                    raise
-    # The answer, a ``ProductPublic`` (documented), is encoded once by msgspec:
-    # ``inspection.ingest_product`` builds it of plain ints, floats, strings and lists,
-    # and a replay's comes from the stored product the same way.
+        answer = inspection.record_product(
+            session,
+            body.station,
+            serial,
+            body.cycle,
+            body.measured_at,
+            [
+                inspection.Reading(
+                    point=r.point,
+                    sensor=r.sensor,
+                    p_sensor_mm=r.p_sensor_mm,
+                    T_base_flange=(
+                        r.T_base_flange.model_dump()
+                        if isinstance(r.T_base_flange, BaseModel)
+                        else r.T_base_flange
+                    ),
+                    joints_deg=r.joints_deg,
+                )
+                for r in body.readings
+            ],
+            body.model_dump(mode="json"),
+            idempotency_key,
+        )
+    # The answer, a ``ProductPublic``, is plain ints, floats, strings and lists: encoded
+    # once by msgspec.
     return Response(
         _ENCODER.encode(answer.body),
         status_code=status.HTTP_201_CREATED,
@@ -250,30 +227,29 @@ def _post_measurements(
     )
 
 
-class _RawBodyRoute(APIRoute):
-    """The ingest route: its handler gets the body as bytes (the endpoint validates them,
-    :func:`parse_measurements`), while the OpenAPI document shows ``MeasurementsCreate``
-    as the request body, exactly as for a ``body: MeasurementsCreate`` parameter.
-
-    FastAPI builds a route's handler, for the route itself and for each router it is
-    included in, from the endpoint's signature (which has no body parameter); the body
-    field a ``body: MeasurementsCreate`` parameter would give is set once the handler is
-    built, where the OpenAPI document reads it.
-    """
-
-    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
-        handler = super().get_route_handler()
-        context = _effective_route_context_var.get()
-        target = context if context is not None and context.original_route is self else self
-        target.body_field = _documented_body_field(self.path)
-        return handler
+#: The request body as a ``body: MeasurementsCreate`` parameter would document it; the
+#: schemas it refers to are added to the document by :func:`document_request_bodies`.
+_MEASUREMENTS_BODY = {
+    "content": {"application/json": {"schema": {"$ref": f"{REF_PREFIX}MeasurementsCreate"}}},
+    "required": True,
+}
 
 
-def _documented_body_field(path: str) -> Any:
-    def documented(body: MeasurementsCreate) -> None:
-        """Never called: FastAPI reads the body field off its signature."""
-
-    return APIRoute(path, documented, methods=["POST"]).body_field
+def document_request_bodies(document: dict[str, Any]) -> dict[str, Any]:
+    """An OpenAPI ``document`` with the schemas of the bodies this router's routes read
+    themselves (``MeasurementsCreate`` and the models it nests) added, as FastAPI writes
+    them for a body parameter (through its ``OpenAPI`` model); the app factory calls it
+    when it makes its document."""
+    _, top = models_json_schema(
+        [(MeasurementsCreate, "validation")], ref_template=f"{REF_PREFIX}{{model}}"
+    )
+    components = document.setdefault("components", {})
+    schemas = {**components.get("schemas", {}), **top["$defs"]}
+    components["schemas"] = dict(sorted(schemas.items()))
+    written: dict[str, Any] = jsonable_encoder(
+        OpenAPI(**document), by_alias=True, exclude_none=True
+    )
+    return written
 
 
 router.add_api_route(
@@ -289,7 +265,7 @@ router.add_api_route(
         422: {"model": Message},
         503: {"model": Message},
     },
-    route_class_override=_RawBodyRoute,
+    openapi_extra={"requestBody": _MEASUREMENTS_BODY},
 )
 
 
@@ -298,14 +274,7 @@ def read_product(
     serial: Serial, station: Name, session: SessionDep, _caller: ReaderCaller
 ) -> list[ProductPublic]:
     """Every stored cycle of a serial on ``station``, oldest first."""
-    st = get_station(session, station)
-    products = session.scalars(
-        select(Product)
-        .where(Product.station_id == st.id, Product.serial == serial)
-        .order_by(Product.cycle)
-    ).all()
-    if not products:
-        raise NotFoundError(f"no product {serial!r} on station {station!r}", "serial")
     return [
-        ProductPublic.model_validate(inspection.product_answer(session, p, st)) for p in products
+        ProductPublic.model_validate(answer)
+        for answer in inspection.products_of(session, station, serial)
     ]

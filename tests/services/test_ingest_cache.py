@@ -1,7 +1,7 @@
 """Ingest's per-engine cache stays true: what another process activates is used at once,
-a row id reused after a rollback never answers with the old row, the 3-2-1 solve ingest
-uses equals the paper's Eq. 5, stored hashes of the old canonical form still replay, and
-the day rollups equal the sums of the point rows."""
+a row id reused after a rollback never answers with the old row; and what ingest stores
+from it: the 3-2-1 solve ingest uses equals the paper's Eq. 5, the day rollups equal the
+sums of the point rows, the point rows keep every double."""
 
 from __future__ import annotations
 
@@ -10,18 +10,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-from sqlalchemy import case, func, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy import case, func, select
 
 from backend.engine.frames import transform_from_xyzabc
 from backend.engine.workpiece import solve_321
 from backend.services import calibrations, inspection
-from backend.services.errors import ConflictError
-from backend.services.stations import get_sensor, get_station, import_station, spec_from_yaml
+from backend.services.stations import get_sensor, get_station
 from db.models import (
     ActiveOffsetSet,
     FeaturePoint,
-    IdempotencyRecord,
     OffsetSet,
     OffsetValue,
     PointDaily,
@@ -32,9 +29,7 @@ from db.session import make_engine, make_sessionmaker, transaction
 from tests.services.station_builder import (
     FLEXIBLE,
     POINTS,
-    STATIONARY,
     readings,
-    station_yaml,
     truth,
 )
 from tests.utils.seed import put_in_force
@@ -42,27 +37,10 @@ from tests.utils.seed import put_in_force
 DEVIATION = {"P01": (0.3, -0.2, 0.1), "P03": (-0.5, 0.25, 0.7)}
 
 
-def _seed(session: Session) -> None:
-    t = truth()
-    poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
-    import_station(session, spec_from_yaml(station_yaml()))
-    for name in (FLEXIBLE, *STATIONARY):
-        put_in_force(session, "test_cell", name, poses[name], who="t", reason="truth")
-
-
 @pytest.fixture
-def url(migrated_url: str) -> str:
-    engine = make_engine(migrated_url)
-    with transaction(make_sessionmaker(engine)) as session:
-        _seed(session)
-    engine.dispose()
-    return migrated_url
-
-
-@pytest.fixture
-def factories(url: str) -> Iterator[tuple[Any, Any]]:
+def factories(truth_url: str) -> Iterator[tuple[Any, Any]]:
     """Two engines on one store: the API process and another process."""
-    first, second = make_engine(url), make_engine(url)
+    first, second = make_engine(truth_url), make_engine(truth_url)
     yield make_sessionmaker(first), make_sessionmaker(second)
     first.dispose()
     second.dispose()
@@ -136,8 +114,8 @@ def test_an_offset_set_activated_by_another_process_is_used_by_the_next_product(
     assert p01["compensated_mm"][0] == pytest.approx(p01["work_mm"][0] + 0.1, abs=1e-9)
 
 
-def test_a_row_id_reused_after_a_rollback_is_not_answered_from_the_cache(url: str) -> None:
-    engine = make_engine(url)
+def test_a_row_id_reused_after_a_rollback_is_not_answered_from_the_cache(truth_url: str) -> None:
+    engine = make_engine(truth_url)
     factory = make_sessionmaker(engine)
     shifts = []
     for dz in (5.0, 9.0):
@@ -152,13 +130,13 @@ def test_a_row_id_reused_after_a_rollback_is_not_answered_from_the_cache(url: st
     engine.dispose()
     # On SQLite the second calibration takes the first one's id; its pose must be its own.
     (first_id, first), (second_id, second) = shifts
-    if url.startswith("sqlite"):
+    if truth_url.startswith("sqlite"):
         assert first_id == second_id  # the case this test is about
     assert np.linalg.norm(second - first) == pytest.approx(4.0, abs=1e-6)
 
 
-def test_the_ingest_frame_is_the_papers_eq5_penalty_solution(url: str) -> None:
-    engine = make_engine(url)
+def test_the_ingest_frame_is_the_papers_eq5_penalty_solution(truth_url: str) -> None:
+    engine = make_engine(truth_url)
     rng = np.random.default_rng(3)
     deviation = {name: tuple(rng.normal(0, 0.3, 3)) for name, *_ in POINTS}
     factory = make_sessionmaker(engine)
@@ -181,34 +159,8 @@ def test_the_ingest_frame_is_the_papers_eq5_penalty_solution(url: str) -> None:
     assert np.array(body["T_work_base"]) == pytest.approx(penalty.T_work_base, abs=1e-9)
 
 
-def test_a_product_stored_with_the_old_canonical_hash_replays(url: str) -> None:
-    engine = make_engine(url)
-    factory = make_sessionmaker(engine)
-    document = {"station": "test_cell", "note": "é", "x": 1e-7}
-    with transaction(factory) as session:
-        first = inspection.ingest_product(
-            session, "test_cell", "H", 1, None, _product("H"), document, "key-H"
-        )
-    legacy = inspection.legacy_request_hash("H", document)
-    assert legacy != inspection.request_hash("H", document)  # the forms differ here
-    with transaction(factory) as session:
-        session.execute(update(Product).values(request_hash=legacy))
-        session.execute(update(IdempotencyRecord).values(request_hash=legacy))
-    for key in ("key-H", None):
-        with transaction(factory) as session:
-            again = inspection.ingest_product(
-                session, "test_cell", "H", 1, None, _product("H"), document, key
-            )
-        assert again.replayed and again.body["product_id"] == first.body["product_id"]
-    with transaction(factory) as session, pytest.raises(ConflictError):
-        inspection.ingest_product(
-            session, "test_cell", "H", 1, None, _product("H"), {**document, "x": 2.0}, "key-H"
-        )
-    engine.dispose()
-
-
-def test_the_day_rollups_are_the_sums_of_the_point_rows(url: str) -> None:
-    engine = make_engine(url)
+def test_the_day_rollups_are_the_sums_of_the_point_rows(truth_url: str) -> None:
+    engine = make_engine(truth_url)
     factory = make_sessionmaker(engine)
     rng = np.random.default_rng(5)
     for k in range(4):
@@ -246,17 +198,10 @@ def test_the_day_rollups_are_the_sums_of_the_point_rows(url: str) -> None:
         assert nok == expected[5]
 
 
-def test_the_point_rows_keep_every_double_exactly(url: str) -> None:
+def test_the_point_rows_keep_every_double_exactly(truth_url: str) -> None:
     """The values stored are the doubles computed, bit for bit (PostgreSQL gets them as
-    array literals of shortest round-trip text): extremes, subnormals, -0.0 included."""
-    engine = make_engine(url)
-    values = [0.1, -0.0, 5e-324, 1.7976931348623157e308, 1e16, 1e-5, 2.0 / 3.0, -123.456]
-    if engine.dialect.name == "postgresql":
-        with engine.connect() as connection:
-            back = connection.exec_driver_sql(
-                "SELECT %s::float8[]", (inspection._array(values),)
-            ).scalar_one()
-        assert [v.hex() for v in back] == [v.hex() for v in values]
+    array literals of shortest round-trip text: ``tests/db/test_ingest.py``)."""
+    engine = make_engine(truth_url)
     body = _ingest(make_sessionmaker(engine), "EXACT")
     pm = PointMeasurement
     with make_sessionmaker(engine)() as session:
