@@ -189,14 +189,14 @@ def ingest_sql(dialect: Dialect, daily_upsert: str, daily_upsert_arrays: str) ->
 # --- what never changes, read once per row ---------------------------------------------
 
 
-def station_sensors(session: Session, station_id: int) -> Sequence[Row[Any]]:
+def station_sensors(session: Session, station_id: int) -> Sequence[Any]:
     """A station's sensors: ``id``, ``name``, ``kind``."""
     return session.execute(
         select(Sensor.id, Sensor.name, Sensor.kind).where(Sensor.station_id == station_id)
     ).all()
 
 
-def station_points(session: Session, station_id: int) -> Sequence[Row[Any]]:
+def station_points(session: Session, station_id: int) -> Sequence[Any]:
     """A station's feature points in point order: ``id``, ``name``, ``sensor_id``,
     ``nominal_x`` .. ``tol_z``, ``rps_role``."""
     return session.execute(
@@ -217,7 +217,7 @@ def station_points(session: Session, station_id: int) -> Sequence[Row[Any]]:
     ).all()
 
 
-def calibration_poses(session: Session, ids: Sequence[int]) -> Sequence[Row[Any]]:
+def calibration_poses(session: Session, ids: Sequence[int]) -> Sequence[Any]:
     """Calibrations' ``id``, ``T``, ``kind`` and ``result``."""
     return session.execute(
         select(Calibration.id, Calibration.T, Calibration.kind, Calibration.result).where(
@@ -226,7 +226,7 @@ def calibration_poses(session: Session, ids: Sequence[int]) -> Sequence[Row[Any]
     ).all()
 
 
-def offset_values(session: Session, offset_set_id: int) -> Sequence[Row[Any]]:
+def offset_values(session: Session, offset_set_id: int) -> Sequence[Any]:
     """An offset set's values: ``point_id``, ``dx``, ``dy``, ``dz``."""
     return session.execute(
         select(OffsetValue.point_id, OffsetValue.dx, OffsetValue.dy, OffsetValue.dz).where(

@@ -192,7 +192,7 @@ def _flange_poses(
             # Name the reading: redo them one at a time.
             for j in mine:
                 try:
-                    robot.T_base_flange_at(T_reported[j], joints[j])
+                    robot.T_base_flange_at(T_reported[j : j + 1], [joints[j]])
                 except InputError as exc:
                     part = "joints_deg" if joints[j] is not None else "T_base_flange"
                     raise ReadingError(
