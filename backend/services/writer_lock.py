@@ -33,8 +33,8 @@ from db import session as store
 #: ``session.info`` key: present inside :func:`writing`, the held turn once taken.
 WRITING = "hvi.ingest.writing"
 #: How often a writer polls the lock file another process holds: fast for the first
-#: few milliseconds (a turn is about 2 ms, and each poll's delay is the file's idle
-#: time), then slower (the figures behind these: docs/api.md, "How ingest stays fast").
+#: turns' worth of waiting (each poll's delay is the file's idle time), then slower; the
+#: measurements behind these in docs/api.md (the ingest path's figures).
 FILE_LOCK_POLL_S = 0.0001
 FILE_LOCK_FAST_S = 0.005
 FILE_LOCK_SLOW_POLL_S = 0.001
