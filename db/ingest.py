@@ -20,7 +20,7 @@ from sqlalchemy import Row, select
 from sqlalchemy.engine import Connection, Dialect
 from sqlalchemy.orm import Session
 
-from db.models import Calibration, FeaturePoint, OffsetValue, Product, Sensor
+from db.models import Calibration, FeaturePoint, OffsetValue, PointMeasurement, Product, Sensor
 
 AXES = ("x", "y", "z")
 
@@ -184,6 +184,25 @@ def ingest_sql(dialect: Dialect, daily_upsert: str, daily_upsert_arrays: str) ->
     )
     _SQL[dialect.name] = made
     return made
+
+
+def product_points(session: Session, product_id: int) -> Sequence[Any]:
+    """A stored product's points in point order: ``name``, ``ok``, ``work_x`` .. ``dev_z``
+    and the point's ``tol_x`` .. ``tol_z``."""
+    pm, fp = PointMeasurement, FeaturePoint
+    return session.execute(
+        select(
+            fp.name,
+            pm.ok,
+            *(pm.__table__.c[f"{kind}_{a}"] for kind in ("work", "comp", "dev") for a in AXES),
+            fp.tol_x,
+            fp.tol_y,
+            fp.tol_z,
+        )
+        .join(fp, fp.id == pm.point_id)
+        .where(pm.product_id == product_id)
+        .order_by(fp.ordinal)
+    ).all()
 
 
 # --- what never changes, read once per row ---------------------------------------------

@@ -123,10 +123,7 @@ _CACHES_LOCK = threading.Lock()
 def cache_of(engine: Engine) -> IngestCache:
     """The engine's :class:`IngestCache` (one per engine and process)."""
     with _CACHES_LOCK:
-        cache = _CACHES.get(engine)
-        if cache is None:
-            cache = _CACHES[engine] = IngestCache()
-        return cache
+        return _CACHES.setdefault(engine, IngestCache())
 
 
 def _load_station(session: Session, station_id: int, name: str) -> StationData:

@@ -43,8 +43,14 @@ from backend.services.rollups import (
 )
 from backend.services.stations import get_station
 from backend.services.writer_lock import hold_writer, writing
-from db.ingest import ProductRow, array_literal, bool_array_literal, ingest_sql
-from db.models import FeaturePoint, PointMeasurement, Product, Station
+from db.ingest import (
+    ProductRow,
+    array_literal,
+    bool_array_literal,
+    ingest_sql,
+    product_points,
+)
+from db.models import Product, Station
 
 
 @dataclass(frozen=True)
@@ -118,12 +124,7 @@ def _answer(
 
 def product_answer(session: Session, product: Product, station: Station) -> dict[str, Any]:
     """The answer for a stored product, from its rows."""
-    rows = session.execute(
-        select(PointMeasurement, FeaturePoint)
-        .join(FeaturePoint, FeaturePoint.id == PointMeasurement.point_id)
-        .where(PointMeasurement.product_id == product.id)
-        .order_by(FeaturePoint.ordinal)
-    ).all()
+    rows = product_points(session, product.id)
     return _answer(
         product.id,
         station.name,
@@ -136,14 +137,14 @@ def product_answer(session: Session, product: Product, station: Station) -> dict
         product.T_work_base,
         (
             (
-                fp.name,
-                pm.ok,
-                [pm.work_x, pm.work_y, pm.work_z],
-                [pm.comp_x, pm.comp_y, pm.comp_z],
-                [pm.dev_x, pm.dev_y, pm.dev_z],
-                [fp.tol_x, fp.tol_y, fp.tol_z],
+                row.name,
+                row.ok,
+                [row.work_x, row.work_y, row.work_z],
+                [row.comp_x, row.comp_y, row.comp_z],
+                [row.dev_x, row.dev_y, row.dev_z],
+                [row.tol_x, row.tol_y, row.tol_z],
             )
-            for pm, fp in rows
+            for row in rows
         ),
     )
 
@@ -170,32 +171,36 @@ def _replay(session: Session, product_id: int) -> IngestAnswer:
     return IngestAnswer(product_answer(session, product, station), replayed=True)
 
 
-def record_product(
-    session: Session,
-    station_name: str,
-    serial: str,
-    cycle: int,
-    measured_at: datetime | None,
-    readings: Sequence[Reading],
-    body: dict[str, Any],
-    idempotency_key: str | None = None,
-) -> IngestAnswer:
-    """:func:`ingest_product` committed, holding the SQLite writer's turn; ``body`` is the
-    validated request's JSON form (:func:`~backend.services.idempotency.request_document`
-    changes it). A concurrent retry that stored the product first is answered from it."""
-    document = request_document(body)
+@dataclass(frozen=True)
+class ProductPost:
+    """One product post as received: ``body`` is the validated request's JSON form
+    (:func:`~backend.services.idempotency.request_document` changes it)."""
+
+    station: str
+    serial: str
+    cycle: int
+    measured_at: datetime | None
+    readings: Sequence[Reading]
+    body: dict[str, Any]
+    idempotency_key: str | None = None
+
+
+def record_product(session: Session, post: ProductPost) -> IngestAnswer:
+    """:func:`ingest_product` committed, holding the SQLite writer's turn. A concurrent
+    retry that stored the product first is answered from it."""
+    document = request_document(post.body)
     for attempt in range(2):
         try:
             with writing(session):
                 answer = ingest_product(
                     session,
-                    station_name,
-                    serial,
-                    cycle,
-                    measured_at,
-                    readings,
+                    post.station,
+                    post.serial,
+                    post.cycle,
+                    post.measured_at,
+                    post.readings,
                     document,
-                    idempotency_key,
+                    post.idempotency_key,
                 )
                 session.commit()
             return answer

@@ -57,10 +57,7 @@ _WRITERS_LOCK = threading.Lock()
 def writer_of(engine: Engine) -> Writer:
     """The engine's :class:`Writer` (one per engine and process)."""
     with _WRITERS_LOCK:
-        writer = _WRITERS.get(engine)
-        if writer is None:
-            writer = _WRITERS[engine] = Writer()
-        return writer
+        return _WRITERS.setdefault(engine, Writer())
 
 
 class WriterHold:

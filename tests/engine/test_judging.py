@@ -145,7 +145,8 @@ def test_a_robot_calibration_moves_the_flexible_points_by_its_known_error() -> N
 def test_a_pose_the_robot_calibration_refuses_names_its_point(joints: Any, part: str) -> None:
     class RefusesPoint6(_ShiftedRobot):
         def T_base_flange_at(self, T_reported: FloatArray, joints_deg: Any = None) -> FloatArray:
-            if T_reported.ndim == 3 or np.allclose(T_reported, _cell(0)["args"][3][1]):
+            # The batch, and then point 6's pose alone.
+            if len(T_reported) > 1 or np.allclose(T_reported[0], _cell(0)["args"][3][1]):
                 raise InputError("no inverse kinematics for this pose", "T_reported")
             return T_reported
 

@@ -194,13 +194,12 @@ def _post_measurements(
     with factory() as session:
         check.authorize(session)  # 401/403 before the body is looked at, as for any route
         body = parse_measurements(raw, content_type)
-        answer = inspection.record_product(
-            session,
-            body.station,
-            serial,
-            body.cycle,
-            body.measured_at,
-            [
+        post = inspection.ProductPost(
+            station=body.station,
+            serial=serial,
+            cycle=body.cycle,
+            measured_at=body.measured_at,
+            readings=[
                 inspection.Reading(
                     point=r.point,
                     sensor=r.sensor,
@@ -214,9 +213,10 @@ def _post_measurements(
                 )
                 for r in body.readings
             ],
-            body.model_dump(mode="json"),
-            idempotency_key,
+            body=body.model_dump(mode="json"),
+            idempotency_key=idempotency_key,
         )
+        answer = inspection.record_product(session, post)
     # The answer, a ``ProductPublic``, is plain ints, floats, strings and lists: encoded
     # once by msgspec.
     return Response(
