@@ -16,7 +16,7 @@ from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Request, Security, status
+from fastapi import Depends, HTTPException, Query, Request, Security, status
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
@@ -139,3 +139,7 @@ QualityCaller = Annotated[Principal, Depends(caller("admin", "quality"))]
 PlcKey = Annotated[KeyCheck, Depends(deferred_caller("plc"))]
 ReaderCaller = Annotated[Principal, Depends(caller(*READERS))]
 AnyCaller = Annotated[Principal, Depends(caller(*READERS, "plc"))]
+
+#: A time range's bounds as query parameters (UTC when naive): ``[start, end)``.
+Start = Query(default=None, description="From this time (inclusive, ISO 8601).")
+End = Query(default=None, description="Up to this time (exclusive, ISO 8601).")

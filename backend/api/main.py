@@ -16,7 +16,6 @@ from backend.api.routes import (
     cell,
     cmm,
     dashboard_page,
-    dashboard_views,
     dashboards,
     exports,
     health,
@@ -68,18 +67,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodyGuard, max_bytes=settings.max_body_bytes)
 
     api = APIRouter(prefix=API_PREFIX)
-    api.include_router(health.router)
-    api.include_router(stations.router)
-    api.include_router(products.router)
-    api.include_router(calibrations.router)
-    api.include_router(calibration_sessions.router)
-    api.include_router(cmm.router)
-    api.include_router(dashboards.router)
-    api.include_router(dashboard_views.router)
-    api.include_router(exports.router)
-    api.include_router(offsets.router)
-    api.include_router(solve.router)
-    api.include_router(cell.router)
+    for routes in (
+        health, stations, products, calibrations, calibration_sessions, cmm, dashboards,
+        exports, offsets, solve, cell,
+    ):  # fmt: skip
+        api.include_router(routes.router)
     app.include_router(api)
     app.include_router(dashboard_page.router)
     return app

@@ -19,64 +19,31 @@ CDF ``F`` is Abramowitz & Stegun 26.2.17 (error < 7.5e-8). Only the p-value of e
 from __future__ import annotations
 
 from dataclasses import dataclass
-from datetime import UTC, datetime, timedelta
+from datetime import datetime, timedelta
 from typing import Any
 
-import numpy as np
 from sqlalchemy import Float, and_, case, cast, false, func, literal, or_, select, union_all
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
-from statsmodels.stats._lilliefors import get_lilliefors_table
 
+from backend.engine.correlation import (
+    CORRELATION_BINS,
+    DEVIATION_BINS,
+    capability,
+    correlation_bin,
+    deviation_bin,
+    lilliefors_p_by_size,
+    table_1_bins,
+)
+from backend.engine.frames import AXES
 from backend.services.errors import InvalidError
 from backend.services.stations import get_station
+from backend.services.times import check_range, time_range, utc
 from db.models import CmmDaily, CmmResult, FeaturePoint, PointDaily, PointMeasurement
 
-AXES = ("x", "y", "z")
-#: Table 1's deviation bins on |mean deviation| (mm), as the contract reports them.
-DEVIATION_BINS: tuple[tuple[float | None, float | None], ...] = (
-    (0.0, 0.1),
-    (0.1, 0.2),
-    (0.2, 0.3),
-    (0.3, 0.5),
-    (0.5, None),
-)
-#: Table 1's correlation bins: r > 0.9, [0.8, 0.9], [0.7, 0.8), [0.6, 0.7), < 0.6.
-CORRELATION_BINS: tuple[tuple[float | None, float | None], ...] = (
-    (0.9, None),
-    (0.8, 0.9),
-    (0.7, 0.8),
-    (0.6, 0.7),
-    (None, 0.6),
-)
-LILLIEFORS_MIN_N = 4
 #: The Lilliefors test uses each point's latest CMM'd products in range, as many as the
 #: paper's follow-up study (30): over a year's thousands it would reject any real process.
 LILLIEFORS_N = 30
-
-
-def _utc(moment: datetime | None) -> datetime | None:
-    if moment is None:
-        return None
-    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
-
-
-def _range_check(start: datetime | None, end: datetime | None) -> None:
-    start, end = _utc(start), _utc(end)
-    if start is not None and end is not None and end <= start:
-        raise InvalidError("end must be after start", "end")
-
-
-def time_range(column: Any, start: datetime | None, end: datetime | None) -> list[Any]:
-    """Conditions ``start <= column < end`` (UTC; either may be ``None``)."""
-    _range_check(start, end)
-    start, end = _utc(start), _utc(end)
-    conditions = []
-    if start is not None:
-        conditions.append(column >= start)
-    if end is not None:
-        conditions.append(column < end)
-    return conditions
 
 
 def _std(sum_: Any, sum_sq: Any, n: Any) -> ColumnElement[Any]:
@@ -89,12 +56,6 @@ def _std(sum_: Any, sum_sq: Any, n: Any) -> ColumnElement[Any]:
     )
 
 
-def _capability(tol: float, mean: float | None, std: float | None) -> tuple[Any, Any]:
-    if mean is None or std is None or std <= 0:
-        return None, None
-    return 2 * tol / (6 * std), (tol - abs(mean)) / (3 * std)
-
-
 def _day_start(moment: datetime) -> datetime:
     return moment.replace(hour=0, minute=0, second=0, microsecond=0)
 
@@ -105,7 +66,7 @@ def _segments(
     """Split ``[start, end)`` into whole UTC days (read from the rollups) and the partial
     days at either end (read from the point rows): ``((first day, day after), raw ranges)``.
     """
-    start, end = _utc(start), _utc(end)
+    start, end = utc(start), utc(end)
     first = None if start is None else _day_start(start)
     if first is not None and start is not None and first < start:
         first += timedelta(days=1)
@@ -193,12 +154,22 @@ def _sums(parts: Any) -> list[Any]:
     return columns
 
 
+def point_of(session: Session, station_id: int, name: str) -> FeaturePoint:
+    """The station's feature point ``name``; refused (field ``point``) if it has none."""
+    point = session.scalar(
+        select(FeaturePoint).where(FeaturePoint.station_id == station_id, FeaturePoint.name == name)
+    )
+    if point is None:
+        raise InvalidError(f"unknown point {name!r}", "point")
+    return point
+
+
 def point_statistics(
     session: Session, station_name: str, start: datetime | None, end: datetime | None
 ) -> list[dict[str, Any]]:
     """Per point and axis: deviation statistics, NOK count and Cp/Cpk (compensated values)."""
     station = get_station(session, station_name)
-    _range_check(start, end)
+    check_range(start, end)
     parts = _aggregates(session, station.id, start, end)
     fp = FeaturePoint
     query = (
@@ -213,7 +184,7 @@ def point_statistics(
         axes = []
         for a in AXES:
             tol = row[f"tol_{a}"]
-            cp, cpk = _capability(tol, row[f"mean_{a}"], row[f"std_{a}"])
+            cp, cpk = capability(tol, row[f"mean_{a}"], row[f"std_{a}"])
             axes.append(
                 {
                     "axis": a,
@@ -263,7 +234,7 @@ def _latest_pairs(
         .correlate(fp)
         .scalar_subquery()
     )
-    first = _utc(start)
+    first = utc(start)
     ranges = []
     for point_id, cutoff in session.execute(
         select(fp.id, nth_latest).where(fp.station_id == station_id).order_by(fp.id)
@@ -342,60 +313,12 @@ class Correlation:
     products: int
 
 
-def _deviation_bin(abs_deviation_mm: float) -> int:
-    """Table 1 row of a |mean deviation|: [0, 0.1], (0.1, 0.2], (0.2, 0.3], (0.3, 0.5], > 0.5."""
-    for k, upper in enumerate((0.1, 0.2, 0.3, 0.5)):
-        if abs_deviation_mm <= upper:
-            return k
-    return 4
-
-
-def _correlation_bin(r: float) -> int:
-    """Table 1 row of a correlation: > 0.9, [0.8, 0.9], [0.7, 0.8), [0.6, 0.7), < 0.6."""
-    if r > 0.9:
-        return 0
-    for k, lower in enumerate((0.8, 0.7, 0.6), start=1):
-        if r >= lower:
-            return k
-    return 4
-
-
-def _bins(
-    values: list[float],
-    ranges: tuple[tuple[float | None, float | None], ...],
-    row_of: Any,
-    key: str,
-) -> list[dict[str, Any]]:
-    counts = [0] * len(ranges)
-    for v in values:
-        counts[row_of(v)] += 1
-    total = len(values)
-    return [
-        {key: [lo, hi], "count": c, "rate": c / total if total else 0.0}
-        for (lo, hi), c in zip(ranges, counts, strict=True)
-    ]
-
-
-def _lilliefors_p(tests: dict[tuple[int, int], tuple[Any, Any]]) -> dict[tuple[int, int], float]:
-    """p-values of the ``(D, n)`` Lilliefors statistics, one table lookup per sample size."""
-    table = get_lilliefors_table("norm")
-    by_n: dict[int, list[tuple[tuple[int, int], float]]] = {}
-    for key, (d_stat, m) in tests.items():
-        if d_stat is not None and m >= LILLIEFORS_MIN_N:
-            by_n.setdefault(int(m), []).append((key, float(d_stat)))
-    out = {}
-    for m, items in by_n.items():
-        probabilities = np.atleast_1d(table.prob(np.array([d for _, d in items]), m))
-        out.update({key: float(p) for (key, _), p in zip(items, probabilities, strict=True)})
-    return out
-
-
 def correlation(
     session: Session, station_name: str, start: datetime | None, end: datetime | None
 ) -> Correlation:
     """Hybrid against CMM per vector (mean deviation, Pearson r, Lilliefors) and Table 1."""
     station = get_station(session, station_name)
-    _range_check(start, end)
+    check_range(start, end)
     parts = _cmm_aggregates(session, station.id, start, end)
     n = func.sum(parts.c.n)
     columns: list[Any] = [n.label("n")]
@@ -452,7 +375,7 @@ def correlation(
         .group_by(fp.id, fp.name, fp.ordinal)
         .order_by(fp.ordinal)
     )
-    p_values = _lilliefors_p(tests)
+    p_values = lilliefors_p_by_size(tests)
     per_vector = []
     for row in session.execute(query).mappings():
         for i, a in enumerate(AXES):
@@ -477,8 +400,8 @@ def correlation(
     correlations = [v["correlation"] for v in per_vector if v["correlation"] is not None]
     return Correlation(
         per_vector=per_vector,
-        deviation_bins=_bins(deviations, DEVIATION_BINS, _deviation_bin, "range_mm"),
-        correlation_bins=_bins(correlations, CORRELATION_BINS, _correlation_bin, "range"),
+        deviation_bins=table_1_bins(deviations, DEVIATION_BINS, deviation_bin, "range_mm"),
+        correlation_bins=table_1_bins(correlations, CORRELATION_BINS, correlation_bin, "range"),
         products=int(products or 0),
     )
 
@@ -496,6 +419,20 @@ def _bucket(session: Session, column: Any, bucket: str) -> ColumnElement[Any]:
     )
 
 
+def _buckets(rows: Any, suffix: str) -> list[dict[str, Any]]:
+    """Trend rows ``(bucket, n, nok, mean x, y, z)`` as answers; ``suffix`` completes the
+    bucket's text into an ISO 8601 UTC time."""
+    return [
+        {
+            "start": f"{b}{suffix}",
+            "n": int(count),
+            "nok": int(nok),
+            "mean_deviation_mm": [float(x), float(y), float(z)],
+        }
+        for b, count, nok, x, y, z in rows
+    ]
+
+
 def trend(
     session: Session,
     station_name: str,
@@ -508,14 +445,8 @@ def trend(
     if bucket not in BUCKETS:
         raise InvalidError(f"bucket is one of {BUCKETS}", "bucket")
     station = get_station(session, station_name)
-    _range_check(start, end)
-    point_id = session.scalar(
-        select(FeaturePoint.id).where(
-            FeaturePoint.station_id == station.id, FeaturePoint.name == point
-        )
-    )
-    if point_id is None:
-        raise InvalidError(f"unknown point {point!r}", "point")
+    check_range(start, end)
+    point_id = point_of(session, station.id, point).id
     if bucket == "day":
         parts = _aggregates(session, station.id, start, end, point_id, by_day=True)
         n = func.sum(parts.c.n)
@@ -527,15 +458,7 @@ def trend(
             .group_by(parts.c.day)
             .order_by(parts.c.day)
         )  # fmt: skip
-        return [
-            {
-                "start": f"{day}T00:00:00Z",
-                "n": int(count),
-                "nok": int(nok),
-                "mean_deviation_mm": [float(x), float(y), float(z)],
-            }
-            for day, count, nok, x, y, z in session.execute(query)
-        ]
+        return _buckets(session.execute(query), "T00:00:00Z")
     pm = PointMeasurement
     when = _bucket(session, pm.measured_at, bucket).label("bucket")
     query = (
@@ -549,12 +472,4 @@ def trend(
         .group_by(when)
         .order_by(when)
     )
-    return [
-        {
-            "start": f"{b}Z",
-            "n": int(count),
-            "nok": int(nok),
-            "mean_deviation_mm": [float(x), float(y), float(z)],
-        }
-        for b, count, nok, x, y, z in session.execute(query)
-    ]
+    return _buckets(session.execute(query), "Z")

@@ -1,87 +1,49 @@
-"""Dashboards for the quality engineer, aggregated in SQL over a time range (UTC)."""
+"""``/dashboards``: the quality engineer's statistics over a time range (UTC), and the
+read-only views the dashboard page builds on.
+
+The statistics (tag ``dashboards``): per point and axis deviation and Cp/Cpk, hybrid
+against CMM per vector with the paper's Table 1 (section 4.3), and one point's trend.
+The views (tag ``dashboard views``): who signed in, what the filters offer, the window of
+the filters, products, overview, individuals chart and one vector against the CMM.
+Queries and statistics are :mod:`backend.services.dashboards` and
+:mod:`backend.services.dashboard_views`; the answers are ``api/schemas/dashboards.py``.
+"""
 
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from enum import Enum
+from typing import Literal
 
 from fastapi import APIRouter, Query
-from pydantic import BaseModel
 
-from backend.api.deps import ReaderCaller, SessionDep
+from backend.api.deps import End, QualityCaller, ReaderCaller, SessionDep, Start
+from backend.api.schemas.common import READ_ERRORS as ERRORS
 from backend.api.schemas.common import Message, Name
+from backend.api.schemas.dashboards import (
+    ContextPublic,
+    CorrelationPublic,
+    IndividualsPublic,
+    OverviewPublic,
+    PointsPublic,
+    ProductsPublic,
+    SignedIn,
+    TrendPublic,
+    VectorPublic,
+    WindowPublic,
+)
+from backend.services import dashboard_views as views
 from backend.services import dashboards as service
 
-router = APIRouter(prefix="/dashboards", tags=["dashboards"])
-ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": Message}, 422: {"model": Message}}
+router = APIRouter(prefix="/dashboards")
+STATISTICS: list[str | Enum] = ["dashboards"]
+VIEWS: list[str | Enum] = ["dashboard views"]
+Axis = Literal["x", "y", "z"]
+FirstSerial = Query(default=None, description="First product of a range (its serial).")
+LastSerial = Query(default=None, description="Last product of a range (its serial).")
 
 
-class AxisStatistics(BaseModel):
-    axis: str
-    mean_deviation_mm: float | None
-    std_mm: float | None
-    min_mm: float | None
-    max_mm: float | None
-    tolerance_mm: float
-    cp: float | None
-    cpk: float | None
-
-
-class PointStatistics(BaseModel):
-    point: str
-    n: int
-    nok: int
-    axes: list[AxisStatistics]
-
-
-class PointsPublic(BaseModel):
-    data: list[PointStatistics]
-    count: int
-
-
-class VectorCorrelation(BaseModel):
-    point: str
-    axis: str
-    n: int
-    mean_deviation_mm: float
-    correlation: float | None
-    lilliefors_n: int
-    lilliefors_d: float | None
-    lilliefors_p: float | None
-
-
-class Bin(BaseModel):
-    count: int
-    rate: float
-    range_mm: list[float | None] | None = None
-    range: list[float | None] | None = None
-
-
-class CorrelationPublic(BaseModel):
-    products: int
-    per_vector: list[VectorCorrelation]
-    deviation_bins: list[Bin]
-    correlation_bins: list[Bin]
-
-
-class TrendBucket(BaseModel):
-    start: str
-    n: int
-    nok: int
-    mean_deviation_mm: list[float]
-
-
-class TrendPublic(BaseModel):
-    point: str
-    bucket: str
-    data: list[TrendBucket]
-
-
-Start = Query(default=None, description="From this time (inclusive, ISO 8601).")
-End = Query(default=None, description="Up to this time (exclusive, ISO 8601).")
-
-
-@router.get("/{station}/points", response_model=PointsPublic, responses=ERRORS)
+@router.get("/{station}/points", response_model=PointsPublic, responses=ERRORS, tags=STATISTICS)
 def points(
     station: Name,
     session: SessionDep,
@@ -91,10 +53,12 @@ def points(
 ) -> PointsPublic:
     """Per point and axis: deviation from nominal, NOK count, Cp/Cpk against tolerance."""
     data = service.point_statistics(session, station, start, end)
-    return PointsPublic(data=[PointStatistics.model_validate(d) for d in data], count=len(data))
+    return PointsPublic.model_validate({"data": data, "count": len(data)})
 
 
-@router.get("/{station}/correlation", response_model=CorrelationPublic, responses=ERRORS)
+@router.get(
+    "/{station}/correlation", response_model=CorrelationPublic, responses=ERRORS, tags=STATISTICS
+)
 def correlation(
     station: Name,
     session: SessionDep,
@@ -107,7 +71,7 @@ def correlation(
     return CorrelationPublic.model_validate(result.__dict__)
 
 
-@router.get("/{station}/trend", response_model=TrendPublic, responses=ERRORS)
+@router.get("/{station}/trend", response_model=TrendPublic, responses=ERRORS, tags=STATISTICS)
 def trend(
     station: Name,
     point: Name,
@@ -119,6 +83,104 @@ def trend(
 ) -> TrendPublic:
     """One point's mean deviation and NOK count per hour or day."""
     data = service.trend(session, station, point, start, end, bucket)
-    return TrendPublic(
-        point=point, bucket=bucket, data=[TrendBucket.model_validate(d) for d in data]
+    return TrendPublic.model_validate({"point": point, "bucket": bucket, "data": data})
+
+
+@router.get("/me", response_model=SignedIn, responses={401: {"model": Message}}, tags=VIEWS)
+def me(caller: QualityCaller) -> SignedIn:
+    """Who the key belongs to: the dashboard signs in only quality (and admin) keys."""
+    return SignedIn(name=caller.name, role=caller.role)
+
+
+@router.get("/{station}/context", response_model=ContextPublic, responses=ERRORS, tags=VIEWS)
+def context(station: Name, session: SessionDep, _caller: ReaderCaller) -> ContextPublic:
+    """What the dashboard's filters offer, and the panel outline for the map."""
+    return ContextPublic.model_validate(views.context(session, station))
+
+
+@router.get("/{station}/window", response_model=WindowPublic, responses=ERRORS, tags=VIEWS)
+def window(
+    station: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    start: datetime | None = Start,
+    end: datetime | None = End,
+    first_serial: Name | None = FirstSerial,
+    last_serial: Name | None = LastSerial,
+    calibration: int | None = Query(
+        default=None, ge=1, le=2**31 - 1, description="Products measured with this calibration."
+    ),
+    offset_set: int | None = Query(
+        default=None, ge=1, le=2**31 - 1, description="Products compensated by this offset set."
+    ),
+) -> WindowPublic:
+    """The time window the dashboard's filters select (give it to the other routes)."""
+    found = views.resolve_window(
+        session, station, start, end, first_serial, last_serial, calibration, offset_set
     )
+    return WindowPublic.model_validate(found)
+
+
+@router.get("/{station}/products", response_model=ProductsPublic, responses=ERRORS, tags=VIEWS)
+def products(
+    station: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    start: datetime | None = Start,
+    end: datetime | None = End,
+    limit: int = Query(default=50, ge=1, le=5000),
+    cmm_only: bool = Query(default=False, description="Only products with a CMM result."),
+) -> ProductsPublic:
+    """The products of a window, newest first, with their NOK points and CMM coverage."""
+    return ProductsPublic.model_validate(
+        views.products(session, station, start, end, limit, cmm_only)
+    )
+
+
+@router.get("/{station}/overview", response_model=OverviewPublic, responses=ERRORS, tags=VIEWS)
+def overview(
+    station: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    start: datetime | None = Start,
+    end: datetime | None = End,
+    max_calibration_age_days: float = Query(default=90.0, gt=0, le=36500),
+    recent: int = Query(default=20, ge=2, le=10_000, description="Latest products for drift."),
+    latest: int = Query(default=10, ge=1, le=200),
+) -> OverviewPublic:
+    """Counts, OK/NOK rate, latest products, what is in force, and warnings."""
+    found = views.overview(session, station, start, end, max_calibration_age_days, recent, latest)
+    return OverviewPublic.model_validate(found)
+
+
+@router.get(
+    "/{station}/individuals", response_model=IndividualsPublic, responses=ERRORS, tags=VIEWS
+)
+def individuals(
+    station: Name,
+    point: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    axis: Axis = "z",
+    start: datetime | None = Start,
+    end: datetime | None = End,
+    limit: int = Query(default=2000, ge=2, le=50_000),
+) -> IndividualsPublic:
+    """One point's deviation per product, the latest ``limit`` of the window, with the
+    individuals chart's centre line and control limits over those products."""
+    found = views.individuals(session, station, point, axis, start, end, limit)
+    return IndividualsPublic.model_validate(found)
+
+
+@router.get("/{station}/vector", response_model=VectorPublic, responses=ERRORS, tags=VIEWS)
+def vector(
+    station: Name,
+    point: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    axis: Axis = "z",
+    start: datetime | None = Start,
+    end: datetime | None = End,
+) -> VectorPublic:
+    """One vector's hybrid against CMM pairs with r, the fitted line and the deviations."""
+    return VectorPublic.model_validate(views.vector(session, station, point, axis, start, end))

@@ -3,19 +3,16 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter
 from fastapi.responses import PlainTextResponse
 
-from backend.api.deps import QualityCaller, SessionDep
-from backend.api.schemas.common import Message, Name
+from backend.api.deps import End, QualityCaller, SessionDep, Start
+from backend.api.schemas.common import READ_ERRORS as ERRORS
+from backend.api.schemas.common import Name
 from backend.services import exports as service
 
 router = APIRouter(prefix="/exports", tags=["exports"])
-ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": Message}, 422: {"model": Message}}
-Start = Query(default=None, description="From this time (inclusive, ISO 8601).")
-End = Query(default=None, description="Up to this time (exclusive, ISO 8601).")
 
 
 @router.get("/{station}/products.csv", response_class=PlainTextResponse, responses=ERRORS)

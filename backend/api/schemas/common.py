@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Path as PathParam
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
@@ -57,3 +57,7 @@ class Message(BaseModel):
 
 #: A row id in a path: positive and within the store's 32-bit integers.
 RowId = Annotated[int, PathParam(ge=1, le=2**31 - 1)]
+
+
+#: The errors a read documents: an unknown station or row (404), a refused filter (422).
+READ_ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": Message}, 422: {"model": Message}}

@@ -1,0 +1,233 @@
+"""Answers of the ``/dashboards`` routes: the quality engineer's statistics over a time
+window, and the views the dashboard page builds on (its context, the window of its
+filters, products, overview, individuals chart, one vector against the CMM)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from pydantic import BaseModel
+
+from backend.services.dashboard_views import CPK_CAPABLE, CPK_MINIMUM
+
+# --- per point statistics, correlation and trend -----------------------------------------
+
+
+class AxisStatistics(BaseModel):
+    axis: str
+    mean_deviation_mm: float | None
+    std_mm: float | None
+    min_mm: float | None
+    max_mm: float | None
+    tolerance_mm: float
+    cp: float | None
+    cpk: float | None
+
+
+class PointStatistics(BaseModel):
+    point: str
+    n: int
+    nok: int
+    axes: list[AxisStatistics]
+
+
+class PointsPublic(BaseModel):
+    data: list[PointStatistics]
+    count: int
+
+
+class VectorCorrelation(BaseModel):
+    point: str
+    axis: str
+    n: int
+    mean_deviation_mm: float
+    correlation: float | None
+    lilliefors_n: int
+    lilliefors_d: float | None
+    lilliefors_p: float | None
+
+
+class Bin(BaseModel):
+    count: int
+    rate: float
+    range_mm: list[float | None] | None = None
+    range: list[float | None] | None = None
+
+
+class CorrelationPublic(BaseModel):
+    products: int
+    per_vector: list[VectorCorrelation]
+    deviation_bins: list[Bin]
+    correlation_bins: list[Bin]
+
+
+class TrendBucket(BaseModel):
+    start: str
+    n: int
+    nok: int
+    mean_deviation_mm: list[float]
+
+
+class TrendPublic(BaseModel):
+    point: str
+    bucket: str
+    data: list[TrendBucket]
+
+
+# --- sign-in and context ---------------------------------------------------------------
+
+
+class SignedIn(BaseModel):
+    name: str
+    role: str
+
+
+class ContextPoint(BaseModel):
+    name: str
+    sensor: str
+    nominal_mm: tuple[float, float, float]
+    tolerance_mm: tuple[float, float, float]
+    rps_role: str | None
+
+
+class ContextCalibration(BaseModel):
+    id: int
+    sensor: str
+    created_at: datetime
+    active: bool
+
+
+class ContextOffsetSet(BaseModel):
+    id: int
+    created_at: datetime
+    note: str
+    products: int
+    active: bool
+
+
+class Panel(BaseModel):
+    name: str
+    #: Closed polygon of the panel in the work frame's x-y plane, mm.
+    outline_mm: list[tuple[float, float]]
+
+
+class ContextPublic(BaseModel):
+    station: str
+    points: list[ContextPoint]
+    calibrations: list[ContextCalibration]
+    offset_sets: list[ContextOffsetSet]
+    products: int
+    first_measured_at: datetime | None
+    last_measured_at: datetime | None
+    panel: Panel
+    #: Cpk bands the page colours by: at least ``cpk_capable`` is capable, below
+    #: ``cpk_minimum`` is out of band, between is to watch.
+    cpk_capable: float = CPK_CAPABLE
+    cpk_minimum: float = CPK_MINIMUM
+
+
+# --- window, products and overview -------------------------------------------------------
+
+
+class WindowPublic(BaseModel):
+    start: datetime | None
+    end: datetime | None
+    #: Products in ``[start, end)``; 0 when the filters match none (``empty``).
+    products: int
+    #: Of those, products measured with another calibration or offset set than chosen.
+    other: int
+    empty: bool
+
+
+class ProductRow(BaseModel):
+    id: int
+    serial: str
+    cycle: int
+    measured_at: datetime
+    ok: bool
+    nok_points: int
+    offset_set_id: int | None
+    cmm: bool
+
+
+class ProductsPublic(BaseModel):
+    data: list[ProductRow]
+    #: Products in the window (``data`` holds at most ``limit`` of them, newest first).
+    count: int
+
+
+class ActiveCalibration(BaseModel):
+    sensor: str
+    id: int | None
+    created_at: datetime | None
+    age_days: float | None
+    too_old: bool
+
+
+class ActiveOffset(BaseModel):
+    id: int
+    created_at: datetime
+    note: str
+    products: int
+
+
+class Warning(BaseModel):
+    kind: Literal["calibration_missing", "calibration_age", "drift"]
+    message: str
+    sensor: str | None = None
+    point: str | None = None
+    axis: str | None = None
+
+
+class OverviewPublic(BaseModel):
+    products: int
+    ok: int
+    nok: int
+    ok_rate: float | None
+    latest: list[ProductRow]
+    calibrations: list[ActiveCalibration]
+    offset_set: ActiveOffset | None
+    warnings: list[Warning]
+    max_calibration_age_days: float
+    recent: int
+
+
+# --- individuals chart and one vector against the CMM -------------------------------------
+
+
+class IndividualsPublic(BaseModel):
+    point: str
+    axis: str
+    #: Products in the window.
+    n: int
+    tolerance_mm: float
+    #: Centre line and limits, over the products drawn.
+    centre_mm: float | None
+    moving_range_mm: float | None
+    ucl_mm: float | None
+    lcl_mm: float | None
+    #: The latest ``limit`` products of the window, oldest first, column by column.
+    serials: list[str]
+    measured_at: list[datetime]
+    deviation_mm: list[float]
+    ok: list[bool]
+    truncated: bool
+
+
+class VectorPublic(BaseModel):
+    point: str
+    axis: str
+    n: int
+    #: The products with a CMM result, oldest first, column by column: compensated hybrid
+    #: and CMM values relative to the nominal (mm); a deviation is ``hybrid - cmm``.
+    serials: list[str]
+    hybrid_mm: list[float]
+    cmm_mm: list[float]
+    correlation: float | None
+    slope: float | None
+    intercept_mm: float | None
+    mean_deviation_mm: float | None
+    std_deviation_mm: float | None
+    lilliefors_d: float | None
+    lilliefors_p: float | None
