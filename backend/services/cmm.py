@@ -28,13 +28,12 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from backend.engine.frames import FloatArray
+from backend.engine.frames import AXES, FloatArray
 from backend.services.errors import ConflictError, InvalidError
 from backend.services.rollups import add_to_cmm_daily
 from backend.services.stations import get_station, points_of
 from db.models import CmmResult, PointMeasurement, Product, Station
 
-AXES = ("x", "y", "z")
 _K_LINE = re.compile(r"^K(\d{4})(?:/(\d+))?\s?(.*)$")
 _CHAR_NAME = re.compile(r"^(.+?)[._ ]([xyzXYZ])$")
 

@@ -11,17 +11,17 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Iterator
-from datetime import UTC, datetime
+from datetime import datetime
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from backend.services.dashboards import time_range
+from backend.engine.frames import AXES
 from backend.services.errors import InvalidError
 from backend.services.stations import get_station, points_of
+from backend.services.times import time_range, utc
 from db.models import FeaturePoint, PointMeasurement, Product
 
-AXES = ("x", "y", "z")
 MAX_PRODUCTS = 10_000
 CSV_COLUMNS = [
     "product_id", "serial", "cycle", "measured_at", "point", "ok",
@@ -52,10 +52,6 @@ def _rows(
         yield product, [(pm, fp) for pm, fp in points]
 
 
-def _utc(moment: datetime) -> datetime:
-    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
-
-
 def export_csv(
     session: Session, station_name: str, start: datetime | None, end: datetime | None
 ) -> str:
@@ -68,7 +64,7 @@ def export_csv(
             writer.writerow(
                 [
                     product.id, product.serial, product.cycle,
-                    _utc(product.measured_at).isoformat(), fp.name, int(pm.ok),
+                    utc(product.measured_at).isoformat(), fp.name, int(pm.ok),
                     *(repr(getattr(pm, f"{kind}_{a}"))
                       for kind in ("raw", "base", "work", "comp", "dev") for a in AXES),
                 ]
@@ -96,7 +92,7 @@ def export_dfq(
                 f"K2111/{n} {nominal + tol!r}",
             ]
     for product, measured in _rows(session, station_name, start, end):
-        when = _utc(product.measured_at).strftime("%d.%m.%Y/%H:%M:%S")
+        when = utc(product.measured_at).strftime("%d.%m.%Y/%H:%M:%S")
         n = 0
         by_point = {fp.id: pm for pm, fp in measured}
         for p in points:

@@ -25,10 +25,9 @@ from sqlalchemy.dialects.postgresql import insert as postgresql_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.orm import Session
 
-from backend.engine.frames import FloatArray
+from backend.engine.frames import AXES, FloatArray
 from db.models import CmmDaily, PointDaily
 
-AXES = ("x", "y", "z")
 #: ``point_daily`` rows per point and day, by dialect (others: 1).
 DAILY_SHARDS = {"postgresql": 8}
 
