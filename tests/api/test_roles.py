@@ -1,4 +1,4 @@
-"""Every route of the store's routers declares the roles it admits, and enforces them.
+"""Every operation declares the roles docs/api.md gives it, and the store's routes enforce them.
 
 The roles are read from each route's ``caller(...)`` dependency; every route is called
 without a key (401) and with a key of each role it does not admit (403).
@@ -24,29 +24,126 @@ MODULES = {
         "dashboards", "exports", "offsets",
     )
 }  # fmt: skip
+#: Routes open to every caller, with or without a key.
+OPEN = {"backend.api.routes.health", "backend.api.routes.solve"}
+#: The cell's routes (``docs/wizard.md``): technicians drive it; its state is open.
+CELL = "backend.api.routes.cell"
+
+ADMIN, TECHNICIAN, QUALITY, PLC = "admin", "technician", "quality", "plc"
+READERS = {ADMIN, TECHNICIAN, QUALITY}
+CALIBRATE = {ADMIN, TECHNICIAN}
+CMM = {ADMIN, QUALITY}
+#: The role table of docs/api.md ("Keys and roles"), one operation a row; the cell's
+#: routes as docs/wizard.md gives them. ``set()``: no key needed.
+ROLE_TABLE: dict[tuple[str, str], set[str]] = {
+    ("GET", "/health"): set(),
+    ("POST", "/solve/{kind}"): set(),
+    # POST /stations (import the YAML); GET /stations, GET /stations/{s}
+    ("POST", "/stations"): {ADMIN},
+    ("GET", "/stations"): {*READERS, PLC},
+    ("GET", "/stations/{name}"): {*READERS, PLC},
+    # calibration sessions, scans, captures, solve; activate; rollback
+    ("POST", "/stations/{station}/calibration-sessions"): CALIBRATE,
+    ("POST", "/calibration-sessions/{session_id}/sphere-scans"): CALIBRATE,
+    ("POST", "/calibration-sessions/{session_id}/target-captures"): CALIBRATE,
+    ("POST", "/calibration-sessions/{session_id}/robot-plan"): CALIBRATE,
+    ("POST", "/calibration-sessions/{session_id}/robot-scans"): CALIBRATE,
+    ("POST", "/calibration-sessions/{session_id}/solve"): CALIBRATE,
+    ("POST", "/calibrations/{calibration_id}/activate"): CALIBRATE,
+    ("POST", "/stations/{station}/sensors/{sensor}/rollback"): CALIBRATE,
+    # read calibrations, sessions, history, difference
+    ("GET", "/calibrations/{calibration_id}"): READERS,
+    ("GET", "/calibration-sessions/{session_id}"): READERS,
+    ("GET", "/stations/{station}/sensors/{sensor}/calibrations"): READERS,
+    ("GET", "/calibrations/diff"): READERS,
+    # POST /products/{serial}/measurements; GET /products/{serial}
+    ("POST", "/products/{serial}/measurements"): {PLC},
+    ("GET", "/products/{serial}"): READERS,
+    # CMM import, offset sets (compute, activate), exports
+    ("POST", "/stations/{station}/cmm-results"): CMM,
+    ("POST", "/stations/{station}/offset-sets"): CMM,
+    ("POST", "/offset-sets/{offset_set_id}/activate"): CMM,
+    ("GET", "/exports/{station}/products.csv"): CMM,
+    ("GET", "/exports/{station}/products.dfq"): CMM,
+    # dashboards, read offset sets (the dashboard signs in quality keys only: /me)
+    **{
+        ("GET", f"/dashboards/{{station}}/{view}"): READERS
+        for view in (
+            "points",
+            "correlation",
+            "trend",
+            "context",
+            "window",
+            "products",
+            "overview",
+            "individuals",
+            "vector",
+        )
+    },
+    ("GET", "/dashboards/me"): CMM,
+    ("GET", "/stations/{station}/offset-sets"): READERS,
+    ("GET", "/offset-sets/{offset_set_id}"): READERS,
+    # the cell
+    ("GET", "/cell/state"): set(),
+    **{
+        (method, f"/cell/{route}"): CALIBRATE
+        for method, route in (
+            ("POST", "connect"),
+            ("POST", "move"),
+            ("POST", "capture/profile"),
+            ("POST", "capture/image"),
+            ("GET", "scan-plan"),
+            ("GET", "target-plan"),
+            ("POST", "robot-scans"),
+            ("GET", "robot-scans/{run}"),
+            ("POST", "offline"),
+            ("POST", "simulated"),
+        )
+    },
+}
+
+
+def _roles(route: APIRoute) -> set[str]:
+    """The roles of a route's ``caller(...)`` dependency; ``set()`` if it declares none."""
+    names = [getattr(d.call, "__name__", "") for d in route.dependant.dependencies]
+    callers = [n for n in names if n.startswith("caller_")]
+    assert len(callers) <= 1, f"{route.path} declares roles twice"
+    return set(callers[0].removeprefix("caller_").split("_")) if callers else set()
+
+
+def _declared(modules: set[str]) -> dict[tuple[str, str], set[str]]:
+    found = {}
+    for name in modules:
+        for route in importlib.import_module(name).router.routes:
+            assert isinstance(route, APIRoute)
+            for method in route.methods or ():
+                found[(method, route.path)] = _roles(route)
+    return found
 
 
 def _routes() -> list[tuple[str, str, set[str]]]:
     found = []
-    for name in MODULES:
-        router = importlib.import_module(name).router
-        for route in router.routes:
-            assert isinstance(route, APIRoute)
-            names = [getattr(d.call, "__name__", "") for d in route.dependant.dependencies]
-            callers = [n for n in names if n.startswith("caller_")]
-            assert len(callers) == 1, f"{route.path} declares no roles"
-            roles = set(callers[0].removeprefix("caller_").split("_"))
-            path = "/api/v1" + re.sub(r"\{[^}]+\}", "1", route.path)
-            for method in route.methods or ():
-                found.append((method, path, roles))
+    for (method, template), roles in _declared(MODULES).items():
+        assert roles, f"{template} declares no roles"
+        found.append((method, "/api/v1" + re.sub(r"\{[^}]+\}", "1", template), roles))
     return sorted(found)
 
 
 ROUTES = _routes()
 
 
-def test_every_store_route_is_covered() -> None:
-    assert len(ROUTES) >= 25
+@pytest.mark.sqlite_only
+def test_every_operation_has_the_documented_roles(client: TestClient) -> None:
+    """The routers declare exactly the role table, and the OpenAPI document has exactly
+    its operations (the HTML page aside)."""
+    assert _declared(MODULES | OPEN | {CELL}) == ROLE_TABLE
+    document = client.get("/api/v1/openapi.json").json()
+    operations = {
+        (method.upper(), path.removeprefix("/api/v1"))
+        for path, item in document["paths"].items()
+        for method in item
+    }
+    assert operations == set(ROLE_TABLE)
 
 
 # Roles are decided before a route touches the store, so one backend covers them.

@@ -1,4 +1,4 @@
-"""The read-only routes the dashboard adds (backend/api/routes/dashboard_views.py).
+"""The dashboard views of ``/dashboards`` (backend/services/dashboard_views.py).
 
 On SQLite and PostgreSQL. Products are posted through the ingest route with seeded
 deviations from the synthetic station's truth, so every number has an exact answer:
@@ -21,6 +21,7 @@ from statsmodels.stats.diagnostic import lilliefors
 from backend.services import calibrations
 from backend.services.keys import create_key
 from db.session import transaction
+from tests.api.conftest import factory_of
 from tests.services.station_builder import FLEXIBLE, POINTS, STATIONARY, readings, station_yaml
 from tests.services.station_builder import truth as station_truth
 from tests.utils.seed import put_in_force
@@ -53,23 +54,18 @@ class Store:
         return response
 
 
-def _factory(client: TestClient) -> Any:
-    app: Any = client.app
-    return app.state.sessionmaker
-
-
 def _calibrate(client: TestClient, name: str, age_days: float | None = None) -> int:
     t = station_truth()
     poses = {FLEXIBLE: t.T_flange_sensor, **t.T_base_sensor}
     age = None if age_days is None else timedelta(days=age_days)
-    with transaction(_factory(client)) as session:
+    with transaction(factory_of(client)) as session:
         return put_in_force(
             session, STATION, name, poses[name], who="seed", reason="truth", age=age
         )
 
 
 def _activate(client: TestClient, calibration_id: int) -> None:
-    with transaction(_factory(client)) as session:
+    with transaction(factory_of(client)) as session:
         calibrations.activate(session, calibration_id, "seed", "back to the first")
 
 
@@ -77,7 +73,7 @@ def _activate(client: TestClient, calibration_id: int) -> None:
 def store(client: TestClient) -> Store:
     """20 products: S3 calibration a for 0-9, b for 10-14, a again for 15-19; P02 y
     +0.8 mm on the last five; P01 x 1.4 mm (NOK) on product 3; CMM results for 0-7."""
-    with transaction(_factory(client)) as session:
+    with transaction(factory_of(client)) as session:
         keys = {
             role: create_key(session, role, name=f"{role} key")[1]
             for role in ("admin", "quality", "technician", "plc")

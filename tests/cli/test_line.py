@@ -6,6 +6,7 @@ from fastapi.testclient import TestClient
 
 from backend.cli.line import run_line
 from backend.services import calibrations
+from backend.services.keys import ROLES, create_key
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.sim.cell import SimulatedCell
 from backend.station.config import PAPER_CELL_PATH, load_station
@@ -13,7 +14,9 @@ from db.session import transaction
 from tests.api.conftest import auth, factory_of
 
 
-def test_line_posts_products_and_cmm_samples(client: TestClient, keys: dict[str, str]) -> None:
+def test_line_posts_products_and_cmm_samples(client: TestClient) -> None:
+    with transaction(factory_of(client)) as session:
+        keys = {role: create_key(session, role)[1] for role in ROLES}
     response = client.post(
         "/api/v1/stations",
         content=PAPER_CELL_PATH.read_text(),
