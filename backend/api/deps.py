@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass
-from typing import Annotated, Any
+from datetime import datetime
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Query, Request, Security, status
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
@@ -40,6 +41,16 @@ def get_session(request: Request) -> Iterator[Session]:
     factory: sessionmaker[Session] = request.app.state.sessionmaker
     with factory() as session:
         yield session
+
+
+Answer = TypeVar("Answer")
+
+
+def committed(session: Session, answer: Answer) -> Answer:
+    """Commit the request's unit of work and give back ``answer``, built before: a commit
+    expires the rows it was read from."""
+    session.commit()
+    return answer
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
@@ -143,3 +154,19 @@ AnyCaller = Annotated[Principal, Depends(caller(*READERS, "plc"))]
 #: A time range's bounds as query parameters (UTC when naive): ``[start, end)``.
 Start = Query(default=None, description="From this time (inclusive, ISO 8601).")
 End = Query(default=None, description="Up to this time (exclusive, ISO 8601).")
+
+
+@dataclass(frozen=True)
+class TimeRange:
+    """The ``start`` and ``end`` query parameters of a read over ``[start, end)``.
+
+    FastAPI lists a dependency's parameters after the route's own: routes with parameters
+    after the range take ``Start`` and ``End`` themselves, which keeps their documented
+    order.
+    """
+
+    start: datetime | None = Start
+    end: datetime | None = End
+
+
+RangeDep = Annotated[TimeRange, Depends()]

@@ -31,7 +31,8 @@ from backend.engine.frames import (
     rotation_angle_deg,
 )
 from backend.engine.robot_calibration import RobotCalibration
-from backend.services.errors import ConflictError, InvalidError, NotFoundError
+from backend.services.errors import ConflictError, InvalidError
+from backend.services.rows import get_row
 from db.models import ActivationEvent, ActiveCalibration, Calibration, Sensor
 
 #: Which pose a calibration of each kind gives.
@@ -85,10 +86,7 @@ def record_calibration(
 
 
 def get_calibration(session: Session, calibration_id: int) -> Calibration:
-    calibration = session.get(Calibration, calibration_id)
-    if calibration is None:
-        raise NotFoundError(f"no calibration {calibration_id}", "calibration_id")
-    return calibration
+    return get_row(session, Calibration, calibration_id, "calibration", "calibration_id")
 
 
 def robot_calibration_of(calibration: Calibration) -> RobotCalibration | None:

@@ -42,7 +42,7 @@ from backend.services import calibrations as calibration_service
 from backend.services import offsets as offset_service
 from backend.services.dashboards import point_of, point_statistics
 from backend.services.errors import InvalidError
-from backend.services.stations import get_station, points_of, sensors_of
+from backend.services.stations import get_station, point_summary, points_of, sensors_of
 from backend.services.times import time_range, utc
 from db.models import (
     Calibration,
@@ -115,16 +115,7 @@ def context(session: Session, station_name: str) -> dict[str, Any]:
     ).one()
     return {
         "station": st.name,
-        "points": [
-            {
-                "name": p.name,
-                "sensor": sensor_names[p.sensor_id],
-                "nominal_mm": (p.nominal_x, p.nominal_y, p.nominal_z),
-                "tolerance_mm": (p.tol_x, p.tol_y, p.tol_z),
-                "rps_role": p.rps_role,
-            }
-            for p in points
-        ],
+        "points": [point_summary(p, sensor_names[p.sensor_id]) for p in points],
         "calibrations": sorted(calibrations, key=lambda c: c["id"]),
         "offset_sets": [
             {
@@ -260,14 +251,16 @@ def resolve_window(
 # --- products and overview ---------------------------------------------------------------
 
 
-def _products(
+def products(
     session: Session,
-    station: Station,
+    station_name: str,
     start: datetime | None,
     end: datetime | None,
     limit: int,
     cmm_only: bool = False,
 ) -> dict[str, Any]:
+    """The products of a window, newest first, with their NOK points and CMM coverage."""
+    station = get_station(session, station_name)
     conditions = [Product.station_id == station.id, *time_range(Product.measured_at, start, end)]
     has_cmm = exists().where(CmmResult.product_id == Product.id)
     if cmm_only:
@@ -309,18 +302,6 @@ def _products(
         for row in rows
     ]
     return {"data": data, "count": int(count)}
-
-
-def products(
-    session: Session,
-    station_name: str,
-    start: datetime | None,
-    end: datetime | None,
-    limit: int,
-    cmm_only: bool = False,
-) -> dict[str, Any]:
-    """The products of a window, newest first, with their NOK points and CMM coverage."""
-    return _products(session, get_station(session, station_name), start, end, limit, cmm_only)
 
 
 def _drift_warnings(
@@ -373,7 +354,8 @@ def _calibrations_in_force(
     """Each sensor's active calibration and its age, and the warnings of missing or too
     old ones."""
     now = datetime.now(UTC)
-    calibrations, warnings = [], []
+    calibrations: list[dict[str, Any]] = []
+    warnings: list[dict[str, Any]] = []
     for sensor in sensors_of(session, station.id):
         active_id = calibration_service.active_calibration_id(session, sensor.id)
         if active_id is None:
@@ -428,7 +410,7 @@ def overview(
         )
     ).one()
     total, ok_count = int(total), int(ok_count or 0)
-    rows = _products(session, st, start, end, latest)
+    rows = products(session, station_name, start, end, latest)
     calibrations, warnings = _calibrations_in_force(session, st, max_calibration_age_days)
 
     active_set_id = offset_service.active_offset_set_id(session, st.id)

@@ -15,7 +15,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.compensation import offsets_from_products
-from backend.services.errors import ConflictError, InvalidError, NotFoundError
+from backend.services.errors import ConflictError, InvalidError
+from backend.services.rows import get_row
 from backend.services.stations import get_station, points_of
 from db.models import (
     ActivationEvent,
@@ -119,10 +120,7 @@ def compute_offset_set(
 
 
 def get_offset_set(session: Session, offset_set_id: int) -> OffsetSet:
-    offset_set = session.get(OffsetSet, offset_set_id)
-    if offset_set is None:
-        raise NotFoundError(f"no offset set {offset_set_id}", "offset_set_id")
-    return offset_set
+    return get_row(session, OffsetSet, offset_set_id, "offset set", "offset_set_id")
 
 
 def offset_values(session: Session, offset_set: OffsetSet) -> dict[str, tuple[float, float, float]]:

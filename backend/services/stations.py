@@ -194,3 +194,16 @@ def get_sensor(session: Session, station_id: int, name: str, field_name: str = "
     if sensor is None:
         raise NotFoundError(f"no sensor {name!r} on this station", field_name)
     return sensor
+
+
+def point_summary(point: FeaturePoint, sensor_name: str) -> dict[str, Any]:
+    """What a reader is shown of a feature point: nominal and tolerance (mm, work frame),
+    measuring sensor, RPS role and taught robot pose."""
+    return {
+        "name": point.name,
+        "sensor": sensor_name,
+        "nominal_mm": (point.nominal_x, point.nominal_y, point.nominal_z),
+        "tolerance_mm": (point.tol_x, point.tol_y, point.tol_z),
+        "rps_role": point.rps_role,
+        "robot_pose": point.robot_pose,
+    }

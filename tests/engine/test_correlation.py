@@ -9,23 +9,14 @@ import pytest
 from scipy import stats
 from statsmodels.stats.diagnostic import lilliefors
 
-from backend.engine.correlation import (
-    CORRELATION_BINS,
-    DEVIATION_BINS,
-    capability,
-    correlation_bin,
-    deviation_bin,
-    lilliefors_p_by_size,
-    table_1_bins,
-    vector_agreement,
-)
+from backend.engine import correlation
 
 
 def test_vector_agreement_matches_scipy_and_statsmodels() -> None:
     rng = np.random.default_rng(3)
     measured = rng.normal(0.0, 0.3, 30)
     hybrid = 0.9 * measured + 0.2 + rng.normal(0.0, 0.05, 30)
-    got = vector_agreement(hybrid, measured)
+    got = correlation.vector_agreement(hybrid, measured)
     line = stats.linregress(measured, hybrid)
     assert got.correlation == pytest.approx(stats.pearsonr(hybrid, measured)[0], rel=1e-12)
     assert got.slope == pytest.approx(line.slope, rel=1e-12)
@@ -56,28 +47,32 @@ def test_vector_agreement_matches_scipy_and_statsmodels() -> None:
 def test_vector_agreement_degenerate(
     hybrid: list[float], measured: list[float], expected: tuple[float | None, ...]
 ) -> None:
-    got = vector_agreement(np.array(hybrid), np.array(measured))
+    got = correlation.vector_agreement(np.array(hybrid), np.array(measured))
     assert dataclasses.astuple(got) == pytest.approx(expected)
 
 
 def test_capability() -> None:
-    assert capability(1.0, 0.25, 0.1) == pytest.approx((2 / 0.6, 0.75 / 0.3))
-    assert capability(1.0, 0.25, 0.0) == (None, None)
-    assert capability(1.0, None, 0.1) == (None, None)
+    assert correlation.capability(1.0, 0.25, 0.1) == pytest.approx((2 / 0.6, 0.75 / 0.3))
+    assert correlation.capability(1.0, 0.25, 0.0) == (None, None)
+    assert correlation.capability(1.0, None, 0.1) == (None, None)
 
 
 def test_table_1_bins_on_their_edges() -> None:
     # Edges belong where Table 1 puts them: [0, 0.1], (0.1, 0.2], ... and > 0.9, [0.8, 0.9].
-    assert [deviation_bin(v) for v in (0.0, 0.1, 0.15, 0.2, 0.3, 0.5, 0.51)] == [
+    assert [correlation.deviation_bin(v) for v in (0.0, 0.1, 0.15, 0.2, 0.3, 0.5, 0.51)] == [
         0, 0, 1, 1, 2, 3, 4,
     ]  # fmt: skip
-    assert [correlation_bin(r) for r in (0.95, 0.9, 0.8, 0.79, 0.7, 0.6, 0.59)] == [
+    assert [correlation.correlation_bin(r) for r in (0.95, 0.9, 0.8, 0.79, 0.7, 0.6, 0.59)] == [
         0, 1, 1, 2, 2, 3, 4,
     ]  # fmt: skip
-    rows = table_1_bins([0.05, 0.15, 0.6, 0.7], DEVIATION_BINS, deviation_bin, "range_mm")
+    rows = correlation.table_1_bins(
+        [0.05, 0.15, 0.6, 0.7], correlation.DEVIATION_BINS, correlation.deviation_bin, "range_mm"
+    )
     assert [row["count"] for row in rows] == [1, 1, 0, 0, 2]
     assert rows[4] == {"range_mm": [0.5, None], "count": 2, "rate": 0.5}
-    empty = table_1_bins([], CORRELATION_BINS, correlation_bin, "range")
+    empty = correlation.table_1_bins(
+        [], correlation.CORRELATION_BINS, correlation.correlation_bin, "range"
+    )
     assert [row["rate"] for row in empty] == [0.0] * 5
 
 
@@ -85,7 +80,7 @@ def test_lilliefors_p_by_size_is_statsmodels_table() -> None:
     rng = np.random.default_rng(4)
     samples = {"a": rng.normal(size=10), "b": rng.normal(size=30), "c": rng.normal(size=12)}
     tests = {key: lilliefors(s, pvalmethod="table")[0] for key, s in samples.items()}
-    got = lilliefors_p_by_size(
+    got = correlation.lilliefors_p_by_size(
         {key: (tests[key], len(s)) for key, s in samples.items()} | {"short": (0.2, 3)}
     )
     assert set(got) == {"a", "b", "c"}

@@ -158,6 +158,14 @@ def open_view(page: Page, view: str) -> None:
     wait_view(page, view)
 
 
+def show_vector(page: Page, view: str, point: str, axis: str, drawn: str) -> None:
+    """Open ``view`` on one point's axis and wait for the chart ``drawn`` selects."""
+    open_view(page, view)
+    page.select_option("#v-point", point)
+    page.select_option("#v-axis", axis)
+    page.wait_for_selector(drawn)
+
+
 def apply(page: Page, view: str) -> None:
     page.click("#apply")
     wait_view(page, view)
@@ -386,10 +394,7 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     shoot(page, "03_table1")
 
     # --- Trend of P02 y: the individuals chart and its limits.
-    open_view(page, "trend")
-    page.select_option("#v-point", "P02")
-    page.select_option("#v-axis", "y")
-    page.wait_for_selector('#trend-chart[data-drawn="P02.y"] .main-svg')
+    show_vector(page, "trend", "P02", "y", '#trend-chart[data-drawn="P02.y"] .main-svg')
     ind = api.get(f"{base}/individuals", params={**params, "point": "P02", "axis": "y"}).json()
     shown_trend = summary(page, "#trend-summary")
     assert int(shown_trend["n"]) == ind["n"] == N_FIRST
@@ -418,10 +423,8 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     shoot(page, "04_trend")
 
     # --- Correlation of P01 x (Figure 6).
-    open_view(page, "correlation")
-    page.select_option("#v-point", "P01")
-    page.select_option("#v-axis", "x")
-    page.wait_for_selector('.columns[data-drawn="P01.x"] #histogram-chart .main-svg')
+    histogram = '.columns[data-drawn="P01.x"] #histogram-chart .main-svg'
+    show_vector(page, "correlation", "P01", "x", histogram)
     vec = api.get(f"{base}/vector", params={**params, "point": "P01", "axis": "x"}).json()
     shown_vec = summary(page, "#vector-summary")
     assert int(shown_vec["n"]) == vec["n"] == n_cmm

@@ -14,9 +14,18 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, status
 from pydantic import BaseModel, Field, model_validator
 
-from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller
+from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller, committed
 from backend.api.routes.calibrations import CalibrationPublic, calibration_public
-from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, RowId, Strict, Vec3
+from backend.api.schemas.common import (
+    FiniteFloat,
+    Message,
+    Name,
+    Pose,
+    RowId,
+    Strict,
+    Vec3,
+    from_row,
+)
 from backend.services import calibrations, sessions
 from db.models import SessionInput
 
@@ -144,28 +153,18 @@ class SessionPublic(BaseModel):
 
 
 def _input(item: SessionInput) -> InputPublic:
-    return InputPublic(
-        id=item.id,
-        kind=item.kind,
-        sensor_id=item.sensor_id,
-        created_at=item.created_at,
-        body=item.body,
-    )
+    return from_row(InputPublic, item)
 
 
 def _session_public(session: Any, session_id: int) -> SessionPublic:
     run = sessions.get_session(session, session_id)
-    made = sessions.calibrations_of(session, run.id)
-    return SessionPublic(
-        id=run.id,
-        kind=run.kind,
-        params=run.params,
-        created_by=run.created_by,
-        created_at=run.created_at,
+    return from_row(
+        SessionPublic,
+        run,
         inputs=[_input(i) for i in sessions.inputs_of(session, run.id)],
         calibrations=[
             calibration_public(c, calibrations.active_calibration_id(session, c.sensor_id))
-            for c in made
+            for c in sessions.calibrations_of(session, run.id)
         ],
     )
 
@@ -183,9 +182,7 @@ def create(
     (``robot``: the robot's kinematic errors with the hand-eye) session."""
     params = body.model_dump(exclude={"kind"}, exclude_none=True)
     run = sessions.create_session(session, station, body.kind, params, caller.name)
-    answer = _session_public(session, run.id)
-    session.commit()
-    return answer
+    return committed(session, _session_public(session, run.id))
 
 
 @router.post(
@@ -201,9 +198,7 @@ def add_scan(
     item = sessions.add_input(
         session, session_id, "sphere_scan", body.model_dump(mode="json", exclude_none=True), None
     )
-    answer = _input(item)
-    session.commit()
-    return answer
+    return committed(session, _input(item))
 
 
 @router.post(
@@ -218,9 +213,7 @@ def add_capture(
     """Add one target capture for a stationary sensor to a ``stationary`` session."""
     document = body.model_dump(mode="json", exclude_none=True, exclude={"sensor"})
     item = sessions.add_input(session, session_id, "target_capture", document, body.sensor)
-    answer = _input(item)
-    session.commit()
-    return answer
+    return committed(session, _input(item))
 
 
 @router.post(
@@ -237,9 +230,7 @@ def robot_plan(
     item = sessions.plan_robot_scans(
         session, session_id, body.n_scans, body.seed, body.calibration_id
     )
-    answer = RobotPlanPublic(input_id=item.id, **item.body)
-    session.commit()
-    return answer
+    return committed(session, RobotPlanPublic(input_id=item.id, **item.body))
 
 
 @router.post(
@@ -256,9 +247,7 @@ def add_robot_scan(
     item = sessions.add_robot_scan(
         session, session_id, body.model_dump(mode="json", exclude_none=True)
     )
-    answer = _input(item)
-    session.commit()
-    return answer
+    return committed(session, _input(item))
 
 
 @router.post(
@@ -278,9 +267,7 @@ def solve(
     flexible sensor (the jointly identified hand-eye with the robot's kinematic errors)."""
     distance = None if body is None else body.certified_distance_mm
     made = sessions.solve_session(session, session_id, caller.name, distance)
-    answer = [calibration_public(c, None) for c in made]
-    session.commit()
-    return answer
+    return committed(session, [calibration_public(c, None) for c in made])
 
 
 @router.get("/calibration-sessions/{session_id}", response_model=SessionPublic, responses=ERRORS)

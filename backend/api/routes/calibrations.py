@@ -12,8 +12,8 @@ from typing import Any
 from fastapi import APIRouter, Query
 from pydantic import BaseModel
 
-from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller
-from backend.api.schemas.common import Message, Name, RowId, Strict, Text
+from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller, committed
+from backend.api.schemas.common import Message, Name, RowId, Strict, Text, from_row
 from backend.services import calibrations as service
 from backend.services.stations import get_sensor, get_station
 from db.models import ActivationEvent, Calibration
@@ -80,35 +80,17 @@ class DifferencePublic(BaseModel):
 
 
 def calibration_public(calibration: Calibration, active_id: int | None) -> CalibrationPublic:
-    return CalibrationPublic(
-        id=calibration.id,
-        sensor_id=calibration.sensor_id,
-        session_id=calibration.session_id,
-        kind=calibration.kind,
+    return from_row(
+        CalibrationPublic,
+        calibration,
         pose=service.POSE_OF_KIND[calibration.kind],
-        T=calibration.T,
-        residuals=calibration.residuals,
-        residual_rms=calibration.residual_rms,
-        warnings=calibration.warnings,
-        result=calibration.result,
-        inputs=calibration.inputs,
-        created_by=calibration.created_by,
-        created_at=calibration.created_at,
         active=calibration.id == active_id,
     )
 
 
 def event_public(event: ActivationEvent) -> EventPublic:
     """The audit record of an activation or rollback, of a calibration or an offset set."""
-    return EventPublic(
-        id=event.id,
-        action=event.action,
-        activated_id=event.activated_id,
-        previous_id=event.previous_id,
-        who=event.who,
-        why=event.why,
-        at=event.at,
-    )
+    return from_row(EventPublic, event)
 
 
 ERRORS: dict[int | str, dict[str, Any]] = {
@@ -150,9 +132,7 @@ def activate(
 ) -> EventPublic:
     """Put a calibration in force for its sensor (audited: who, when, why)."""
     event = service.activate(session, calibration_id, caller.name, body.why)
-    answer = event_public(event)
-    session.commit()
-    return answer
+    return committed(session, event_public(event))
 
 
 @router.get(
@@ -183,6 +163,4 @@ def rollback(
 ) -> EventPublic:
     """Put back the calibration that was in force before the current one (audited)."""
     row = get_sensor(session, get_station(session, station).id, sensor)
-    answer = event_public(service.rollback(session, row, caller.name, body.why))
-    session.commit()
-    return answer
+    return committed(session, event_public(service.rollback(session, row, caller.name, body.why)))

@@ -17,7 +17,7 @@ from typing import Literal
 
 from fastapi import APIRouter, Query
 
-from backend.api.deps import End, QualityCaller, ReaderCaller, SessionDep, Start
+from backend.api.deps import End, QualityCaller, RangeDep, ReaderCaller, SessionDep, Start
 from backend.api.schemas.common import READ_ERRORS as ERRORS
 from backend.api.schemas.common import Message, Name
 from backend.api.schemas.dashboards import (
@@ -48,11 +48,10 @@ def points(
     station: Name,
     session: SessionDep,
     _caller: ReaderCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    span: RangeDep,
 ) -> PointsPublic:
     """Per point and axis: deviation from nominal, NOK count, Cp/Cpk against tolerance."""
-    data = service.point_statistics(session, station, start, end)
+    data = service.point_statistics(session, station, span.start, span.end)
     return PointsPublic.model_validate({"data": data, "count": len(data)})
 
 
@@ -63,11 +62,10 @@ def correlation(
     station: Name,
     session: SessionDep,
     _caller: ReaderCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    span: RangeDep,
 ) -> CorrelationPublic:
     """Hybrid against CMM per vector (Eq. 26 r, Lilliefors p) and the paper's Table 1 bins."""
-    result = service.correlation(session, station, start, end)
+    result = service.correlation(session, station, span.start, span.end)
     return CorrelationPublic.model_validate(result.__dict__)
 
 
@@ -77,12 +75,11 @@ def trend(
     point: Name,
     session: SessionDep,
     _caller: ReaderCaller,
+    span: RangeDep,
     bucket: Literal["hour", "day"] = "day",
-    start: datetime | None = Start,
-    end: datetime | None = End,
 ) -> TrendPublic:
     """One point's mean deviation and NOK count per hour or day."""
-    data = service.trend(session, station, point, start, end, bucket)
+    data = service.trend(session, station, point, span.start, span.end, bucket)
     return TrendPublic.model_validate({"point": point, "bucket": bucket, "data": data})
 
 
@@ -178,9 +175,9 @@ def vector(
     point: Name,
     session: SessionDep,
     _caller: ReaderCaller,
+    span: RangeDep,
     axis: Axis = "z",
-    start: datetime | None = Start,
-    end: datetime | None = End,
 ) -> VectorPublic:
     """One vector's hybrid against CMM pairs with r, the fitted line and the deviations."""
-    return VectorPublic.model_validate(views.vector(session, station, point, axis, start, end))
+    found = views.vector(session, station, point, axis, span.start, span.end)
+    return VectorPublic.model_validate(found)

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from datetime import datetime
-
 from fastapi import APIRouter
 from fastapi.responses import PlainTextResponse
 
-from backend.api.deps import End, QualityCaller, SessionDep, Start
+from backend.api.deps import QualityCaller, RangeDep, SessionDep
 from backend.api.schemas.common import READ_ERRORS as ERRORS
 from backend.api.schemas.common import Name
 from backend.services import exports as service
@@ -20,12 +18,11 @@ def products_csv(
     station: Name,
     session: SessionDep,
     _caller: QualityCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    span: RangeDep,
 ) -> PlainTextResponse:
     """Every stored value of the products in range, one row per product and point."""
     return PlainTextResponse(
-        service.export_csv(session, station, start, end), media_type="text/csv"
+        service.export_csv(session, station, span.start, span.end), media_type="text/csv"
     )
 
 
@@ -34,8 +31,7 @@ def products_dfq(
     station: Name,
     session: SessionDep,
     _caller: QualityCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    span: RangeDep,
 ) -> PlainTextResponse:
     """The compensated values of the products in range as a Q-DAS DFQ file."""
-    return PlainTextResponse(service.export_dfq(session, station, start, end))
+    return PlainTextResponse(service.export_dfq(session, station, span.start, span.end))

@@ -8,9 +8,9 @@ from typing import Any
 from fastapi import APIRouter, status
 from pydantic import BaseModel, Field
 
-from backend.api.deps import QualityCaller, ReaderCaller, SessionDep
+from backend.api.deps import QualityCaller, ReaderCaller, SessionDep, committed
 from backend.api.routes.calibrations import EventPublic, Reason, event_public
-from backend.api.schemas.common import Message, Name, RowId, Strict, Text
+from backend.api.schemas.common import Message, Name, RowId, Strict, Text, from_row
 from backend.services import offsets as service
 from db.models import OffsetSet
 
@@ -47,12 +47,9 @@ class OffsetSetsPublic(BaseModel):
 
 
 def _public(session: Any, offset_set: OffsetSet, active_id: int | None) -> OffsetSetPublic:
-    return OffsetSetPublic(
-        id=offset_set.id,
-        product_ids=offset_set.product_ids,
-        note=offset_set.note,
-        created_by=offset_set.created_by,
-        created_at=offset_set.created_at,
+    return from_row(
+        OffsetSetPublic,
+        offset_set,
         active=offset_set.id == active_id,
         offsets_mm=service.offset_values(session, offset_set),
     )
@@ -71,9 +68,7 @@ def compute(
     offset_set = service.compute_offset_set(
         session, station, caller.name, body.serials, body.product_ids, body.note
     )
-    answer = _public(session, offset_set, None)
-    session.commit()
-    return answer
+    return committed(session, _public(session, offset_set, None))
 
 
 @router.get("/stations/{station}/offset-sets", response_model=OffsetSetsPublic, responses=ERRORS)
@@ -99,6 +94,4 @@ def activate(
 ) -> EventPublic:
     """Compensate products with this offset set from now on (audited: who, when, why)."""
     event = service.activate_offset_set(session, offset_set_id, caller.name, body.why)
-    answer = event_public(event)
-    session.commit()
-    return answer
+    return committed(session, event_public(event))

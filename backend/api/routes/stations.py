@@ -6,12 +6,13 @@ from typing import Any
 
 from fastapi import APIRouter, Body, status
 from pydantic import BaseModel
+from sqlalchemy.orm import Session
 
-from backend.api.deps import AdminCaller, AnyCaller, SessionDep
+from backend.api.deps import AdminCaller, AnyCaller, SessionDep, committed
 from backend.api.schemas.common import Message
 from backend.engine.errors import InputError
 from backend.services import stations as service
-from db.models import FeaturePoint, Sensor, Station
+from db.models import Station
 
 router = APIRouter(prefix="/stations", tags=["stations"])
 
@@ -43,22 +44,16 @@ class StationsPublic(BaseModel):
     count: int
 
 
-def _public(station: Station, sensors: list[Sensor], points: list[FeaturePoint]) -> StationPublic:
+def _stored(session: Session, station: Station) -> StationPublic:
+    sensors = service.sensors_of(session, station.id)
+    points = service.points_of(session, station.id)
     names = {s.id: s.name for s in sensors}
     return StationPublic(
         id=station.id,
         name=station.name,
         sensors=[SensorPublic(name=s.name, kind=s.kind, params=s.params) for s in sensors],
         points=[
-            PointPublic(
-                name=p.name,
-                sensor=names[p.sensor_id],
-                nominal_mm=(p.nominal_x, p.nominal_y, p.nominal_z),
-                tolerance_mm=(p.tol_x, p.tol_y, p.tol_z),
-                rps_role=p.rps_role,
-                robot_pose=p.robot_pose,
-            )
-            for p in points
+            PointPublic.model_validate(service.point_summary(p, names[p.sensor_id])) for p in points
         ],
     )
 
@@ -84,11 +79,7 @@ def import_station(
     except UnicodeDecodeError as exc:
         raise InputError("the station file must be UTF-8 text", "body") from exc
     station = service.import_station(session, service.spec_from_yaml(text))
-    answer = _public(
-        station, service.sensors_of(session, station.id), service.points_of(session, station.id)
-    )
-    session.commit()
-    return answer
+    return committed(session, _stored(session, station))
 
 
 @router.get("", response_model=StationsPublic)
@@ -101,7 +92,4 @@ def list_stations(session: SessionDep, _caller: AnyCaller) -> StationsPublic:
 @router.get("/{name}", response_model=StationPublic, responses={404: {"model": Message}})
 def read_station(name: str, session: SessionDep, _caller: AnyCaller) -> StationPublic:
     """A station with its sensors and feature points (nominals, tolerances, RPS roles)."""
-    station = service.get_station(session, name)
-    return _public(
-        station, service.sensors_of(session, station.id), service.points_of(session, station.id)
-    )
+    return _stored(session, service.get_station(session, name))

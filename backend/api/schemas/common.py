@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Path as PathParam
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
@@ -61,3 +61,13 @@ RowId = Annotated[int, PathParam(ge=1, le=2**31 - 1)]
 
 #: The errors a read documents: an unknown station or row (404), a refused filter (422).
 READ_ERRORS: dict[int | str, dict[str, Any]] = {404: {"model": Message}, 422: {"model": Message}}
+
+
+Public = TypeVar("Public", bound=BaseModel)
+
+
+def from_row(model: type[Public], row: object, **computed: Any) -> Public:
+    """An answer ``model`` from a stored ``row``: each field from the row's attribute of
+    its name, but those given in ``computed``."""
+    fields = {name: getattr(row, name) for name in model.model_fields if name not in computed}
+    return model.model_validate({**fields, **computed})
