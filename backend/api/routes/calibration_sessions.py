@@ -2,8 +2,8 @@
 
 The technician's wizard drives these; each solve answers the new calibrations (inactive),
 which are then activated through ``/calibrations/{id}/activate``. A ``robot`` session
-(issue 9) takes a scan plan (``/robot-plan``), robot scans (``/robot-scans``) and is
-solved with the spheres' certified centre distance.
+takes a scan plan (``/robot-plan``), robot scans (``/robot-scans``) and is solved with the
+spheres' certified centre distance.
 """
 
 from __future__ import annotations
