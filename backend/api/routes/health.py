@@ -29,20 +29,16 @@ def health(engine: EngineDep) -> JSONResponse:
     try:
         current = current_revision(engine)
     except SQLAlchemyError:
-        body = HealthPublic(
-            version=__version__,
-            database=engine.dialect.name,
-            migration=None,
-            migration_head=head,
-            status="database unreachable",
-        )
-        return JSONResponse(body.model_dump(), status_code=503, headers={"Retry-After": "5"})
-    status = "ok" if current == head else "unmigrated"
+        current, status = None, "database unreachable"
+    else:
+        status = "ok" if current == head else "unmigrated"
     body = HealthPublic(
         version=__version__,
         database=engine.dialect.name,
         migration=current,
         migration_head=head,
         status=status,
-    )
-    return JSONResponse(body.model_dump(), status_code=200 if status == "ok" else 503)
+    ).model_dump()
+    if status == "database unreachable":
+        return JSONResponse(body, status_code=503, headers={"Retry-After": "5"})
+    return JSONResponse(body, status_code=200 if status == "ok" else 503)
