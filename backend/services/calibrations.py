@@ -31,7 +31,8 @@ from backend.engine.frames import (
     rotation_angle_deg,
 )
 from backend.engine.robot_calibration import RobotCalibration
-from backend.services.errors import ConflictError, InvalidError, found
+from backend.services.errors import ConflictError, InvalidError
+from backend.services.rows import get_row
 from db.models import ActivationEvent, ActiveCalibration, Calibration, Sensor
 
 #: Which pose a calibration of each kind gives.
@@ -85,8 +86,7 @@ def record_calibration(
 
 
 def get_calibration(session: Session, calibration_id: int) -> Calibration:
-    row = session.get(Calibration, calibration_id)
-    return found(row, f"no calibration {calibration_id}", "calibration_id")
+    return get_row(session, Calibration, calibration_id, "calibration", "calibration_id")
 
 
 def robot_calibration_of(calibration: Calibration) -> RobotCalibration | None:
