@@ -18,6 +18,11 @@ technician's wizard reaches the robot and the sensors only through this service 
 - :meth:`CellService.scan_plan` (the sphere's taught scans: the paper's 4 translation-only
   and 6 pose-changing scans, plus shifted repeats when more are asked for) and
   :meth:`CellService.target_plan` (one taught target-holding pose per stationary sensor);
+- :meth:`CellService.capture_target`: both images of a target capture, kept in the cell
+  as a :class:`TargetDraft` with an id, so the stationary preview and the stationary
+  session are made from what the cell holds and the images are not sent back
+  (:meth:`CellService.target_drafts`; the newest :data:`MAX_TARGET_DRAFTS` within
+  :data:`MAX_TARGET_DRAFT_BYTES` are kept, in memory only: none after a restart);
 - :meth:`CellService.start_robot_scans`: a robot calibration's scan plan (joint sets and
   spheres, from a ``robot`` calibration session's plan) run in the background, one move
   and one fitted stripe per scan, its progress read with :meth:`CellService.robot_scans`.
@@ -36,6 +41,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import functools
 import io
 import tempfile
 import threading
@@ -93,6 +99,11 @@ MAX_REACH_MM = 10_000.0
 MAX_RECORDING_BYTES = 512 * 1024 * 1024
 #: Most scans one robot scan run takes.
 MAX_ROBOT_SCANS = 200
+#: Most target drafts the cell keeps, and most bytes of their PNG images; past either the
+#: oldest are dropped (a recalibration of ten stationary sensors needs ten, recaptures
+#: replace nothing, so a few spare are kept).
+MAX_TARGET_DRAFTS = 32
+MAX_TARGET_DRAFT_BYTES = 256 * 1024 * 1024
 
 
 @dataclass
@@ -131,6 +142,93 @@ class RobotScanRun:
             "since": since,
             "scans": scans,
         }
+
+
+@dataclass(frozen=True)
+class TargetDraft:
+    """One target capture held by the cell until a preview or a session takes it (its
+    images are not sent back by the wizard): the flange pose and joints the controller
+    reported, and :meth:`CellService.capture_image`'s answer of both cameras."""
+
+    id: int
+    sensor: str
+    T_base_flange: list[list[float]]
+    joints_deg: list[float] | None
+    flex: dict[str, Any]
+    stationary: dict[str, Any]
+
+    @property
+    def nbytes(self) -> int:
+        return len(self.flex["image_base64"]) + len(self.stationary["image_base64"])
+
+    def as_json(self) -> dict[str, Any]:
+        """What ``/cell/target-drafts`` answers: the id and both captures."""
+        return {
+            "draft": self.id,
+            "sensor": self.sensor,
+            "T_base_flange": self.T_base_flange,
+            "joints_deg": self.joints_deg,
+            "flex": self.flex,
+            "stationary": self.stationary,
+        }
+
+    def capture(self, images: bool) -> dict[str, Any]:
+        """The target capture's body (``/calibration-sessions/{id}/target-captures``, with
+        its ``sensor``): the images, or the hole centres the cell found in them (the
+        preview's, fitted once)."""
+        key = "image_base64" if images else "hole_centres_px"
+        body: dict[str, Any] = {"sensor": self.sensor, "T_base_flange": self.T_base_flange}
+        if self.joints_deg is not None:
+            body["joints_deg"] = self.joints_deg
+        for view in ("flex", "stationary"):
+            found = getattr(self, view)
+            if found[key] is None:
+                raise InputError(
+                    f"no holes found in {found['sensor']}'s image: capture it again", view
+                )
+            body[view] = {key: found[key]}
+        return body
+
+
+class TargetDrafts:
+    """The cell's target drafts, the newest :data:`MAX_TARGET_DRAFTS` within
+    :data:`MAX_TARGET_DRAFT_BYTES` (memory only: a restarted cell has none)."""
+
+    def __init__(self) -> None:
+        self._drafts: dict[int, TargetDraft] = {}
+        self._next = 1
+
+    def add(self, sensor: str, flex: dict[str, Any], stationary: dict[str, Any]) -> TargetDraft:
+        draft = TargetDraft(
+            self._next,
+            sensor,
+            stationary["T_base_flange"],
+            stationary["joints_deg"],
+            flex,
+            stationary,
+        )
+        self._next += 1
+        self._drafts[draft.id] = draft
+        while len(self._drafts) > MAX_TARGET_DRAFTS or (
+            len(self._drafts) > 1
+            and sum(d.nbytes for d in self._drafts.values()) > MAX_TARGET_DRAFT_BYTES
+        ):
+            del self._drafts[next(iter(self._drafts))]
+        return draft
+
+    def get(self, ids: list[int], field: str = "drafts") -> list[TargetDraft]:
+        """The drafts ``ids``, in order; :class:`NotFoundError` naming ``{field}[i]``."""
+        found = []
+        for i, draft_id in enumerate(ids):
+            draft = self._drafts.get(draft_id)
+            if draft is None:
+                raise NotFoundError(
+                    f"no target draft {draft_id}: the cell keeps the last {MAX_TARGET_DRAFTS} "
+                    "(none after a restart), capture it again",
+                    f"{field}[{i}]",
+                )
+            found.append(draft)
+        return found
 
 
 def _vector(values: Any) -> list[float]:
@@ -191,6 +289,8 @@ class Cell(Protocol):
     def robot_scan_progress(self, run_id: int, since: int = 0) -> dict[str, Any]: ...
     def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]: ...
     def capture_image(self, sensor: str) -> dict[str, Any]: ...
+    def capture_target(self, sensor: str) -> dict[str, Any]: ...
+    def target_drafts(self, ids: list[int]) -> list[TargetDraft]: ...
     def scan_plan(self, sphere: str | None = None, extra: int = 0) -> dict[str, Any]: ...
     def target_plan(self) -> dict[str, Any]: ...
     def state(self) -> dict[str, Any]: ...
@@ -478,6 +578,27 @@ class CellService:
         answer["hole_centres_px"] = [_vector(c) for c in found.centres_px]
         answer["reprojection_rms_px"] = float(rms)
         return answer
+
+    # --- target drafts ---------------------------------------------------------------
+    @functools.cached_property
+    def _target_drafts(self) -> TargetDrafts:
+        return TargetDrafts()
+
+    def capture_target(self, sensor: str) -> dict[str, Any]:
+        """Both images of a target capture for stationary ``sensor`` where the robot is
+        (the flexible camera's, then ``sensor``'s: :meth:`capture_image`), kept as a
+        draft; :meth:`TargetDraft.as_json`."""
+        if self.station.sensor(sensor).kind != "stationary":
+            raise InputError(f"{sensor} is not a stationary sensor", "sensor")
+        with self._lock:
+            flex = self.capture_image(self.station.flexible_sensor.name)
+            stationary = self.capture_image(sensor)
+            return self._target_drafts.add(sensor, flex, stationary).as_json()
+
+    def target_drafts(self, ids: list[int]) -> list[TargetDraft]:
+        """The target drafts ``ids`` (404 naming ``drafts[i]`` for one not kept)."""
+        with self._lock:
+            return self._target_drafts.get(ids)
 
     # --- plans -----------------------------------------------------------------------
     def _sphere(self, name: str | None) -> Any:

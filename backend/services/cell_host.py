@@ -43,7 +43,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import FloatArray
-from backend.services.cell import CellService, RobotScanRun, ensure_station
+from backend.services.cell import CellService, RobotScanRun, TargetDraft, ensure_station
 from backend.services.errors import ServiceError
 from backend.station.config import StationConfig
 
@@ -118,6 +118,8 @@ class CellProxy(BaseProxy):
         "robot_scan_progress",
         "capture_profile",
         "capture_image",
+        "capture_target",
+        "target_drafts",
         "scan_plan",
         "target_plan",
         "state",
@@ -199,6 +201,14 @@ class CellProxy(BaseProxy):
     def capture_image(self, sensor: str) -> dict[str, Any]:
         answer: dict[str, Any] = self._call("capture_image", sensor)
         return answer
+
+    def capture_target(self, sensor: str) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("capture_target", sensor)
+        return answer
+
+    def target_drafts(self, ids: list[int]) -> list[TargetDraft]:
+        drafts: list[TargetDraft] = self._call("target_drafts", ids)
+        return drafts
 
     def scan_plan(self, sphere: str | None = None, extra: int = 0) -> dict[str, Any]:
         plan: dict[str, Any] = self._call("scan_plan", sphere, extra)

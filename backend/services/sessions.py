@@ -24,7 +24,7 @@ the flange pose at each calibration pose from the calibrated robot model.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -46,7 +46,7 @@ from backend.services import calibrations
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.station.config import StationConfig, station_from_dict
-from db.models import Calibration, CalibrationSession, SessionInput, Station
+from db.models import Calibration, CalibrationSession, Sensor, SessionInput, Station
 
 KINDS = ("flexible", "stationary", "robot")
 #: The inputs each kind of session takes.
@@ -158,6 +158,33 @@ def _camera(params: Mapping[str, Any], view: Mapping[str, Any]) -> dict[str, Any
     return camera
 
 
+def _stationary_body(
+    station: Station,
+    flexible: Sensor,
+    sensor: Sensor,
+    T_flange_flex: Any,
+    robot: RobotCalibration | None,
+    capture: Mapping[str, Any],
+    field: str,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The contract's stationary body (Eq. 23) of one target capture with hand-eye
+    ``T_flange_flex``, and what the stored inputs keep of the flange correction."""
+    target = station.config.get("target") or {}
+    T_base_flange, correction = _flange_pose_at(robot, capture, field)
+    body: dict[str, Any] = {
+        "T_base_flange": T_base_flange,
+        "T_flange_flex": T_flange_flex,
+        "target": {
+            "holes_front_mm": target.get("holes_front_mm"),
+            "holes_back_mm": target.get("holes_back_mm"),
+            "T_front_back": target.get("T_front_back"),
+        },
+        "flex": _camera(flexible.params, capture["flex"]),
+        "stationary": _camera(sensor.params, capture["stationary"]),
+    }
+    return body, correction
+
+
 def _solve_stationary(
     session: Session, run: CalibrationSession, station: Station, who: str
 ) -> list[Calibration]:
@@ -175,24 +202,14 @@ def _solve_stationary(
     hand_eye = calibrations.get_calibration(session, hand_eye_id)
     T_flange_flex = hand_eye.T
     robot = calibrations.robot_calibration_of(hand_eye)
-    target = station.config.get("target") or {}
     latest = {capture.sensor_id: (k, capture) for k, capture in enumerate(captures)}
     made = []
     for sensor_id, (k, capture) in sorted(latest.items(), key=lambda item: item[1][0]):
         assert sensor_id is not None  # captures always name their sensor
         sensor = sensors[sensor_id]
-        T_base_flange, correction = _flange_pose_at(robot, capture.body, f"captures[{k}]")
-        body: dict[str, Any] = {
-            "T_base_flange": T_base_flange,
-            "T_flange_flex": T_flange_flex,
-            "target": {
-                "holes_front_mm": target.get("holes_front_mm"),
-                "holes_back_mm": target.get("holes_back_mm"),
-                "T_front_back": target.get("T_front_back"),
-            },
-            "flex": _camera(flexible.params, capture.body["flex"]),
-            "stationary": _camera(sensor.params, capture.body["stationary"]),
-        }
+        body, correction = _stationary_body(
+            station, flexible, sensor, T_flange_flex, robot, capture.body, f"captures[{k}]"
+        )
         if run.params.get("method") is not None:
             body["method"] = run.params["method"]
         try:
@@ -489,3 +506,52 @@ def solve_session(
             "the certified distance is a positive number of mm", "certified_distance_mm"
         )
     return _solve_robot(session, run, station, who, float(certified_distance_mm))
+
+
+# --- previews -----------------------------------------------------------------------
+
+
+def preview_stationary(
+    session: Session,
+    station_name: str,
+    calibration_id: int,
+    captures: Sequence[Mapping[str, Any]],
+    field: str = "captures",
+) -> list[dict[str, Any]]:
+    """Eq. 23 for target captures not stored, with hand-eye calibration ``calibration_id``
+    (one of the flexible sensor's, in force or not): each solved as a stationary session
+    solves it, corrected flange pose included. Stores nothing.
+
+    Each capture is a target capture's body with its ``sensor`` (a stationary sensor of
+    the station). Each answer is the contract's, with the flange pose it took
+    (``T_base_flange``) and, with a robot calibration, ``T_base_flange_reported`` and
+    ``flange_correction``. Errors name ``{field}[k]``.
+    """
+    station = get_station(session, station_name)
+    by_name = {s.name: s for s in sensors_of(session, station.id)}
+    flexible = next(s for s in by_name.values() if s.kind == "flexible")
+    hand_eye = session.get(Calibration, calibration_id)
+    if hand_eye is None:
+        raise NotFoundError(f"no calibration {calibration_id}", "calibration_id")
+    if hand_eye.sensor_id != flexible.id:
+        raise InvalidError(
+            f"calibration {calibration_id} is not one of the flexible sensor's", "calibration_id"
+        )
+    robot = calibrations.robot_calibration_of(hand_eye)
+    answers = []
+    for k, capture in enumerate(captures):
+        sensor = by_name.get(capture["sensor"])
+        if sensor is None or sensor.kind != "stationary":
+            raise InvalidError(
+                f"{capture['sensor']!r} is not a stationary sensor of {station_name!r}",
+                f"{field}[{k}].sensor",
+            )
+        body, correction = _stationary_body(
+            station, flexible, sensor, hand_eye.T, robot, capture, f"{field}[{k}]"
+        )
+        try:
+            answer = solve("stationary", body)
+        except InputError as exc:
+            raise _prefixed(exc, f"{field}[{k}]") from exc
+        answers.append({**answer, "T_base_flange": body["T_base_flange"], **correction})
+    return answers

@@ -16,13 +16,16 @@ from fastapi.testclient import TestClient
 
 from backend.engine.frames import as_nested_list, invert, transform_points
 from backend.engine.kinematics import chain_from_config
-from backend.services.cell import CellService, RobotScanRun
+from backend.services import calibrations, stations
+from backend.services.cell import MAX_TARGET_DRAFTS, CellService, RobotScanRun, TargetDrafts
+from backend.services.errors import NotFoundError
 from backend.sim.cell import SimParams
 from backend.station.captures import capture_robot_scans, capture_sphere_scans
 from backend.station.config import load_station
 from backend.station.file_driver import FileRecorder
 from backend.station.sim_driver import SimDriver
-from tests.api.conftest import auth
+from db.session import transaction
+from tests.api.conftest import auth, factory_of
 from tests.services.test_sessions_robot import plan
 
 #: A quarter of the cameras' resolution: the same optics, fast renders.
@@ -355,3 +358,156 @@ def test_robot_scan_run_replays_a_recording(
     stopped = _wait(client, started.json()["run"], tech)
     assert stopped["done"] == 0 and stopped["error"]["field"] == "joints_deg"
     assert "no recorded step" in stopped["error"]["error"]
+
+
+def _hand_eye(client: TestClient, tech: dict[str, str]) -> int:
+    """The station imported and a (not active) hand-eye of the flexible sensor: its design
+    pose, as a new calibration; its id."""
+    assert client.post("/api/v1/cell/connect", headers=tech).status_code == 200
+    with transaction(factory_of(client)) as session:
+        station = stations.get_station(session, STATION.name)
+        flexible = next(s for s in stations.sensors_of(session, station.id) if s.name == "flex")
+        calibration = calibrations.record_calibration(
+            session,
+            flexible,
+            STATION.flexible_sensor.design_pose().tolist(),
+            inputs={},
+            result={},
+            residuals=[],
+            residual_rms=None,
+            warnings=[],
+            who="test",
+        )
+        return calibration.id
+
+
+def test_target_drafts_preview_and_record_from_what_the_cell_holds(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    hand_eye = _hand_eye(client, tech)
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    made = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech)
+    assert made.status_code == 201, made.text
+    draft = made.json()
+    assert draft["sensor"] == "S01" and draft["flex"]["face"] == "front"
+    assert draft["stationary"]["face"] == "back" and draft["flex"]["image_base64"]
+    assert draft["T_base_flange"] == draft["stationary"]["T_base_flange"]
+
+    answer = client.post(
+        "/api/v1/cell/target-drafts/preview",
+        json={"calibration_id": hand_eye, "drafts": [draft["draft"]]},
+        headers=tech,
+    )
+    assert answer.status_code == 200, answer.text
+    (preview,) = answer.json()
+    assert preview["draft"] == draft["draft"] and preview["sensor"] == "S01"
+    # The contract's stateless solve of the same hole centres, poses and cameras.
+    config = {s.name: s for s in STATION.sensors}
+    body = {
+        "T_base_flange": draft["T_base_flange"],
+        "T_flange_flex": STATION.flexible_sensor.design_pose().tolist(),
+        "target": {
+            "holes_front_mm": [list(h) for h in STATION.target.holes_front_mm],
+            "holes_back_mm": [list(h) for h in STATION.target.holes_back_mm],
+            "T_front_back": [list(r) for r in STATION.target.T_front_back],
+        },
+        **{
+            view: {
+                "K": [list(r) for r in config[name].K],
+                "dist": list(config[name].dist),
+                "hole_centres_px": draft[view]["hole_centres_px"],
+            }
+            for view, name in (("flex", "flex"), ("stationary", "S01"))
+        },
+    }
+    stateless = client.post("/api/v1/solve/stationary", json=body).json()
+    # (The store's station is the cell's through JSON: equal to the last digits.)
+    assert np.allclose(preview["T_base_sensor"], stateless["T_base_sensor"], rtol=0, atol=1e-9)
+    for view, rms in stateless["reprojection_rms_px"].items():
+        assert preview["reprojection_rms_px"][view] == pytest.approx(rms, abs=1e-9)
+    assert preview["T_base_flange"] == draft["T_base_flange"]
+
+    # The session takes the draft with its images: solved as the preview, within the
+    # hole finder's second pass on the same images.
+    client.post(f"/api/v1/calibrations/{hand_eye}/activate", json={"why": "t"}, headers=tech)
+    run = client.post(
+        "/api/v1/stations/paper_cell/calibration-sessions",
+        json={"kind": "stationary"},
+        headers=tech,
+    ).json()
+    recorded = client.post(
+        "/api/v1/cell/target-drafts/record",
+        json={"session_id": run["id"], "drafts": [draft["draft"]]},
+        headers=tech,
+    )
+    assert recorded.status_code == 201, recorded.text
+    assert len(recorded.json()["input_ids"]) == 1
+    solved = client.post(f"/api/v1/calibration-sessions/{run['id']}/solve", headers=tech).json()
+    stored = np.asarray(solved[0]["T"])
+    assert np.allclose(stored, preview["T_base_sensor"], atol=1e-6)
+    inputs = client.get(f"/api/v1/calibration-sessions/{run['id']}", headers=tech).json()
+    assert (
+        inputs["inputs"][0]["body"]["stationary"]["image_base64"]
+        == (draft["stationary"]["image_base64"])
+    )
+
+
+@pytest.mark.parametrize(
+    ("path", "body", "status", "field"),
+    [
+        ("preview", {"drafts": [99]}, 404, "drafts[0]"),
+        ("preview", {"drafts": [1, 99]}, 404, "drafts[1]"),
+        ("preview", {"drafts": []}, 422, "drafts"),
+        ("preview", {"drafts": ["one"]}, 422, "drafts[0]"),
+        ("preview", {"drafts": [1], "calibration_id": 999}, 404, "calibration_id"),
+        ("record", {"drafts": [99], "session_id": 1}, 404, "drafts[0]"),
+    ],
+)
+def test_a_bad_or_expired_draft_is_refused_naming_its_field(
+    client: TestClient,
+    cell: CellService,
+    keys: dict[str, str],
+    path: str,
+    body: dict[str, Any],
+    status: int,
+    field: str,
+) -> None:
+    tech = auth(keys["technician"])
+    hand_eye = _hand_eye(client, tech)
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    assert (
+        client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()[
+            "draft"
+        ]
+        == 1
+    )
+    full = {"calibration_id": hand_eye, "session_id": 1, **body}
+    if path == "preview":
+        full.pop("session_id")
+    else:
+        full.pop("calibration_id")
+    answer = client.post(f"/api/v1/cell/target-drafts/{path}", json=full, headers=tech)
+    assert answer.status_code == status, answer.text
+    assert answer.json()["field"] == field
+    assert (
+        client.post("/api/v1/cell/target-drafts", json={"sensor": "flex"}, headers=tech).json()[
+            "field"
+        ]
+        == "sensor"
+    )
+
+
+def test_the_cell_keeps_the_newest_drafts_only() -> None:
+    drafts = TargetDrafts()
+    view = {"sensor": "S01", "T_base_flange": np.eye(4).tolist(), "joints_deg": None}
+    made = [
+        drafts.add("S01", {**view, "image_base64": "x"}, {**view, "image_base64": "y"})
+        for _ in range(MAX_TARGET_DRAFTS + 2)
+    ]
+    assert [d.id for d in drafts.get([made[2].id, made[-1].id])] == [3, MAX_TARGET_DRAFTS + 2]
+    with pytest.raises(NotFoundError) as dropped:
+        drafts.get([made[2].id, made[1].id])
+    assert dropped.value.field == "drafts[1]" and "capture it again" in dropped.value.message

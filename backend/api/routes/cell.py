@@ -4,8 +4,10 @@ The technician's wizard drives the robot and the sensors only through these rout
 (:mod:`backend.services.cell`). Moving, capturing, planning and switching between the
 simulated cell and a replayed recording (offline mode) admit technicians and admins; the
 state may be read by any key, and without one, so a screen without a key still shows
-the cell (read-only). Nothing here writes calibrations: those go through
-``/calibration-sessions``.
+the cell (read-only). A target capture (``/target-drafts``) is kept in the cell as a
+draft: the stationary preview is solved from the drafts, and the drafts are added to a
+stationary session, from what the cell holds. Nothing here writes calibrations: those go
+through ``/calibration-sessions``.
 
 The cell is one per server: the app's own :class:`~backend.services.cell.CellService`, or,
 when ``hvi serve`` runs several workers (``Settings.cell_address`` set), a proxy of the one
@@ -30,8 +32,16 @@ from pydantic import BaseModel, Field
 from backend.api.deps import READERS, SessionDep, TechnicianCaller, caller
 from backend.api.errors import RETRY_AFTER_S
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict
+from backend.engine.errors import InputError
 from backend.engine.frames import as_nested_list, parse_pose
-from backend.services.cell import MAX_EXTRA_SCANS, MAX_ROBOT_SCANS, Cell, CellService
+from backend.services import sessions
+from backend.services.cell import (
+    MAX_EXTRA_SCANS,
+    MAX_ROBOT_SCANS,
+    MAX_TARGET_DRAFTS,
+    Cell,
+    CellService,
+)
 from backend.services.cell_host import CellProxy, CellUnavailableError, connect_cell
 from backend.settings import Settings
 
@@ -136,6 +146,43 @@ class RobotScansStarted(BaseModel):
     total: int
 
 
+class TargetDraftRequest(Strict):
+    sensor: Name
+
+
+DraftIds = list[Annotated[int, Field(ge=1, le=2**31 - 1)]]
+
+
+class PreviewRequest(Strict):
+    """Target drafts to solve (Eq. 23) with hand-eye calibration ``calibration_id`` (one of
+    the flexible sensor's, e.g. the new one a flexible or robot session solved)."""
+
+    calibration_id: Annotated[int, Field(ge=1, le=2**31 - 1)]
+    drafts: DraftIds = Field(min_length=1, max_length=MAX_TARGET_DRAFTS)
+
+
+class RecordRequest(Strict):
+    """Target drafts to add to ``stationary`` calibration session ``session_id``."""
+
+    session_id: Annotated[int, Field(ge=1, le=2**31 - 1)]
+    drafts: DraftIds = Field(min_length=1, max_length=MAX_TARGET_DRAFTS)
+
+
+class Recorded(BaseModel):
+    input_ids: list[int]
+
+
+def _draft_captures(cell: Cell, ids: list[int], images: bool) -> list[dict[str, Any]]:
+    """The target-capture bodies of drafts ``ids`` (errors name ``drafts[i]``)."""
+    captures = []
+    for i, draft in enumerate(cell.target_drafts(ids)):
+        try:
+            captures.append(draft.capture(images))
+        except InputError as exc:
+            raise InputError(exc.message, f"drafts[{i}].{exc.field}") from exc
+    return captures
+
+
 class Mode(BaseModel):
     station: str
     mode: str
@@ -186,6 +233,55 @@ def capture_image(
     """An image from ``sensor``'s camera (PNG, base64) with the target's holes found in it
     and the reprojection error of the face's pose."""
     return cell_of(request).capture_image(body.sensor)
+
+
+@router.post("/target-drafts", status_code=201, responses=ERRORS)
+def capture_target(
+    request: Request, body: TargetDraftRequest, _caller: TechnicianCaller
+) -> dict[str, Any]:
+    """A target capture for stationary ``sensor`` where the robot is: both cameras' images
+    (the flexible camera's front face, then ``sensor``'s back face, as
+    ``/capture/image`` answers them), kept in the cell as a draft whose id (``draft``)
+    the preview and the session take, so the images need not be sent back."""
+    return cell_of(request).capture_target(body.sensor)
+
+
+@router.post("/target-drafts/preview", responses=ERRORS)
+def preview_targets(
+    request: Request, body: PreviewRequest, session: SessionDep, _caller: TechnicianCaller
+) -> list[dict[str, Any]]:
+    """Each draft's stationary sensor solved (Eq. 23) with hand-eye ``calibration_id`` from
+    the hole centres the cell found, as a stationary session would (the corrected flange
+    pose with a robot calibration): per draft the solve's answer with ``draft``, ``sensor``
+    and the ``T_base_flange`` it took. Stores nothing; 404 naming ``drafts[i]`` for a draft
+    the cell no longer keeps."""
+    cell = cell_of(request)
+    captures = _draft_captures(cell, body.drafts, images=False)
+    answers = sessions.preview_stationary(
+        session, cell.station.name, body.calibration_id, captures, "drafts"
+    )
+    return [
+        {"draft": draft, "sensor": capture["sensor"], **answer}
+        for draft, capture, answer in zip(body.drafts, captures, answers, strict=True)
+    ]
+
+
+@router.post("/target-drafts/record", status_code=201, response_model=Recorded, responses=ERRORS)
+def record_targets(
+    request: Request, body: RecordRequest, session: SessionDep, _caller: TechnicianCaller
+) -> Recorded:
+    """Add the drafts, with their images, to a ``stationary`` calibration session as its
+    target captures (as ``/calibration-sessions/{id}/target-captures`` would), in order."""
+    captures = _draft_captures(cell_of(request), body.drafts, images=True)
+    ids = []
+    for capture in captures:
+        document = {k: v for k, v in capture.items() if k != "sensor"}
+        item = sessions.add_input(
+            session, body.session_id, "target_capture", document, capture["sensor"]
+        )
+        ids.append(item.id)
+    session.commit()
+    return Recorded(input_ids=ids)
 
 
 @router.get("/scan-plan", responses=ERRORS)
