@@ -1,12 +1,12 @@
 """The wizard's only way to the station: its REST API (``/api/v1``).
 
-:class:`StationApi` wraps the routes the recalibration uses — the cell
-(``/cell/...``: state, moves, captures, plans, offline mode), calibration sessions
-(create, add sphere scans and target captures, solve; a robot session's scan plan and
-robot scans, and the cell's background run of that plan), calibrations (read, difference,
-activate, history, rollback) and the stateless solver (``/solve/stationary``, for the
-preview before anything is stored). Every failure becomes an :class:`ApiError` carrying
-the API's own message and field, which the wizard shows as a notification.
+:class:`StationApi` wraps the routes the recalibration uses — the cell (``/cell/...``:
+state, moves, captures, target drafts with their preview and recording into a session,
+plans, offline mode), calibration sessions (create, add sphere scans, solve; a robot
+session's scan plan and robot scans, and the cell's background run of that plan) and
+calibrations (read, difference, activate, history, rollback). Every failure becomes an
+:class:`ApiError` carrying the API's own message and field, which the wizard shows as a
+notification.
 """
 
 from __future__ import annotations
@@ -79,84 +79,77 @@ class StationApi:
         message = body.get("error") or body.get("detail") or response.reason_phrase
         raise ApiError(str(message), response.status_code, str(body.get("field") or ""))
 
+    def _dict(self, method: str, path: str, **kwargs: Any) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call(method, path, **kwargs)
+        return answer
+
+    def _list(self, method: str, path: str, **kwargs: Any) -> list[dict[str, Any]]:
+        answer: list[dict[str, Any]] = self._call(method, path, **kwargs)
+        return answer
+
     # --- the cell --------------------------------------------------------------------
     def cell_state(self) -> dict[str, Any]:
-        state: dict[str, Any] = self._call("GET", "/cell/state")
-        return state
+        return self._dict("GET", "/cell/state")
 
     def connect(self) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("POST", "/cell/connect")
-        return answer
+        return self._dict("POST", "/cell/connect")
 
     def move(self, T_base_flange: list[list[float]]) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "POST", "/cell/move", json={"T_base_flange": T_base_flange}
-        )
-        return answer
+        return self._dict("POST", "/cell/move", json={"T_base_flange": T_base_flange})
 
     def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:
         body: dict[str, Any] = {"sensor": sensor}
         if sphere is not None:
             body["sphere"] = sphere
-        answer: dict[str, Any] = self._call("POST", "/cell/capture/profile", json=body)
-        return answer
+        return self._dict("POST", "/cell/capture/profile", json=body)
 
-    def capture_image(self, sensor: str) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("POST", "/cell/capture/image", json={"sensor": sensor})
-        return answer
+    def capture_target(self, sensor: str) -> dict[str, Any]:
+        """Both images of a target capture for ``sensor``, kept by the cell as a draft."""
+        return self._dict("POST", "/cell/target-drafts", json={"sensor": sensor})
+
+    def preview_targets(self, calibration_id: int, drafts: list[int]) -> list[dict[str, Any]]:
+        """The cell's Eq. 23 of its drafts with hand-eye ``calibration_id`` (stores nothing):
+        the preview of step 3."""
+        body = {"calibration_id": calibration_id, "drafts": drafts}
+        return self._list("POST", "/cell/target-drafts/preview", json=body)
+
+    def record_targets(self, session_id: int, drafts: list[int]) -> dict[str, Any]:
+        """The cell's drafts added to stationary session ``session_id`` (images and all)."""
+        body = {"session_id": session_id, "drafts": drafts}
+        return self._dict("POST", "/cell/target-drafts/record", json=body)
 
     def scan_plan(self, extra: int = 0) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("GET", "/cell/scan-plan", params={"extra": extra})
-        return answer
+        return self._dict("GET", "/cell/scan-plan", params={"extra": extra})
 
     def target_plan(self) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("GET", "/cell/target-plan")
-        return answer
+        return self._dict("GET", "/cell/target-plan")
 
     def start_robot_scans(
         self, joints_deg: list[list[float]], spheres: list[str]
     ) -> dict[str, Any]:
         """Run a robot scan plan on the cell in the background (``/cell/robot-scans``)."""
-        answer: dict[str, Any] = self._call(
+        return self._dict(
             "POST", "/cell/robot-scans", json={"joints_deg": joints_deg, "spheres": spheres}
         )
-        return answer
 
     def robot_scans(self, run: int, since: int = 0) -> dict[str, Any]:
         """A robot scan run's progress and its scans from index ``since`` on."""
-        answer: dict[str, Any] = self._call(
-            "GET", f"/cell/robot-scans/{run}", params={"since": since}
-        )
-        return answer
+        return self._dict("GET", f"/cell/robot-scans/{run}", params={"since": since})
 
     def use_recording(self, zipped: bytes) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
+        return self._dict(
             "POST", "/cell/offline", content=zipped, headers={"Content-Type": "application/zip"}
         )
-        return answer
 
     def use_simulated(self, seed: int = 0) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("POST", "/cell/simulated", json={"seed": seed})
-        return answer
+        return self._dict("POST", "/cell/simulated", json={"seed": seed})
 
     # --- calibrations ----------------------------------------------------------------
     def create_session(self, station: str, kind: str) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "POST", f"/stations/{station}/calibration-sessions", json={"kind": kind}
-        )
-        return answer
+        return self._dict("POST", f"/stations/{station}/calibration-sessions", json={"kind": kind})
 
     def add_scan(self, session_id: int, scan: dict[str, Any]) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "POST", f"/calibration-sessions/{session_id}/sphere-scans", json=scan
-        )
-        return answer
-
-    def add_capture(self, session_id: int, capture: dict[str, Any]) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "POST", f"/calibration-sessions/{session_id}/target-captures", json=capture
-        )
-        return answer
+        return self._dict("POST", f"/calibration-sessions/{session_id}/sphere-scans", json=scan)
 
     def robot_plan(
         self, session_id: int, n_scans: int, calibration_id: int | None = None, seed: int = 0
@@ -164,16 +157,10 @@ class StationApi:
         body: dict[str, Any] = {"n_scans": n_scans, "seed": seed}
         if calibration_id is not None:
             body["calibration_id"] = calibration_id
-        answer: dict[str, Any] = self._call(
-            "POST", f"/calibration-sessions/{session_id}/robot-plan", json=body
-        )
-        return answer
+        return self._dict("POST", f"/calibration-sessions/{session_id}/robot-plan", json=body)
 
     def add_robot_scan(self, session_id: int, scan: dict[str, Any]) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "POST", f"/calibration-sessions/{session_id}/robot-scans", json=scan
-        )
-        return answer
+        return self._dict("POST", f"/calibration-sessions/{session_id}/robot-scans", json=scan)
 
     def solve_session(
         self, session_id: int, certified_distance_mm: float | None = None
@@ -182,38 +169,21 @@ class StationApi:
         kwargs: dict[str, Any] = {}
         if certified_distance_mm is not None:
             kwargs["json"] = {"certified_distance_mm": certified_distance_mm}
-        answer: list[dict[str, Any]] = self._call(
-            "POST", f"/calibration-sessions/{session_id}/solve", **kwargs
-        )
-        return answer
-
-    def solve_stationary(self, body: dict[str, Any]) -> dict[str, Any]:
-        """The contract's stateless solve (stores nothing): the preview of step 3."""
-        answer: dict[str, Any] = self._call("POST", "/solve/stationary", json=body)
-        return answer
+        return self._list("POST", f"/calibration-sessions/{session_id}/solve", **kwargs)
 
     def history(self, station: str, sensor: str) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "GET", f"/stations/{station}/sensors/{sensor}/calibrations"
-        )
-        return answer
+        return self._dict("GET", f"/stations/{station}/sensors/{sensor}/calibrations")
 
     def calibration(self, calibration_id: int) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("GET", f"/calibrations/{calibration_id}")
-        return answer
+        return self._dict("GET", f"/calibrations/{calibration_id}")
 
     def difference(self, a: int, b: int) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("GET", "/calibrations/diff", params={"a": a, "b": b})
-        return answer
+        return self._dict("GET", "/calibrations/diff", params={"a": a, "b": b})
 
     def activate(self, calibration_id: int, why: str) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
-            "POST", f"/calibrations/{calibration_id}/activate", json={"why": why}
-        )
-        return answer
+        return self._dict("POST", f"/calibrations/{calibration_id}/activate", json={"why": why})
 
     def rollback(self, station: str, sensor: str, why: str) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call(
+        return self._dict(
             "POST", f"/stations/{station}/sensors/{sensor}/rollback", json={"why": why}
         )
-        return answer

@@ -136,8 +136,8 @@ def new_wizard(server: viser.ViserServer, url: str) -> tuple[Wizard, Notes]:
 def connected_wizard(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes]:
     """A fresh wizard signed in with the technician key, at step 1."""
     wizard, notes = new_wizard(server, station.url)
-    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
-    wizard._action("Connecting", wizard.connect)
+    wizard.start.gui.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.start.connect)
     assert wizard.state.step == 1, notes
     return wizard, notes
 

@@ -11,6 +11,7 @@ import base64
 import io
 import zipfile
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -22,7 +23,8 @@ import viser
 from backend.station.captures import capture_sphere_scans, capture_stationary
 from backend.station.file_driver import FileRecorder
 from backend.station.sim_driver import SimDriver
-from frontend.wizard.app import Wizard, holes_overlay, stripe_plot
+from frontend.wizard.app import Wizard
+from frontend.wizard.thumbnails import holes_overlay, stripe_plot
 from tests.frontend.conftest import free_port
 from tests.frontend.wizard.conftest import (
     PARAMS,
@@ -49,25 +51,25 @@ def test_read_only_view_then_a_technician_connects(
     # Without a key: the cell is drawn, nothing can be done.
     for node in ("/base", "/base/flange", "/base/flange/sensor", "/base/S01", "/base/work"):
         assert node in wizard.cell.nodes
-    assert "Read-only" in wizard.status.content
-    assert wizard.next_btn.disabled and wizard.upload_btn.disabled
-    wizard._action("Connecting", wizard.connect)
+    assert "Read-only" in wizard.shell.status.content
+    assert wizard.shell.next_btn.disabled and wizard.start.gui.upload_btn.disabled
+    wizard._action("Connecting", wizard.start.connect)
     assert notes[-1][0] == "The station refused"
     assert "an API key is required" in notes[-1][1] and "401" in notes[-1][1]
-    wizard.key_in.value = station.keys["quality"]  # type: ignore[misc]
-    wizard._action("Connecting", wizard.connect)
+    wizard.start.gui.key_in.value = station.keys["quality"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.start.connect)
     assert "role 'quality' may not do this" in notes[-1][1]
     assert wizard.state.step == 0 and wizard.api is None
 
-    wizard.key_in.value = station.keys["technician"]  # type: ignore[misc]
-    wizard._action("Connecting", wizard.connect)
+    wizard.start.gui.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.start.connect)
     assert notes[-1][:2] == ("Connected", "station paper_cell (simulated cell)")
-    assert wizard.state.step == 1 and "Connected to **paper_cell**" in wizard.status.content
+    assert wizard.state.step == 1 and "Connected to **paper_cell**" in wizard.shell.status.content
     assert sorted(wizard.state.active) == sorted(s.name for s in STATION.sensors)
-    assert wizard.title.content == "### Step 1 of 5: Sphere scans"
+    assert wizard.shell.title.content == "### Step 1 of 5: Sphere scans"
     # Step 1 is not complete: no moving on, but Back is there.
     wizard.go(2)
-    assert wizard.state.step == 1 and not wizard.back_btn.disabled
+    assert wizard.state.step == 1 and not wizard.shell.back_btn.disabled
     wizard.toggle("/base/S01", False)
     assert wizard.cell.nodes["/base/S01"].visible is False
 
@@ -76,37 +78,42 @@ def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
     server: viser.ViserServer, station: Station
 ) -> None:
     wizard, notes = connected_wizard(server, station)
-    wizard.extra_in.value = 2  # type: ignore[misc]
-    wizard._action("Planning", wizard.propose_plan)
+    wizard.sphere_scans.gui.extra_in.value = 2  # type: ignore[misc]
+    wizard._action("Planning", wizard.sphere_scans.propose_plan)
     scans = wizard.state.scans
     assert [s.motion for s in scans] == ["translation"] * 4 + ["rotation"] * 6 + ["translation"] * 2
-    assert "Scans 0 / 12, 0 stripes taken" in wizard.scans_md.content
-    assert wizard.solve_he_btn.disabled and not wizard.scan_btn.disabled
+    assert "Scans 0 / 12, 0 stripes taken" in wizard.sphere_scans.gui.scans_md.content
+    assert (
+        wizard.sphere_scans.gui.solve_btn.disabled and not wizard.sphere_scans.gui.scan_btn.disabled
+    )
 
     # Scan 1 taken from where no sphere is in view: bad, to be retaken.
     planned = scans[0].T_base_flange
     scans[0].T_base_flange = STATION.sensor("S01").calibration_pose().tolist()
-    wizard._action("Scanning", wizard.scan_next)
+    wizard._action("Scanning", wizard.sphere_scans.scan_next)
     assert scans[0].capture is not None and scans[0].capture["bad"]
     assert notes[-1][0] == "Scan 1 is bad"
-    wizard._action("Scanning", wizard.scan_all)
-    assert "Scans 12 / 12, 12 stripes taken" in wizard.scans_md.content
-    assert wizard.solve_he_btn.disabled and wizard.progress.value == pytest.approx(91.7)
+    wizard._action("Scanning", wizard.sphere_scans.scan_all)
+    assert "Scans 12 / 12, 12 stripes taken" in wizard.sphere_scans.gui.scans_md.content
+    assert (
+        wizard.sphere_scans.gui.solve_btn.disabled
+        and wizard.shell.progress.value == pytest.approx(91.7)
+    )
     scans[0].T_base_flange = planned
-    wizard.retake_in.value = "scan 1"  # type: ignore[misc]
-    wizard._action("Retaking", wizard.retake_selected)
+    wizard.sphere_scans.gui.retake_in.value = "scan 1"  # type: ignore[misc]
+    wizard._action("Retaking", wizard.sphere_scans.retake_selected)
     assert not scans[0].capture["bad"] and scans[0].takes == 2
-    assert wizard.progress.value == 100.0 and not wizard.solve_he_btn.disabled
+    assert wizard.shell.progress.value == 100.0 and not wizard.sphere_scans.gui.solve_btn.disabled
     assert "/base/stripes/scan_12" in wizard.cell.scene._handle_from_node_name
 
     flex_before = calibration_history(station, "flex")
-    wizard._action("Solving", wizard.solve_hand_eye)
+    wizard._action("Solving", wizard.sphere_scans.solve_hand_eye)
     assert wizard.state.step == 2, notes
     he = wizard.state.hand_eye
     assert he is not None and not he["active"]
     diff = wizard.state.hand_eye_diff
     assert diff is not None and diff["a"] == flex_before["active_id"] and diff["b"] == he["id"]
-    text = wizard.hand_eye_md.content
+    text = wizard.hand_eye.gui.hand_eye_md.content
     assert f"{diff['translation_norm_mm']:.3f} mm, {diff['rotation_deg']:.4f} deg" in text
     assert f"Residual RMS **{he['result']['residual_rms_mm']:.4f} mm**" in text
     assert text.count("| translation |") == 6 and text.count("| rotation |") == 6
@@ -117,9 +124,9 @@ def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
 
 
 def _through_hand_eye(wizard: Wizard) -> None:
-    wizard._action("Planning", wizard.propose_plan)
-    wizard._action("Scanning", wizard.scan_all)
-    wizard._action("Solving", wizard.solve_hand_eye)
+    wizard._action("Planning", wizard.sphere_scans.propose_plan)
+    wizard._action("Scanning", wizard.sphere_scans.scan_all)
+    wizard._action("Solving", wizard.sphere_scans.solve_hand_eye)
     assert wizard.state.step == 2
     wizard.go(3)
     assert wizard.state.targets == [s.name for s in STATION.stationary_sensors]
@@ -130,19 +137,19 @@ def test_target_needs_mounting_and_a_closed_browser_leaves_nothing_half_written(
 ) -> None:
     wizard, notes = connected_wizard(server, station)
     _through_hand_eye(wizard)
-    assert wizard.capture_btn.disabled
-    wizard._action("Capturing", wizard.capture_next)
+    assert wizard.target.gui.capture_btn.disabled
+    wizard._action("Capturing", wizard.target.capture_next)
     assert "mount the target" in notes[-1][1] and not wizard.state.captures
     target = wizard.cell.nodes["/base/flange/sensor/target"]
     assert target.visible is False
-    wizard.mounted_in.value = True  # type: ignore[misc]
-    wizard.mount_target(True)
+    wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
+    wizard.target.mount_target(True)
     assert target.visible is True
-    wizard._action("Capturing", wizard.capture_next)
-    wizard._action("Capturing", wizard.capture_next)
+    wizard._action("Capturing", wizard.target.capture_next)
+    wizard._action("Capturing", wizard.target.capture_next)
     assert sorted(wizard.state.captures) == ["S01", "S02"]
-    assert "Sensors captured 2 / 10, solved 0" in wizard.targets_md.content
-    assert wizard.progress.value == 20.0 and wizard.next_btn.disabled
+    assert "Sensors captured 2 / 10, solved 0" in wizard.target.gui.targets_md.content
+    assert wizard.shell.progress.value == 20.0 and wizard.shell.next_btn.disabled
 
     wizard.close()  # the browser goes away here
     flex = calibration_history(station, "flex")
@@ -161,29 +168,34 @@ def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
 ) -> None:
     wizard, notes = connected_wizard(server, station)
     _through_hand_eye(wizard)
-    wizard.mounted_in.value = True  # type: ignore[misc]
-    wizard._action("Capturing", lambda: wizard.capture_target("S04"))
+    wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
+    wizard._action("Capturing", lambda: wizard.target.capture_target("S04"))
     capture = wizard.state.captures["S04"]
     overlay = holes_overlay(capture.stationary)
     green = overlay[..., 1].astype(int) - overlay[..., 0] > 100
     # A grey image with the 35 holes found circled in green.
     assert overlay.shape[1] == 360 and green.sum() > 35 * 10
-    wizard._action("Solving", wizard.solve_targets)
+    wizard._action("Solving", wizard.target.solve_targets)
     assert wizard.can_advance()
     wizard.go(4)
     assert wizard.state.step == 4
-    review = wizard.review_md.content
+    review = wizard.review.gui.review_md.content
     assert len(review.splitlines()) == 4 and "| flex |" in review and "| S04 |" in review
     assert "/base/new/S04" in wizard.cell.scene._handle_from_node_name
 
-    wizard.reason_in.value = "  "  # type: ignore[misc]
-    wizard.ask_activation()
+    wizard.review.gui.reason_in.value = "  "  # type: ignore[misc]
+    wizard.review.ask_activation()
     assert notes[-1][0] == "A reason is needed"
 
     design = {s: calibration_history(station, s)["active_id"] for s in ("flex", "S04")}
-    good = capture.stationary["image_base64"]
-    capture.stationary["image_base64"] = _png(np.full((480, 640), 40, np.uint8))
-    wizard._action("Activating", lambda: wizard.activate("S04 replaced"))
+    # The cell's draft of S04 spoilt: the session's solve of its image fails mid-way.
+    drafts = station.cell._target_drafts._drafts
+    good = drafts[capture.draft]
+    drafts[capture.draft] = replace(
+        good,
+        stationary={**good.stationary, "image_base64": _png(np.full((480, 640), 40, np.uint8))},
+    )
+    wizard._action("Activating", lambda: wizard.review.activate("S04 replaced"))
     assert notes[-1][0] == "The station refused" and "422" in notes[-1][1]
     assert "stationary.image" in notes[-1][1]
     flex = calibration_history(station, "flex")
@@ -192,15 +204,15 @@ def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
     assert calibration_history(station, "S04")["active_id"] == design["S04"]
     assert wizard.state.step == 4 and not wizard.state.activated
 
-    capture.stationary["image_base64"] = good
-    wizard._action("Activating", lambda: wizard.activate("S04 replaced"))
+    drafts[capture.draft] = good
+    wizard._action("Activating", lambda: wizard.review.activate("S04 replaced"))
     assert wizard.state.step == 5, notes
     assert sorted(wizard.state.activated) == ["S04", "flex"]
     for sensor, calibration_id in wizard.state.activated.items():
         history = calibration_history(station, sensor)
         assert history["active_id"] == calibration_id
         assert history["events"][-1]["why"] == "S04 replaced"
-    assert "Recalibration took" in wizard.done_md.content
+    assert "Recalibration took" in wizard.review.done.done_md.content
     assert wizard.state.active["S04"]["id"] == wizard.state.activated["S04"]
 
 
@@ -219,9 +231,9 @@ def test_offline_mode_calibrates_from_a_recording(
     recorded = capture_sphere_scans(recorder)
     capture_stationary(recorder, "S01")
     wizard, notes = connected_wizard(server, station)
-    wizard._action("Loading", lambda: wizard.use_recording("usb.zip", _zip(tmp_path / "usb")))
+    wizard._action("Loading", lambda: wizard.start.use_recording("usb.zip", _zip(tmp_path / "usb")))
     assert notes[-1] == ("Offline mode", "replaying usb.zip: 11 recorded steps", "blue")
-    assert "offline cell" in wizard.robot_md.content
+    assert "offline cell" in wizard.shell.robot_md.content
     _through_hand_eye(wizard)
     # The replayed stripes are the recorded ones, so the hand-eye is the contract's answer
     # to the scans as taken (up to the recording's 1e-6 rounding of poses and points).
@@ -239,14 +251,14 @@ def test_offline_mode_calibrates_from_a_recording(
     expected = httpx.post(f"{station.url}/api/v1/solve/flexible", json=body, timeout=60).json()
     assert wizard.state.hand_eye is not None
     np.testing.assert_allclose(wizard.state.hand_eye["T"], expected["T_flange_sensor"], atol=1e-5)
-    wizard.mounted_in.value = True  # type: ignore[misc]
-    wizard._action("Capturing", wizard.capture_next)
+    wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
+    wizard._action("Capturing", wizard.target.capture_next)
     assert list(wizard.state.captures) == ["S01"]
     assert wizard.state.captures["S01"].stationary["reprojection_rms_px"] < 0.1
     # S02 was not recorded: the replay says so, the wizard notifies it.
-    wizard._action("Capturing", wizard.capture_next)
+    wizard._action("Capturing", wizard.target.capture_next)
     assert "no recorded step" in notes[-1][1] and "T_base_flange" in notes[-1][1]
-    wizard._action("Switching", wizard.use_simulated)
+    wizard._action("Switching", wizard.start.use_simulated)
     assert station.cell.mode == "simulated" and wizard.state.step == 1
 
 
@@ -266,8 +278,8 @@ def test_one_action_at_a_time_and_an_unreachable_station(
 
     lost, lost_notes = new_wizard(server, f"http://127.0.0.1:{free_port()}")
     assert "does not answer" in lost_notes[-1][1]
-    lost.key_in.value = "anything"  # type: ignore[misc]
-    lost._action("Connecting", lost.connect)
+    lost.start.gui.key_in.value = "anything"  # type: ignore[misc]
+    lost._action("Connecting", lost.start.connect)
     assert "does not answer" in lost_notes[-1][1] and lost.api is None
 
 

@@ -46,29 +46,29 @@ def _scanned(server: viser.ViserServer, station: Station) -> tuple[Wizard, Notes
     wizard, notes = connected_wizard(server, station)
     wizard.go(ROBOT_STEP)
     assert wizard.state.step == ROBOT_STEP
-    assert wizard.title.content == "### Robot calibration (beyond the paper)"
-    assert wizard.robot_run_btn.disabled and wizard.robot_solve_btn.disabled
-    wizard.robot_n_in.value = N_SCANS  # type: ignore[misc]
-    wizard._action("Planning", wizard.plan_robot)
+    assert wizard.shell.title.content == "### Robot calibration (beyond the paper)"
+    assert wizard.robot.gui.run_btn.disabled and wizard.robot.gui.solve_btn.disabled
+    wizard.robot.gui.n_in.value = N_SCANS  # type: ignore[misc]
+    wizard._action("Planning", wizard.robot.plan_robot)
     plan = wizard.state.robot.plan
     assert plan is not None, notes
     # The expected accuracy and the condition number, before any scan; poses in 3D.
-    text = wizard.robot_plan_md.content
+    text = wizard.robot.gui.plan_md.content
     assert f"**Plan: {N_SCANS} scans**" in text
     assert f"Condition number **{plan['plan']['condition_number']:.1f}**" in text
     assert f"**{plan['plan']['expected_flange_error_mm']:.3f} mm**" in text
     nodes = wizard.cell.scene._handle_from_node_name
     assert f"/base/plan/pose_{N_SCANS:02d}" in nodes and "/base/plan/rays" in nodes
-    assert not wizard.robot_run_btn.disabled and wizard.robot_solve_btn.disabled
+    assert not wizard.robot.gui.run_btn.disabled and wizard.robot.gui.solve_btn.disabled
     moves = station.cell.moves
-    wizard._action("Scanning", wizard.run_robot_scans)
+    wizard._action("Scanning", wizard.robot.run_robot_scans)
     r = wizard.state.robot
     assert r.finished and len(r.scans) == N_SCANS, notes
     assert station.cell.moves == moves + N_SCANS
-    assert f"**Robot scans {N_SCANS} / {N_SCANS}**" in wizard.robot_scans_md.content
-    assert wizard.progress.value == 100.0
+    assert f"**Robot scans {N_SCANS} / {N_SCANS}**" in wizard.robot.gui.scans_md.content
+    assert wizard.shell.progress.value == 100.0
     assert f"/base/stripes/scan_{N_SCANS:02d}" in nodes
-    assert not wizard.robot_solve_btn.disabled
+    assert not wizard.robot.gui.solve_btn.disabled
     return wizard, notes
 
 
@@ -78,15 +78,15 @@ def test_robot_step_plans_scans_solves_and_activates(
     wizard, notes = _scanned(server, station)
     before = calibration_history(station, "flex")
     # No certified distance entered: the solve is refused, naming the field.
-    wizard._action("Solving", wizard.solve_robot)
+    wizard._action("Solving", wizard.robot.solve_robot)
     assert notes[-1][0] == "The station refused"
     assert "certified_distance_mm" in notes[-1][1] and wizard.state.robot.calibration is None
-    wizard.distance_in.value = _certified_distance(station)  # type: ignore[misc]
-    wizard._action("Solving", wizard.solve_robot)
+    wizard.robot.gui.distance_in.value = _certified_distance(station)  # type: ignore[misc]
+    wizard._action("Solving", wizard.robot.solve_robot)
     calibration = wizard.state.robot.calibration
     assert calibration is not None and calibration["kind"] == "robot", notes
     result = calibration["result"]
-    text = wizard.robot_result_md.content
+    text = wizard.robot.gui.result_md.content
     good = [scan for scan in wizard.state.robot.scans if not scan["bad"]]
     assert len(good) >= N_SCANS - 3 and len(calibration["residuals"]) == len(good)
     assert f"Residual RMS **{result['residual_rms_mm']:.4f} mm** over {len(good)} scans" in text
@@ -97,10 +97,10 @@ def test_robot_step_plans_scans_solves_and_activates(
     # Not yet in force.
     assert calibration_history(station, "flex")["active_id"] == before["active_id"]
 
-    wizard.robot_reason_in.value = ""  # type: ignore[misc]
-    wizard.ask_robot_activation()
+    wizard.robot.gui.reason_in.value = ""  # type: ignore[misc]
+    wizard.robot.ask_robot_activation()
     assert notes[-1][0] == "A reason is needed"
-    wizard._action("Activating", lambda: wizard.activate_robot("robot calibrated"))
+    wizard._action("Activating", lambda: wizard.robot.activate_robot("robot calibrated"))
     assert wizard.state.step == 5, notes
     history = calibration_history(station, "flex")
     assert history["active_id"] == calibration["id"]
@@ -113,25 +113,27 @@ def test_robot_calibration_goes_on_to_the_stationary_sensors(
     server: viser.ViserServer, station: Station
 ) -> None:
     wizard, notes = _scanned(server, station)
-    wizard.distance_in.value = _certified_distance(station)  # type: ignore[misc]
-    wizard._action("Solving", wizard.solve_robot)
+    wizard.robot.gui.distance_in.value = _certified_distance(station)  # type: ignore[misc]
+    wizard._action("Solving", wizard.robot.solve_robot)
     robot = wizard.state.robot.calibration
     assert robot is not None, notes
-    wizard.robot_to_targets()
+    wizard.robot.robot_to_targets()
     assert wizard.state.step == 3 and wizard.state.hand_eye == robot
-    wizard.mounted_in.value = True  # type: ignore[misc]
-    wizard.mount_target(True)
-    wizard._action("Capturing", lambda: wizard.capture_target("S02"))
+    wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
+    wizard.target.mount_target(True)
+    wizard._action("Capturing", lambda: wizard.target.capture_target("S02"))
     capture = wizard.state.captures["S02"]
     assert capture.joints_deg is not None
-    # The preview takes the calibrated robot's flange pose, not the reported one.
-    corrected = np.asarray(wizard._flange_pose_at(capture))
+    wizard._action("Solving", wizard.target.solve_targets)
+    answer = wizard.state.previews["S02"]
+    # The cell's preview takes the calibrated robot's flange pose, not the reported one.
+    assert answer["flange_correction"] == "recorded joints"
+    corrected = np.asarray(answer["T_base_flange"])
     moved = np.linalg.norm(corrected[:3, 3] - np.asarray(capture.T_base_flange)[:3, 3])
     assert moved > 0.3
-    wizard._action("Solving", wizard.solve_targets)
-    preview = np.asarray(wizard.state.previews["S02"]["T_base_sensor"])
+    preview = np.asarray(answer["T_base_sensor"])
     wizard.go(4)
-    wizard._action("Activating", lambda: wizard.activate("robot and S02"))
+    wizard._action("Activating", lambda: wizard.review.activate("robot and S02"))
     assert wizard.state.step == 5, notes
     assert wizard.state.activated["flex"] == robot["id"]
     stored = next(
