@@ -161,6 +161,13 @@ class CellScene:
         visible = self.nodes[name].visible if name in self.nodes else True
         self._node(name, self.scene.add_frame(name, show_axes=False, visible=visible))
 
+    def _empty(self, group: str, *others: str) -> None:
+        """Remove ``group`` with everything under it (and the nodes ``others``); the group
+        comes back empty, shown or hidden as it was."""
+        for name in (group, *others):
+            self.scene.remove_by_name(name)
+        self._group(group)
+
     def _draw_static(self, state: Mapping[str, Any]) -> None:
         s = self.scene
         self._node("/base", s.add_frame("/base", axes_length=0.25, axes_radius=0.008))
@@ -331,15 +338,13 @@ class CellScene:
     @_serialised
     def clear_stripes(self) -> None:
         """Remove the stripes drawn (a new scan plan)."""
-        self.scene.remove_by_name("/base/stripes")
-        self._group("/base/stripes")
+        self._empty("/base/stripes")
 
     @_serialised
     def draw_plan(self, T_base_flange: Sequence[FloatArray], spheres: Sequence[str]) -> None:
         """A robot scan plan's flange poses (small frames, purple) and a line from each to
         the sphere it scans, under ``/base/plan``."""
-        self.scene.remove_by_name("/base/plan")
-        self._group("/base/plan")
+        self._empty("/base/plan")
         centres = {
             name: np.asarray(self.sphere_centres_mm.get(name, (np.nan,) * 3), dtype=float)
             for name in set(spheres)
@@ -367,15 +372,12 @@ class CellScene:
     @_serialised
     def clear_plan(self) -> None:
         """Remove a robot scan plan's poses."""
-        self.scene.remove_by_name("/base/plan")
-        self._group("/base/plan")
+        self._empty("/base/plan")
 
     @_serialised
     def clear_new_frames(self) -> None:
         """Remove the frames of a new calibration (activated or dropped)."""
-        self.scene.remove_by_name("/base/new")
-        self.scene.remove_by_name("/base/flange/sensor_new")
-        self._group("/base/new")
+        self._empty("/base/new", "/base/flange/sensor_new")
 
     @_serialised
     def draw_new_frames(self, new_poses: Mapping[str, FloatArray], flexible: str) -> None:

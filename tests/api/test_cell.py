@@ -16,7 +16,6 @@ from fastapi.testclient import TestClient
 
 from backend.engine.frames import as_nested_list, invert, transform_points
 from backend.engine.kinematics import chain_from_config
-from backend.services import calibrations, stations
 from backend.services.cell import MAX_TARGET_DRAFTS, CellService, RobotScanRun, TargetDrafts
 from backend.services.errors import NotFoundError
 from backend.sim.cell import SimParams
@@ -27,6 +26,7 @@ from backend.station.sim_driver import SimDriver
 from db.session import transaction
 from tests.api.conftest import auth, factory_of
 from tests.services.test_sessions_robot import plan
+from tests.utils.seed import put_in_force
 
 #: A quarter of the cameras' resolution: the same optics, fast renders.
 STATION = load_station().with_image_scale(0.25)
@@ -361,24 +361,12 @@ def test_robot_scan_run_replays_a_recording(
 
 
 def _hand_eye(client: TestClient, tech: dict[str, str]) -> int:
-    """The station imported and a (not active) hand-eye of the flexible sensor: its design
-    pose, as a new calibration; its id."""
+    """The station imported and a hand-eye of the flexible sensor in force (its design
+    pose); its id."""
     assert client.post("/api/v1/cell/connect", headers=tech).status_code == 200
     with transaction(factory_of(client)) as session:
-        station = stations.get_station(session, STATION.name)
-        flexible = next(s for s in stations.sensors_of(session, station.id) if s.name == "flex")
-        calibration = calibrations.record_calibration(
-            session,
-            flexible,
-            STATION.flexible_sensor.design_pose().tolist(),
-            inputs={},
-            result={},
-            residuals=[],
-            residual_rms=None,
-            warnings=[],
-            who="test",
-        )
-        return calibration.id
+        design = STATION.flexible_sensor.design_pose()
+        return put_in_force(session, STATION.name, "flex", design, who="t", reason="test")
 
 
 def test_target_drafts_preview_and_record_from_what_the_cell_holds(
@@ -431,7 +419,6 @@ def test_target_drafts_preview_and_record_from_what_the_cell_holds(
 
     # The session takes the draft with its images: solved as the preview, within the
     # hole finder's second pass on the same images.
-    client.post(f"/api/v1/calibrations/{hand_eye}/activate", json={"why": "t"}, headers=tech)
     run = client.post(
         "/api/v1/stations/paper_cell/calibration-sessions",
         json={"kind": "stationary"},

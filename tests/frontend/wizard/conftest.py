@@ -20,7 +20,7 @@ import pytest
 import viser
 
 from backend.api.main import create_app
-from backend.services import calibrations, stations
+from backend.services import stations
 from backend.services.cell import CellService
 from backend.services.keys import create_key
 from backend.settings import REPO_ROOT, Settings
@@ -30,6 +30,7 @@ from db.migrate import upgrade
 from db.session import transaction
 from frontend.wizard.app import Wizard
 from tests.frontend.conftest import free_port, serve
+from tests.utils.seed import put_in_force
 
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "wizard"
 STATION = load_station().with_image_scale(0.5)
@@ -55,21 +56,16 @@ def seed_design_calibrations(app: Any) -> None:
     """Import the station and put its design poses in force, as a commissioned cell has
     some calibration in force (the review then compares old against new)."""
     with transaction(app.state.sessionmaker) as session:
-        row = stations.import_station(session, stations.spec_from_config(STATION))
-        for sensor in stations.sensors_of(session, row.id):
-            design = STATION.sensor(sensor.name).design_pose()
-            calibration = calibrations.record_calibration(
+        stations.import_station(session, stations.spec_from_config(STATION))
+        for sensor in STATION.sensors:
+            put_in_force(
                 session,
-                sensor,
-                design.tolist(),
-                inputs={},
-                result={},
-                residuals=[],
-                residual_rms=None,
-                warnings=[],
+                STATION.name,
+                sensor.name,
+                sensor.design_pose(),
                 who="commissioning",
+                reason=DESIGN_REASON,
             )
-            calibrations.activate(session, calibration.id, "commissioning", DESIGN_REASON)
 
 
 @contextmanager
