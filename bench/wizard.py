@@ -60,19 +60,21 @@ def recalibrate(station: StationConfig, params: SimParams, directory: Path) -> d
     wizard = Wizard(
         viewer.gui, viewer.scene, lambda *n: notes.append(n), f"http://127.0.0.1:{port}", 3600
     )
-    wizard.key_in.value = key  # type: ignore[misc]
+    wizard.start.gui.key_in.value = key  # type: ignore[misc]
     times: dict[str, float] = {}
     try:
-        wizard.connect()
-        _timed(times, "scan plan", wizard.propose_plan)
-        _timed(times, "10 sphere scans", wizard.scan_all)
-        _timed(times, "hand-eye solve (stored)", wizard.solve_hand_eye)
+        wizard.start.connect()
+        _timed(times, "scan plan", wizard.sphere_scans.propose_plan)
+        _timed(times, "10 sphere scans", wizard.sphere_scans.scan_all)
+        _timed(times, "hand-eye solve (stored)", wizard.sphere_scans.solve_hand_eye)
         wizard.go(3)
-        wizard.mounted_in.value = True  # type: ignore[misc]
-        _timed(times, "10 target captures (20 images)", wizard.capture_all)
-        _timed(times, "stationary previews", wizard.solve_targets)
+        wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
+        _timed(times, "10 target captures (20 images)", wizard.target.capture_all)
+        _timed(times, "stationary previews", wizard.target.solve_targets)
         wizard.go(4)
-        _timed(times, "activation (store, solve, activate 11)", lambda: wizard.activate("bench"))
+        _timed(
+            times, "activation (store, solve, activate 11)", lambda: wizard.review.activate("bench")
+        )
         assert wizard.state.step == 5 and len(wizard.state.activated) == 11, notes
         times["whole recalibration"] = sum(times.values())
     finally:

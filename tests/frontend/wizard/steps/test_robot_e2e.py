@@ -14,7 +14,7 @@ from playwright.sync_api import Page, expect
 
 from backend.station.sim_driver import SimDriver
 from tests.frontend.wizard.conftest import SCREENSHOTS, STATION, Station
-from tests.frontend.wizard.test_wizard_e2e import STEP_TIMEOUT_MS, _button, _field
+from tests.frontend.wizard.test_app_e2e import STEP_TIMEOUT_MS, _button, _field
 
 REASON = "robot serviced: kinematics recalibrated"
 

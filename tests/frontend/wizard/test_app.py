@@ -24,7 +24,7 @@ from backend.station.captures import capture_sphere_scans, capture_stationary
 from backend.station.file_driver import FileRecorder
 from backend.station.sim_driver import SimDriver
 from frontend.wizard.app import Wizard
-from frontend.wizard.thumbnails import holes_overlay, stripe_plot
+from frontend.wizard.thumbnails import holes_overlay
 from tests.frontend.conftest import free_port
 from tests.frontend.wizard.conftest import (
     PARAMS,
@@ -281,40 +281,3 @@ def test_one_action_at_a_time_and_an_unreachable_station(
     lost.start.gui.key_in.value = "anything"  # type: ignore[misc]
     lost._action("Connecting", lost.start.connect)
     assert "does not answer" in lost_notes[-1][1] and lost.api is None
-
-
-def test_stripe_plot_draws_the_fitted_circle() -> None:
-    t = np.linspace(0.2, 2.6, 200)
-    n = np.array([0.0, -0.9284766908852593, 0.3713906763541037])
-    a = np.cross(n, [0.0, 0.0, 1.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(n, a)
-    centre = np.array([0.0, -1.0, 248.0])
-    points = centre + 24.0 * (np.outer(np.cos(t), a) + np.outer(np.sin(t), b))
-    capture = {
-        "profile_mm": points.tolist(),
-        "fit": {
-            "circle_centre_mm": centre.tolist(),
-            "circle_radius_mm": 24.0,
-            "plane_normal": n.tolist(),
-        },
-        "bad": False,
-    }
-    image = stripe_plot(capture).astype(int)
-    # The circle (blue) all round at the plot's radius, the stripe (yellow) on its arc only.
-    radius_px = 0.42 * 240
-
-    def polar(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ys, xs = np.nonzero(mask)
-        return np.hypot(xs - 180, 120 - ys), np.degrees(np.arctan2(120 - ys, xs - 180)) % 360
-
-    blue = image[..., 2] - image[..., 0] > 60
-    yellow = (image[..., 0] > 200) & (image[..., 2] < 60)
-    r_blue, _ = polar(blue)
-    assert np.all(np.abs(r_blue - radius_px) < 2.0)
-    _, a_drawn = polar(blue | yellow)
-    assert np.all(np.diff(np.sort(a_drawn)) < 2.0) and np.ptp(a_drawn) > 355
-    r_yellow, a_yellow = polar(yellow)
-    assert np.all(np.abs(r_yellow - radius_px) < 2.5)
-    span = np.degrees(2.6 - 0.2)
-    assert np.ptp(a_yellow) == pytest.approx(span, abs=3.0)

@@ -14,7 +14,7 @@ from backend.station.captures import capture_sphere_scans
 from backend.station.file_driver import FileRecorder
 from backend.station.sim_driver import SimDriver
 from tests.frontend.wizard.conftest import PARAMS, SEED, STATION, Station
-from tests.frontend.wizard.test_wizard_e2e import STEP_TIMEOUT_MS, _button, _field, _shot
+from tests.frontend.wizard.test_app_e2e import STEP_TIMEOUT_MS, _button, _field, _shot
 
 
 def test_offline_mode_from_an_uploaded_recording(

@@ -1,6 +1,6 @@
 """The wizard's robot calibration step (issue 9), its callbacks called directly against
 the station's live API over the simulated cell (no browser), as in
-``test_wizard_callbacks.py``.
+``tests/frontend/wizard/test_app.py``.
 
 The step plans the scans (accuracy shown before scanning, the poses drawn in 3D), runs
 them on the cell with progress, solves with the certified sphere distance and shows the
