@@ -237,7 +237,8 @@ def test_the_cell_answers_as_a_one_worker_app_does(
         ("POST", "/cell/move", {"json": at_target}),
         ("POST", "/cell/capture/image", {"json": {"sensor": target.name}}),
         ("POST", "/cell/target-drafts", {"json": {"sensor": target.name}}),
-        ("POST", "/cell/target-drafts/preview", {"json": {"calibration_id": 1, "drafts": [2]}}),
+        ("POST", "/cell/target-drafts/preview", {"json": {"calibration_id": 999, "drafts": [1]}}),
+        ("POST", "/cell/target-drafts/preview", {"json": {"calibration_id": 999, "drafts": [2]}}),
         ("GET", "/cell/scan-plan?extra=3", {}),
         ("POST", "/cell/robot-scans", {"json": run_body}),
         ("POST", "/cell/move", {"json": SCAN_POSE}),
@@ -251,7 +252,7 @@ def test_the_cell_answers_as_a_one_worker_app_does(
         assert _normalised(many) == _normalised(one), (path, many.text[:300], one.text[:300])
         statuses.append(many.status_code)
     assert statuses == [
-        *(200, 422, 422, 422, 404, 422, 200, 200, 200, 200, 201, 404),
+        *(200, 422, 422, 422, 404, 422, 200, 200, 200, 200, 201, 404, 404),
         *(200, 202, 409, 409, 409),
     ]
     # The run's scans (stripes and sphere fits) come back as the one-worker cell took them.
