@@ -10,6 +10,8 @@ product's readings, each through its own flange pose).
 
 from __future__ import annotations
 
+import numpy as np
+
 from backend.engine.frames import FloatArray, transform_points
 
 
