@@ -498,3 +498,39 @@ def test_the_cell_keeps_the_newest_drafts_only() -> None:
     with pytest.raises(NotFoundError) as dropped:
         drafts.get([made[2].id, made[1].id])
     assert dropped.value.field == "drafts[1]" and "capture it again" in dropped.value.message
+
+
+def test_the_preview_takes_a_hand_eye_of_the_flexible_sensor_only(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    _hand_eye(client, tech)
+    with transaction(factory_of(client)) as session:
+        design = STATION.sensor("S01").design_pose()
+        stationary = put_in_force(session, STATION.name, "S01", design, who="t", reason="test")
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    draft = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()
+    answer = client.post(
+        "/api/v1/cell/target-drafts/preview",
+        json={"calibration_id": stationary, "drafts": [draft["draft"]]},
+        headers=tech,
+    )
+    assert answer.status_code == 422 and answer.json()["field"] == "calibration_id"
+    assert "not one of the flexible sensor's" in answer.json()["error"]
+
+
+def test_a_draft_without_holes_found_is_refused_naming_its_view(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    hand_eye = _hand_eye(client, tech)
+    scan = client.get("/api/v1/cell/scan-plan", headers=tech).json()["scans"][0]
+    # Over the sphere: the target on its rod is in the flexible camera's view, not S01's.
+    client.post("/api/v1/cell/move", json={"T_base_flange": scan["T_base_flange"]}, headers=tech)
+    draft = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()
+    assert draft["stationary"]["hole_centres_px"] is None and draft["stationary"]["problem"]
+    body = {"calibration_id": hand_eye, "drafts": [draft["draft"]]}
+    answer = client.post("/api/v1/cell/target-drafts/preview", json=body, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "drafts[0].stationary"
+    assert "no holes found in S01's image: capture it again" in answer.json()["error"]
