@@ -46,6 +46,12 @@ def _sim(cell: CellService) -> SimDriver:
     return cell.driver
 
 
+def _to_first_target(client: TestClient, tech: dict[str, str]) -> None:
+    """The robot moved to hold the target over the first stationary sensor (S01)."""
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+
+
 def test_state_is_readable_without_a_key_but_not_with_a_wrong_one(
     client: TestClient, cell: CellService, keys: dict[str, str]
 ) -> None:
@@ -158,8 +164,7 @@ def test_profile_capture_fits_the_true_sphere(
     assert body["n_points"] == sum(p is not None for p in body["profile_mm"])
 
     # Looking at the target's pose instead: no sphere in view, the scan is flagged bad.
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     body = client.post("/api/v1/cell/capture/profile", json={"sensor": "flex"}, headers=tech).json()
     assert body["bad"] is True and body["fit"] is None and body["problem"]
     answer = client.post("/api/v1/cell/capture/profile", json={"sensor": "S99"}, headers=tech)
@@ -174,8 +179,7 @@ def test_image_capture_finds_the_holes_of_each_face(
     client: TestClient, cell: CellService, keys: dict[str, str]
 ) -> None:
     tech = auth(keys["technician"])
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     for sensor, face in (("flex", "front"), ("S01", "back")):
         body = client.post(
             "/api/v1/cell/capture/image", json={"sensor": sensor}, headers=tech
@@ -374,8 +378,7 @@ def test_target_drafts_preview_and_record_from_what_the_cell_holds(
 ) -> None:
     tech = auth(keys["technician"])
     hand_eye = _hand_eye(client, tech)
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     made = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech)
     assert made.status_code == 201, made.text
     draft = made.json()
@@ -463,8 +466,7 @@ def test_a_bad_or_expired_draft_is_refused_naming_its_field(
 ) -> None:
     tech = auth(keys["technician"])
     hand_eye = _hand_eye(client, tech)
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     assert (
         client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()[
             "draft"
@@ -508,8 +510,7 @@ def test_the_preview_takes_a_hand_eye_of_the_flexible_sensor_only(
     with transaction(factory_of(client)) as session:
         design = STATION.sensor("S01").design_pose()
         stationary = put_in_force(session, STATION.name, "S01", design, who="t", reason="test")
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     draft = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()
     answer = client.post(
         "/api/v1/cell/target-drafts/preview",
