@@ -46,6 +46,12 @@ def _sim(cell: CellService) -> SimDriver:
     return cell.driver
 
 
+def _to_first_target(client: TestClient, tech: dict[str, str]) -> None:
+    """The robot moved to hold the target over the first stationary sensor (S01)."""
+    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
+    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+
+
 def test_state_is_readable_without_a_key_but_not_with_a_wrong_one(
     client: TestClient, cell: CellService, keys: dict[str, str]
 ) -> None:
@@ -184,8 +190,7 @@ def test_profile_capture_fits_the_true_sphere(
     assert body["n_points"] == sum(p is not None for p in body["profile_mm"])
 
     # Looking at the target's pose instead: no sphere in view, the scan is flagged bad.
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     body = client.post("/api/v1/cell/capture/profile", json={"sensor": "flex"}, headers=tech).json()
     assert body["bad"] is True and body["fit"] is None and body["problem"]
     answer = client.post("/api/v1/cell/capture/profile", json={"sensor": "S99"}, headers=tech)
@@ -200,8 +205,7 @@ def test_image_capture_finds_the_holes_of_each_face(
     client: TestClient, cell: CellService, keys: dict[str, str]
 ) -> None:
     tech = auth(keys["technician"])
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     for sensor, face in (("flex", "front"), ("S01", "back")):
         body = client.post(
             "/api/v1/cell/capture/image", json={"sensor": sensor}, headers=tech
@@ -400,8 +404,7 @@ def test_target_drafts_preview_and_record_from_what_the_cell_holds(
 ) -> None:
     tech = auth(keys["technician"])
     hand_eye = _hand_eye(client, tech)
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     made = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech)
     assert made.status_code == 201, made.text
     draft = made.json()
@@ -489,8 +492,7 @@ def test_a_bad_or_expired_draft_is_refused_naming_its_field(
 ) -> None:
     tech = auth(keys["technician"])
     hand_eye = _hand_eye(client, tech)
-    target = client.get("/api/v1/cell/target-plan", headers=tech).json()["sensors"][0]
-    client.post("/api/v1/cell/move", json={"T_base_flange": target["T_base_flange"]}, headers=tech)
+    _to_first_target(client, tech)
     assert (
         client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()[
             "draft"
@@ -524,3 +526,38 @@ def test_the_cell_keeps_the_newest_drafts_only() -> None:
     with pytest.raises(NotFoundError) as dropped:
         drafts.get([made[2].id, made[1].id])
     assert dropped.value.field == "drafts[1]" and "capture it again" in dropped.value.message
+
+
+def test_the_preview_takes_a_hand_eye_of_the_flexible_sensor_only(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    _hand_eye(client, tech)
+    with transaction(factory_of(client)) as session:
+        design = STATION.sensor("S01").design_pose()
+        stationary = put_in_force(session, STATION.name, "S01", design, who="t", reason="test")
+    _to_first_target(client, tech)
+    draft = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()
+    answer = client.post(
+        "/api/v1/cell/target-drafts/preview",
+        json={"calibration_id": stationary, "drafts": [draft["draft"]]},
+        headers=tech,
+    )
+    assert answer.status_code == 422 and answer.json()["field"] == "calibration_id"
+    assert "not one of the flexible sensor's" in answer.json()["error"]
+
+
+def test_a_draft_without_holes_found_is_refused_naming_its_view(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    tech = auth(keys["technician"])
+    hand_eye = _hand_eye(client, tech)
+    scan = client.get("/api/v1/cell/scan-plan", headers=tech).json()["scans"][0]
+    # Over the sphere: the target on its rod is in the flexible camera's view, not S01's.
+    client.post("/api/v1/cell/move", json={"T_base_flange": scan["T_base_flange"]}, headers=tech)
+    draft = client.post("/api/v1/cell/target-drafts", json={"sensor": "S01"}, headers=tech).json()
+    assert draft["stationary"]["hole_centres_px"] is None and draft["stationary"]["problem"]
+    body = {"calibration_id": hand_eye, "drafts": [draft["draft"]]}
+    answer = client.post("/api/v1/cell/target-drafts/preview", json=body, headers=tech)
+    assert answer.status_code == 422 and answer.json()["field"] == "drafts[0].stationary"
+    assert "no holes found in S01's image: capture it again" in answer.json()["error"]
