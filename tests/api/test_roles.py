@@ -98,6 +98,9 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
             ("GET", "robot-scans/{run}"),
             ("POST", "offline"),
             ("POST", "simulated"),
+            ("POST", "target-drafts"),
+            ("POST", "target-drafts/preview"),
+            ("POST", "target-drafts/record"),
         )
     },
 }
