@@ -26,7 +26,7 @@ PLC=$(hvi keys create --role plc 2>/dev/null);     QUAL=$(hvi keys create --role
 hvi serve --port "$PORT" > "$W/serve.log" 2>&1 &
 SERVER=$!
 trap 'kill $SERVER 2>/dev/null || true' EXIT
-for _ in $(seq 100); do curl -sf "$API/health" > /dev/null && break; sleep 0.2; done
+for _ in $(seq 900); do curl -sf "$API/health" > /dev/null && break; sleep 0.2; done
 curl -sf "$API/health" | jq -c .
 
 say "the station"

@@ -42,6 +42,7 @@ from backend.services.rollups import (
     day_of,
 )
 from backend.services.stations import get_station
+from backend.services.times import utc
 from backend.services.writer_lock import hold_writer, writing
 from db.ingest import (
     ProductRow,
@@ -80,10 +81,6 @@ class IngestAnswer:
     replayed: bool
 
 
-def _as_utc(moment: datetime) -> datetime:
-    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
-
-
 def _answer(
     product_id: int | None,
     station: str,
@@ -103,7 +100,7 @@ def _answer(
         "station": station,
         "serial": serial,
         "cycle": cycle,
-        "measured_at": _as_utc(measured_at).isoformat(),
+        "measured_at": utc(measured_at).isoformat(),
         "ok": ok,
         "calibration_ids": calibration_ids,
         "offset_set_id": offset_set_id,
@@ -294,7 +291,7 @@ def ingest_product(
         where = "readings" if exc.point is None else f"readings[{order[exc.point]}].{exc.part}"
         raise InvalidError(exc.message, where) from exc
 
-    moment = _as_utc(measured_at) if measured_at is not None else datetime.now(UTC)
+    moment = utc(measured_at) if measured_at is not None else datetime.now(UTC)
     stamp = sql.stamp(moment)
     calibration_of_point = [poses[s].id for s in station.sensor_of]
     used = dict(sorted({station.sensor_names[s]: poses[s].id for s in station.sensor_of}.items()))

@@ -283,7 +283,7 @@ def test_a_dead_cell_process_answers_503_then_serve_starts_a_new_one(served: Ser
     # rest of the API goes on); then the cell process serve started again answers, a
     # fresh cell, on every worker.
     unavailable, answered_in_a_row = 0, 0
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 120
     while answered_in_a_row < 8:
         assert time.monotonic() < deadline, "no new cell process answered"
         answer = _fresh("GET", f"{api}/cell/state")

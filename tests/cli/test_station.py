@@ -162,9 +162,9 @@ def test_serve_runs_the_workers_asked_for(tmp_path: Path) -> None:
     port = free_port()
     process = start_serve(database_url, port, workers=2)
     try:
-        health = _get_json(f"http://127.0.0.1:{port}/api/v1/health", time.monotonic() + 60)
+        health = _get_json(f"http://127.0.0.1:{port}/api/v1/health", time.monotonic() + 180)
         assert health["status"] == "ok"
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120
         while True:
             workers = uvicorn_workers(process.pid)
             if len(workers) == 2 or time.monotonic() > deadline:

@@ -13,7 +13,7 @@ from typing import Any
 
 import httpx
 import pytest
-from playwright.sync_api import Browser, Page, sync_playwright
+from playwright.sync_api import Browser, Page, expect, sync_playwright
 
 from backend.api.main import create_app
 from backend.settings import REPO_ROOT, Settings
@@ -28,6 +28,9 @@ SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "dashboard"
 #: Generous: two shared cores, Chromium rendering WebGL in software, and plotly.js (3.5 MB)
 #: parsed in the background after sign-in took over 30 s once under a load average of 8.
 TIMEOUT_MS = 90_000
+#: Playwright's assertions wait 5 s by default, their own timeout beside the context's:
+#: a loaded machine renders viser's first frame slower than that.
+expect.set_options(timeout=TIMEOUT_MS)
 
 
 @dataclass
