@@ -157,9 +157,12 @@ class IngestSql:
 _SQL: dict[str, IngestSql] = {}
 
 
-def ingest_sql(dialect: Dialect, daily_upsert: str, daily_upsert_arrays: str) -> IngestSql:
-    """The statements for ``dialect`` (made once per dialect); the day-rollup upsert is the
-    rollups' (``?`` placeholders), or on PostgreSQL its array form."""
+def ingest_sql(
+    dialect: Dialect, daily_upsert: Callable[[], str], daily_upsert_arrays: Callable[[], str]
+) -> IngestSql:
+    """The statements for ``dialect``, made on its first product and kept: every later call
+    is one dict look-up. The day-rollup upsert is the rollups' (``daily_upsert()``, ``?``
+    placeholders), or on PostgreSQL its array form (``daily_upsert_arrays()``)."""
     known = _SQL.get(dialect.name)
     if known is not None:
         return known
@@ -177,7 +180,7 @@ def ingest_sql(dialect: Dialect, daily_upsert: str, daily_upsert_arrays: str) ->
         product_sql=sql(_PRODUCT_SQL) + (" RETURNING id" if returning else ""),
         point_sql=_POINT_UNNEST_SQL if arrays else sql(_POINT_SQL),
         key_insert_sql=sql(_KEY_INSERT_SQL),
-        daily_sql=daily_upsert_arrays if arrays else sql(daily_upsert),
+        daily_sql=daily_upsert_arrays() if arrays else sql(daily_upsert()),
         returning=returning,
         arrays=arrays,
         stamp=processor if processor is not None else (lambda moment: moment),

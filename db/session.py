@@ -6,8 +6,8 @@ concurrent writer waits instead of failing at once.
 
 A server's engine (``make_engine(url, checkpoint_in_background=True)``, the API's) also
 moves SQLite's WAL checkpoints off the requests: left to itself, the commit that takes
-the WAL past 1000 pages copies them into the database and syncs it, which made that
-request's latency some 20-100 ms (the ingest's p99). Its connections checkpoint only past
+the WAL past 1000 pages copies them into the database and syncs it, inside that
+request's latency (docs/api.md: it was the ingest's p99). Its connections checkpoint only past
 :data:`SERVER_AUTOCHECKPOINT_PAGES` (a safety net), and a daemon thread runs a
 ``PASSIVE`` checkpoint (which never blocks readers or the writer) every
 :data:`CHECKPOINT_EVERY_S`.

@@ -40,8 +40,8 @@ _frozen = False
 async def _lifespan(_app: FastAPI) -> AsyncIterator[None]:
     """At a process's first start, move everything imported so far out of the garbage
     collector's reach (``gc.freeze``): a full collection then walks only what requests
-    made, instead of the whole of numpy, scipy, SQLAlchemy and FastAPI (some 200 ms,
-    which was the ingest's p99). Once per process, so that test runs creating many apps
+    made, instead of the whole of numpy, scipy, SQLAlchemy and FastAPI (docs/api.md: that
+    walk was the ingest's p99). Once per process, so that test runs creating many apps
     do not keep the earlier ones alive."""
     global _frozen
     if not _frozen:

@@ -39,7 +39,7 @@ from backend.engine.workpiece import solve_321
 
 #: The 3-2-1 solve used for products. ``"so3"`` (Newton on SO(3) x R^3) finds the same
 #: root of the six Eq. 3 conditions as the paper's Eq. 5 penalty (``"penalty"``;
-#: agreement to 1e-9 mm is tested) in a third of the time.
+#: agreement to 1e-9 mm is tested) in fewer steps (docs/api.md has the timing).
 WORKPIECE_METHOD = "so3"
 
 

@@ -457,15 +457,6 @@ class RobotCalibration:
         Q = self.nominal.inverse_batch(T, near_deg)
         return self.flange_poses_from_joints(Q)
 
-    def corrected_flange_pose(
-        self, T_reported: FloatArray, near_deg: FloatArray | None = None
-    ) -> FloatArray:
-        """:meth:`corrected_flange_poses` of one reported pose (4, 4)."""
-        T = np.asarray(T_reported, dtype=float)
-        if T.shape != (4, 4):
-            raise InputError("a reported flange pose is a 4x4 matrix", "T_reported")
-        return self.corrected_flange_poses(T[None], near_deg)[0]
-
     def T_base_flange_at(
         self,
         T_reported: FloatArray,

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TypeVar
-
 from backend.engine.errors import FieldError
-
-Row = TypeVar("Row")
 
 
 class ServiceError(FieldError):
@@ -31,10 +27,3 @@ class InvalidError(ServiceError):
     """Input that is well-formed but wrong: an unknown point or sensor, a missing datum."""
 
     status_code = 422
-
-
-def found(row: Row | None, message: str, field: str) -> Row:
-    """``row`` when the store has it, else :class:`NotFoundError` (``message``, ``field``)."""
-    if row is None:
-        raise NotFoundError(message, field)
-    return row

@@ -235,7 +235,7 @@ def ingest_product(
     request = ProductRequest.of(serial, body)
     session.flush()  # the statements below go past the ORM: let them see its pending rows
     connection = session.connection()
-    sql = ingest_sql(connection.dialect, daily_upsert_sql(), daily_upsert_unnest_sql())
+    sql = ingest_sql(connection.dialect, daily_upsert_sql, daily_upsert_unnest_sql)
     in_force = sql.in_force(connection, serial, cycle, idempotency_key, station_name)
     if idempotency_key is not None:
         # No such station (or no sensors): the key may still be another request's.

@@ -6,7 +6,7 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
-from backend.services.errors import found
+from backend.services.errors import NotFoundError
 
 Row = TypeVar("Row")
 
@@ -14,4 +14,7 @@ Row = TypeVar("Row")
 def get_row(session: Session, model: type[Row], row_id: int, what: str, field: str) -> Row:
     """The ``model`` row ``row_id``; :class:`NotFoundError` ``"no {what} {row_id}"`` on
     ``field`` if there is none."""
-    return found(session.get(model, row_id), f"no {what} {row_id}", field)
+    row = session.get(model, row_id)
+    if row is None:
+        raise NotFoundError(f"no {what} {row_id}", field)
+    return row

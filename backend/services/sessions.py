@@ -39,7 +39,8 @@ from backend.engine.robot_calibration import RobotCalibration, RobotScan, identi
 from backend.engine.robot_scan_plan import plan_scans
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations
-from backend.services.errors import ConflictError, InvalidError, found
+from backend.services.errors import ConflictError, InvalidError
+from backend.services.rows import get_row
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.station.captures import ROBOT_SCANS
 from backend.station.config import StationConfig, station_from_dict
@@ -70,8 +71,7 @@ def create_session(
 
 
 def get_session(session: Session, session_id: int) -> CalibrationSession:
-    row = session.get(CalibrationSession, session_id)
-    return found(row, f"no calibration session {session_id}", "session_id")
+    return get_row(session, CalibrationSession, session_id, "calibration session", "session_id")
 
 
 def add_input(
@@ -92,6 +92,23 @@ def add_input(
     session.add(item)
     session.flush()
     return item
+
+
+def add_target_captures(
+    session: Session, session_id: int, captures: Sequence[Mapping[str, Any]]
+) -> list[SessionInput]:
+    """Add target captures in order, each a capture's body with the ``sensor`` it is for
+    (as the cell's target drafts give them)."""
+    return [
+        add_input(
+            session,
+            session_id,
+            "target_capture",
+            {k: v for k, v in capture.items() if k != "sensor"},
+            capture["sensor"],
+        )
+        for capture in captures
+    ]
 
 
 def inputs_of(session: Session, session_id: int, kind: str | None = None) -> list[SessionInput]:

@@ -6,8 +6,9 @@ on a lock they follow each other at once; the reads and the computing before the
 stay concurrent. The threads of one process queue on one lock per engine; the processes
 (``hvi serve --workers N``) on an exclusive ``flock`` of ``<database>-writer.lock``,
 which the kernel lets go when its process dies, so a killed worker never leaves it held.
-Other writers (imports, calibrations) still meet at the busy handler; elsewhere
-(PostgreSQL, in-memory SQLite) nothing changes.
+Other writers (imports, calibrations) still meet at the busy handler. An in-memory SQLite
+store has no file: its threads queue on the process's lock alone. PostgreSQL's writers
+overlap, and nothing here applies to them.
 
 Use: ``with writing(session):`` around an ingest and its commit, and
 :func:`hold_writer` just before its first write.

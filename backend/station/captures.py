@@ -10,7 +10,7 @@
 - :func:`capture_product`: one product's raw readings: every stationary point, and every
   flexible point from its taught pose with the reported flange pose.
 - :func:`capture_robot_scans`: the robot calibration's data: the robot visits the joints
-  of a :class:`~backend.engine.robot_calibration.ScanPlan` (:data:`ROBOT_SCANS` of them by
+  of a :class:`~backend.engine.robot_scan_plan.ScanPlan` (:data:`ROBOT_SCANS` of them by
   default), the flexible sensor takes a profile at each, and the sphere centre is fitted
   in the sensor frame.
 

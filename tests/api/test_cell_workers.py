@@ -35,9 +35,9 @@ from backend.settings import Settings
 from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
-from tests.frontend.conftest import free_port
 from tests.services.test_sessions_robot import plan
 from tests.utils.processes import children, cmdline, start_serve, uvicorn_workers
+from tests.utils.servers import free_port
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -19,9 +19,6 @@ from backend.api.main import create_app
 from backend.settings import REPO_ROOT, Settings
 from db.migrate import upgrade
 from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
-
-# free_port is imported from here by the wizard's and the cell workers' tests.
-from tests.utils.servers import free_port as free_port
 from tests.utils.servers import serve
 
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "dashboard"

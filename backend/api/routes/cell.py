@@ -29,7 +29,7 @@ from fastapi.routing import APIRoute
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field
 
-from backend.api.deps import READERS, SessionDep, TechnicianCaller, caller
+from backend.api.deps import READERS, SessionDep, TechnicianCaller, caller, committed
 from backend.api.errors import RETRY_AFTER_S
 from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict
 from backend.engine.errors import InputError
@@ -274,15 +274,8 @@ def record_targets(
     """Add the drafts, with their images, to a ``stationary`` calibration session as its
     target captures (as ``/calibration-sessions/{id}/target-captures`` would), in order."""
     captures = _draft_captures(cell_of(request), body.drafts, images=True)
-    ids = []
-    for capture in captures:
-        document = {k: v for k, v in capture.items() if k != "sensor"}
-        item = sessions.add_input(
-            session, body.session_id, "target_capture", document, capture["sensor"]
-        )
-        ids.append(item.id)
-    session.commit()
-    return Recorded(input_ids=ids)
+    added = sessions.add_target_captures(session, body.session_id, captures)
+    return committed(session, Recorded(input_ids=[item.id for item in added]))
 
 
 @router.get("/scan-plan", responses=ERRORS)

@@ -30,8 +30,8 @@ from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import transaction
 from frontend.wizard.app import Wizard
-from tests.frontend.conftest import free_port, serve
 from tests.utils.seed import put_in_force
+from tests.utils.servers import free_port, serve
 
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "wizard"
 STATION = load_station().with_image_scale(0.5)

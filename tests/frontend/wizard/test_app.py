@@ -25,7 +25,6 @@ from backend.station.captures import capture_sphere_scans, capture_stationary
 from backend.station.file_driver import FileRecorder
 from frontend.wizard.app import Wizard
 from frontend.wizard.thumbnails import holes_overlay
-from tests.frontend.conftest import free_port
 from tests.frontend.wizard.conftest import (
     PARAMS,
     SEED,
@@ -36,6 +35,7 @@ from tests.frontend.wizard.conftest import (
     new_wizard,
     running_station,
 )
+from tests.utils.servers import free_port
 
 
 @pytest.fixture
