@@ -30,7 +30,7 @@ from backend.station.config import load_station
 from db.migrate import upgrade
 from db.session import transaction
 from frontend.wizard.app import Wizard
-from tests.utils.seed import put_in_force
+from tests.utils.seed import put_all_in_force
 from tests.utils.servers import free_port, serve
 
 SCREENSHOTS = REPO_ROOT / "artifacts" / "screenshots" / "wizard"
@@ -57,16 +57,14 @@ def seed_design_calibrations(app: Any) -> None:
     """Import the station and put its design poses in force, as a commissioned cell has
     some calibration in force (the review then compares old against new)."""
     with transaction(app.state.sessionmaker) as session:
-        stations.import_station(session, stations.spec_from_config(STATION))
-        for sensor in STATION.sensors:
-            put_in_force(
-                session,
-                STATION.name,
-                sensor.name,
-                sensor.design_pose(),
-                who="commissioning",
-                reason=DESIGN_REASON,
-            )
+        station = stations.import_station(session, stations.spec_from_config(STATION))
+        put_all_in_force(
+            session,
+            station.id,
+            lambda name: STATION.sensor(name).design_pose(),
+            who="commissioning",
+            reason=DESIGN_REASON,
+        )
 
 
 @contextmanager
