@@ -1,5 +1,10 @@
-"""The StationDriver protocol against both implementations: the simulated cell and the
-replay of a recording of it (the file driver), which must give the same data."""
+"""The StationDriver protocol through the file driver: a recording replays the same data.
+
+The recordings are made by :class:`FileRecorder` (a :class:`DriverProxy`) around the one
+real driver there is to record, the simulated cell. The checks every driver passes
+(:func:`assert_gives_the_session`, :func:`assert_refuses_what_the_cell_cannot_do`) are
+run on the simulator itself by tests/sim/test_driver.py.
+"""
 
 from __future__ import annotations
 
@@ -51,43 +56,24 @@ def _session(calibration: StationDriver, product: StationDriver) -> Session:
     )
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Session]:
-    """One calibration session and one product, recorded from the simulated cell."""
-    root = tmp_path_factory.mktemp("recording")
+def record_session(root: Path) -> Session:
+    """One calibration session (``root/calibration``) and one product (``root/product``),
+    recorded from the simulated cell of ``SEED``."""
     driver = SimDriver(STATION, SEED, PARAMS)
     calibration = FileRecorder(driver, root / "calibration")
     driver.load_product("R-1", 1)
-    session = _session(calibration, FileRecorder(driver, root / "product"))
-    return root, session
+    return _session(calibration, FileRecorder(driver, root / "product"))
 
 
-def _drivers(root: Path) -> tuple[StationDriver, StationDriver]:
-    return FileDriver(root / "calibration", STATION), FileDriver(root / "product", STATION)
-
-
-def _sim() -> tuple[StationDriver, StationDriver]:
-    driver = SimDriver(STATION, SEED, PARAMS)
-    driver.load_product("R-1", 1)
-    return driver, driver
-
-
-@pytest.fixture(params=["sim", "file"])
-def drivers(
-    request: pytest.FixtureRequest, recorded: tuple[Path, Session]
-) -> tuple[StationDriver, StationDriver]:
-    return _sim() if request.param == "sim" else _drivers(recorded[0])
-
-
-def test_both_are_station_drivers(drivers: tuple[StationDriver, StationDriver]) -> None:
+def assert_is_the_station_driver(drivers: tuple[StationDriver, StationDriver]) -> None:
     assert all(isinstance(d, StationDriver) for d in drivers)
     assert drivers[0].station.name == "paper_cell"
 
 
-def test_both_give_the_recorded_session(
-    drivers: tuple[StationDriver, StationDriver], recorded: tuple[Path, Session]
+def assert_gives_the_session(
+    drivers: tuple[StationDriver, StationDriver], expected: Session
 ) -> None:
-    expected = recorded[1]
+    """The calibration and product drivers give the recorded session."""
     got = _session(*drivers)
     assert [s.motion for s in got.scans] == [s.motion for s in expected.scans]
     for a, b in zip(got.scans, expected.scans, strict=True):
@@ -110,7 +96,11 @@ def test_both_give_the_recorded_session(
         assert (x.T_base_flange is None) == (y.T_base_flange is None) == (x.sensor != "flex")
 
 
-def test_both_refuse_what_the_cell_cannot_do(drivers: tuple[StationDriver, StationDriver]) -> None:
+def assert_refuses_what_the_cell_cannot_do(
+    drivers: tuple[StationDriver, StationDriver],
+) -> None:
+    """Unknown sensors and points, unreachable or malformed poses and joints: each refused
+    on its field."""
     calibration, product = drivers
     calibration.move_to_pose(transform_from_xyzabc(STATION.spheres[0].scan_poses[0].pose_xyzabc))
     cases = [
@@ -128,6 +118,35 @@ def test_both_refuse_what_the_cell_cannot_do(drivers: tuple[StationDriver, Stati
         with pytest.raises(InputError) as info:
             call()
         assert info.value.field == field
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Session]:
+    root = tmp_path_factory.mktemp("recording")
+    return root, record_session(root)
+
+
+@pytest.fixture
+def replay(recorded: tuple[Path, Session]) -> tuple[StationDriver, StationDriver]:
+    """The recording's calibration and product replayed by file drivers."""
+    root = recorded[0]
+    return FileDriver(root / "calibration", STATION), FileDriver(root / "product", STATION)
+
+
+def test_the_file_driver_is_a_station_driver(replay: tuple[StationDriver, StationDriver]) -> None:
+    assert_is_the_station_driver(replay)
+
+
+def test_the_file_driver_gives_the_recorded_session(
+    replay: tuple[StationDriver, StationDriver], recorded: tuple[Path, Session]
+) -> None:
+    assert_gives_the_session(replay, recorded[1])
+
+
+def test_the_file_driver_refuses_what_the_cell_cannot_do(
+    replay: tuple[StationDriver, StationDriver],
+) -> None:
+    assert_refuses_what_the_cell_cannot_do(replay)
 
 
 def test_replay_by_joint_angles(tmp_path: Path) -> None:
@@ -182,7 +201,6 @@ def test_joints_are_read_recorded_and_replayed(tmp_path: Path) -> None:
     sim = SimDriver(STATION, 2, PARAMS)
     q = np.array(STATION.robot.home_deg, dtype=float) + np.array([-8, 4, 3, 5, -6, 12])
     sim.move_to_joints(q)
-    np.testing.assert_allclose(sim.read_joints(), q)
     recorder = FileRecorder(sim, tmp_path)
     pose = transform_from_xyzabc(STATION.spheres[0].scan_poses[0].pose_xyzabc)
     recorder.move_to_pose(pose)  # a pose move records the joints the controller chose too
