@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -23,12 +22,7 @@ from backend.services.keys import create_key
 from db.models import PointMeasurement, Product
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.services.station_builder import POINTS, readings, seed_truth, truth
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.utils.servers import free_port, wait_healthy
 
 
 def _start(url: str, port: int) -> subprocess.Popen[bytes]:
@@ -38,15 +32,13 @@ def _start(url: str, port: int) -> subprocess.Popen[bytes]:
          "--port", str(port), "--log-level", "warning"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
-    deadline = time.monotonic() + 180  # importing the app alone takes 25 s on a loaded machine
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/v1/health", timeout=1).status_code == 200:
-                return process
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    process.kill()
-    raise RuntimeError("the server did not start")
+    try:
+        # Generous: a loaded machine is slow to import the app.
+        wait_healthy(f"http://127.0.0.1:{port}/api/v1", timeout_s=180)
+    except RuntimeError as error:
+        process.kill()
+        raise RuntimeError("the server did not start") from error
+    return process
 
 
 def _seed(url: str) -> str:
@@ -61,7 +53,7 @@ def _seed(url: str) -> str:
 def test_sigkill_mid_stream_loses_no_acknowledged_product(migrated_url: str) -> None:
     url = migrated_url
     key = _seed(url)
-    port = _free_port()
+    port = free_port()
     server = _start(url, port)
     payload: dict[str, Any] = {"station": "test_cell", "readings": readings(truth())}
     acknowledged: list[str] = []

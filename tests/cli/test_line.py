@@ -5,13 +5,13 @@ from __future__ import annotations
 from fastapi.testclient import TestClient
 
 from backend.cli.line import run_line
-from backend.services import calibrations
 from backend.services.keys import ROLES, create_key
-from backend.services.stations import get_sensor, get_station, sensors_of
+from backend.services.stations import get_station
 from backend.sim.cell import SimulatedCell
 from backend.station.config import PAPER_CELL_PATH, load_station
 from db.session import transaction
 from tests.api.conftest import auth, factory_of
+from tests.utils.seed import put_all_in_force
 
 
 def test_line_posts_products_and_cmm_samples(client: TestClient) -> None:
@@ -23,20 +23,16 @@ def test_line_posts_products_and_cmm_samples(client: TestClient) -> None:
         headers={**auth(keys["admin"]), "Content-Type": "application/yaml"},
     )
     assert response.status_code == 201, response.text
-    truth = SimulatedCell(load_station(), seed=3).truth
+    config = load_station()
+    truth, flex = SimulatedCell(config, seed=3).truth, config.flexible_sensor.name
     with transaction(factory_of(client)) as session:
-        station = get_station(session, "paper_cell")
-        for sensor in sensors_of(session, station.id):
-            T = (
-                truth.T_flange_flex
-                if sensor.kind == "flexible"
-                else truth.T_base_sensor[sensor.name]
-            )
-            made = calibrations.record_calibration(
-                session, get_sensor(session, station.id, sensor.name), T.tolist(), inputs={},
-                result={}, residuals=[], residual_rms=None, warnings=[], who="t",
-            )  # fmt: skip
-            calibrations.activate(session, made.id, "t", "truth")
+        put_all_in_force(
+            session,
+            get_station(session, "paper_cell").id,
+            lambda name: truth.T_flange_flex if name == flex else truth.T_base_sensor[name],
+            who="t",
+            reason="truth",
+        )
     waits: list[float] = []
     answers = run_line(
         client, keys["plc"], seed=3, count=3, every_s=0.5, cmm_key=keys["quality"],

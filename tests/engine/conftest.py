@@ -9,19 +9,22 @@ from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_scan_plan import ScanPlan, plan_scans
 from backend.station.config import load_station
 
+STATION = load_station()
+#: The station's standard spheres as the planner and the identification take them:
+#: ``(name, centre in the base frame mm, radius mm)``.
+SPHERES = [
+    (s.name, np.asarray(s.centre_base_mm, dtype=float), s.radius_mm) for s in STATION.spheres
+]
+
 
 def station_robot_plan(greedy: bool = True) -> ScanPlan:
     """40 scans of the station's two spheres from the design hand-eye (seed 1, 300
     candidates per sphere); ``greedy=False`` is the random choice a plan should beat."""
-    station = load_station()
-    flex = station.flexible_sensor
-    spheres = [
-        (s.name, np.asarray(s.centre_base_mm, dtype=float), s.radius_mm) for s in station.spheres
-    ]
+    flex = STATION.flexible_sensor
     return plan_scans(
-        chain_from_config(station.robot),
+        chain_from_config(STATION.robot),
         flex.design_pose(),
-        spheres,
+        SPHERES,
         flex.laser_plane.as_tuple(),
         flex.standoff_mm,
         40,

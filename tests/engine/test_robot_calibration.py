@@ -27,15 +27,11 @@ from backend.sim.cell import SimParams
 from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel, RobotErrors, robot_accuracy
 from backend.station.captures import capture_robot_scans
-from backend.station.config import load_station
+from tests.engine.conftest import SPHERES, STATION
 
-STATION = load_station()
 NOMINAL = chain_from_config(STATION.robot)
 FLEX = STATION.flexible_sensor
 X0 = FLEX.design_pose()
-SPHERES = [
-    (s.name, np.asarray(s.centre_base_mm, dtype=float), s.radius_mm) for s in STATION.spheres
-]
 PAIR = ("sphere1", "sphere2")
 
 

@@ -8,9 +8,8 @@ import pytest
 from backend.engine.errors import InputError
 from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_scan_plan import ScanPlan, plan_scans
-from backend.station.config import load_station
+from tests.engine.conftest import SPHERES, STATION
 
-STATION = load_station()
 NOMINAL = chain_from_config(STATION.robot)
 LASER_PLANE = STATION.flexible_sensor.laser_plane.as_tuple()
 
@@ -35,11 +34,8 @@ def test_plan_respects_the_limits_and_beats_a_random_plan(
 
 @pytest.mark.parametrize(("n_spheres", "n_scans", "field"), [(1, 60, "spheres"), (2, 5, "n_scans")])
 def test_bad_plan_arguments_name_their_field(n_spheres: int, n_scans: int, field: str) -> None:
-    spheres = [
-        (s.name, np.asarray(s.centre_base_mm, dtype=float), s.radius_mm) for s in STATION.spheres
-    ]
     X0 = STATION.flexible_sensor.design_pose()
     with pytest.raises(InputError) as info:
-        plan_scans(NOMINAL, X0, spheres[:n_spheres], LASER_PLANE, 250.0, n_scans=n_scans)
+        plan_scans(NOMINAL, X0, SPHERES[:n_spheres], LASER_PLANE, 250.0, n_scans=n_scans)
     assert info.value.field == field
     assert info.value.message
