@@ -28,6 +28,7 @@ from backend.sim.driver import SimDriver
 from backend.sim.robot import KinematicModel, RobotErrors, robot_accuracy
 from backend.station.captures import capture_robot_scans
 from tests.engine.conftest import SPHERES, STATION
+from tests.utils.synthetic import known_robot
 
 NOMINAL = chain_from_config(STATION.robot)
 FLEX = STATION.flexible_sensor
@@ -217,19 +218,7 @@ def test_flange_pose_rule_joints_else_inverse_kinematics() -> None:
     """``T_base_flange_at``: the calibrated forward kinematics of the reported joints, else
     of the nominal inverse kinematics of the reported pose; per pose when mixed."""
     chain = replace(NOMINAL, zero_offsets_deg=NOMINAL.zero_offsets_deg + 0.05)
-    robot = RobotCalibration(
-        nominal=NOMINAL,
-        chain=chain,
-        T_flange_sensor=np.eye(4),
-        sphere_centres_base_mm={},
-        kept=[],
-        dropped=[],
-        singular_values=np.ones(1),
-        condition_number=1.0,
-        residuals_mm=np.zeros(0),
-        residual_rms_mm=0.0,
-        expected_flange_error_mm=0.0,
-    )
+    robot = known_robot(NOMINAL, chain, np.eye(4), kept=[])
     Q = np.array([[10.0, -80.0, 95.0, 5.0, 40.0, 20.0], [-15.0, -70.0, 100.0, -10.0, 35.0, 0.0]])
     T_rep = NOMINAL.flange_poses(Q)
     truth = chain.flange_poses(Q)

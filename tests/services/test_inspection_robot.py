@@ -34,6 +34,8 @@ from backend.services.stations import (
     spec_from_config,
 )
 from backend.station.config import load_station
+from tests.utils.seed import put_all_in_force
+from tests.utils.synthetic import known_robot
 
 SHIFT_MM = np.array([1.0, 0.0, 0.0])
 
@@ -42,19 +44,8 @@ def _robot_calibration(config: Any, T_flange_sensor: np.ndarray) -> RobotCalibra
     nominal = chain_from_config(config.robot)
     T_parent_joint = nominal.T_parent_joint.copy()
     T_parent_joint[0] = transform_from_rt(np.eye(3), SHIFT_MM) @ T_parent_joint[0]
-    return RobotCalibration(
-        nominal=nominal,
-        chain=replace(nominal, T_parent_joint=T_parent_joint),
-        T_flange_sensor=T_flange_sensor,
-        sphere_centres_base_mm={},
-        kept=["base x"],
-        dropped=[],
-        singular_values=np.ones(1),
-        condition_number=1.0,
-        residuals_mm=np.zeros(1),
-        residual_rms_mm=0.0,
-        expected_flange_error_mm=0.0,
-    )
+    chain = replace(nominal, T_parent_joint=T_parent_joint)
+    return known_robot(nominal, chain, T_flange_sensor, kept=["base x"])
 
 
 def _seed(session: Session) -> tuple[Any, dict[str, np.ndarray], list[dict[str, Any]]]:
@@ -62,12 +53,7 @@ def _seed(session: Session) -> tuple[Any, dict[str, np.ndarray], list[dict[str, 
     config = load_station()
     station = import_station(session, spec_from_config(config))
     poses = {s.name: s.design_pose() for s in config.sensors}
-    for name, T in poses.items():
-        made = calibrations.record_calibration(
-            session, get_sensor(session, station.id, name), T.tolist(), inputs={}, result={},
-            residuals=[], residual_rms=None, warnings=[], who="t",
-        )  # fmt: skip
-        calibrations.activate(session, made.id, "t", "design")
+    put_all_in_force(session, station.id, lambda name: poses[name], who="t", reason="design")
     chain = chain_from_config(config.robot)
     T_base_work = transform_from_xyzabc(config.panel.design_T_base_work_xyzabc)
     flexible = config.flexible_sensor.name

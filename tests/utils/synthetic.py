@@ -26,6 +26,8 @@ from backend.engine.frames import (
     transform_from_xyzabc,
     transform_points,
 )
+from backend.engine.kinematics import SerialChain
+from backend.engine.robot_calibration import RobotCalibration
 
 #: Standard DH rows (a mm, alpha deg, d mm, theta offset deg) of a KR16-class arm.
 KR16_DH = np.array(
@@ -368,3 +370,23 @@ def stripe_on_sphere(
     points[3] = None
     points[-5] = None
     return points
+
+
+def known_robot(
+    nominal: SerialChain, chain: SerialChain, T_flange_sensor: np.ndarray, kept: list[str]
+) -> RobotCalibration:
+    """A robot calibration whose calibrated ``chain`` is given (the truth), with no
+    identification behind it: its statistics are placeholders no test reads."""
+    return RobotCalibration(
+        nominal=nominal,
+        chain=chain,
+        T_flange_sensor=T_flange_sensor,
+        sphere_centres_base_mm={},
+        kept=kept,
+        dropped=[],
+        singular_values=np.ones(1),
+        condition_number=1.0,
+        residuals_mm=np.zeros(1),
+        residual_rms_mm=0.0,
+        expected_flange_error_mm=0.0,
+    )
