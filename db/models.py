@@ -6,10 +6,11 @@ Alembic's autogenerate compares against the database.
 Write-once tables: ``calibrations``, ``products``, ``point_measurements``, ``cmm_results``,
 ``offset_sets``/``offset_values`` and ``activation_events`` are only ever inserted into;
 what is *in force* lives in the small pointer tables ``active_calibrations`` (primary key
-= sensor, so at most one active calibration per sensor) and ``active_offset_sets``
-(primary key = station). Coordinates are millimetres; ``raw`` is the sensor frame,
-``base`` the robot base frame, ``work`` the workpiece frame (3-2-1), ``comp`` the work
-frame after the Eq. 25 offset, ``dev`` = ``comp`` - nominal.
+= sensor, so at most one active calibration per sensor), ``active_offset_sets`` and
+``active_robot_models`` (primary key = station; ``robot_models`` is write-once too).
+Coordinates are millimetres; ``raw`` is the sensor frame, ``base`` the robot base frame,
+``work`` the workpiece frame (3-2-1), ``comp`` the work frame after the Eq. 25 offset,
+``dev`` = ``comp`` - nominal.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ __all__ = [
     "ActivationEvent",
     "ActiveCalibration",
     "ActiveOffsetSet",
+    "ActiveRobotModel",
     "ApiKey",
     "Base",
     "Calibration",
@@ -51,6 +53,7 @@ __all__ = [
     "PointDaily",
     "PointMeasurement",
     "Product",
+    "RobotModel",
     "Sensor",
     "SessionInput",
     "Station",
@@ -178,6 +181,44 @@ class ActiveCalibration(Base):
     calibration_id: Mapped[int] = mapped_column(ForeignKey("calibrations.id"))
 
 
+class RobotModel(Base):
+    """A model of the station's robot (the robot layer of the calibration state).
+
+    ``model`` is :meth:`~backend.engine.robot_calibration.RobotCalibration.as_json`.
+    ``source`` is ``"identified"`` (a robot session's solve: ``calibration_id`` is the
+    flexible sensor's ``kind="robot"`` calibration identified with it) or ``"drift"`` (a
+    drift check's update of ``parent_id``; ``calibration_id`` is then its parent's).
+    """
+
+    __tablename__ = "robot_models"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), index=True
+    )
+    source: Mapped[str] = mapped_column(String(20))
+    calibration_id: Mapped[int | None] = mapped_column(ForeignKey("calibrations.id"), nullable=True)
+    parent_id: Mapped[int | None] = mapped_column(ForeignKey("robot_models.id"), nullable=True)
+    #: The drift check that proposed it (a plain integer: that table is not here yet).
+    drift_check_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    model: Mapped[dict[str, Any]] = mapped_column(JSON)
+    note: Mapped[str] = mapped_column(Text, default="")
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class ActiveRobotModel(Base):
+    """The robot model in force for a station; no row: the nominal robot (the controller's
+    own kinematics)."""
+
+    __tablename__ = "active_robot_models"
+
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), primary_key=True
+    )
+    robot_model_id: Mapped[int] = mapped_column(ForeignKey("robot_models.id"))
+
+
 class OffsetSet(Base):
     """Per-point Eq. 24 offsets computed from chosen products (values in ``offset_values``)."""
 
@@ -217,18 +258,24 @@ class ActiveOffsetSet(Base):
 
 
 class ActivationEvent(Base):
-    """Audit trail: who put which calibration or offset set in force, when and why."""
+    """Audit trail: who put which calibration, offset set or robot model in force, when, why.
+
+    The robot layer's events (``subject="robot"``, no sensor) are ``activate``,
+    ``rollback`` and ``nominal`` (back to the nominal robot); their ``activated_id`` and
+    ``previous_id`` are robot model ids, ``None`` standing for the nominal robot.
+    """
 
     __tablename__ = "activation_events"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     station_id: Mapped[int] = mapped_column(ForeignKey("stations.id", ondelete="CASCADE"))
-    #: "calibration" or "offset_set".
+    #: "calibration", "offset_set" or "robot".
     subject: Mapped[str] = mapped_column(String(20))
-    #: "activate" or "rollback".
+    #: "activate" or "rollback"; the robot layer also "nominal".
     action: Mapped[str] = mapped_column(String(20))
     sensor_id: Mapped[int | None] = mapped_column(ForeignKey("sensors.id"), nullable=True)
-    activated_id: Mapped[int] = mapped_column(Integer)
+    #: ``None`` only for the robot layer's "nominal" (the nominal robot put in force).
+    activated_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
     previous_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
     who: Mapped[str] = mapped_column(String(100))
     why: Mapped[str] = mapped_column(Text)
@@ -256,6 +303,9 @@ class Product(Base):
     #: ``{sensor name: calibration id}`` of every calibration the product used.
     calibration_ids: Mapped[dict[str, int]] = mapped_column(JSON)
     offset_set_id: Mapped[int | None] = mapped_column(ForeignKey("offset_sets.id"), nullable=True)
+    #: The robot model in force when the product was judged (``None``: the nominal robot);
+    #: no foreign key, so that migration 0005 added it without rebuilding the table.
+    robot_model_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
     #: The request body as received (the PLC's raw readings).
     raw: Mapped[dict[str, Any]] = mapped_column(JSON)
     request_hash: Mapped[str] = mapped_column(String(64))

@@ -9,8 +9,9 @@ A *robot* calibration (``kind="robot"``, beyond the paper) is a calibration of t
 flexible sensor too: its ``T`` is the ``T_flange_sensor`` identified jointly with the
 robot's kinematic errors, and ``result["robot"]`` holds the whole
 :class:`~backend.engine.robot_calibration.RobotCalibration` (:func:`robot_calibration_of`),
-whose corrected flange poses go with that hand-eye: the two are in force together or not
-at all.
+which its solve also records as a robot model (``backend/services/robot_models.py``, the
+robot layer). Activating a robot calibration puts both in force in one step: the hand-eye
+on the flexible sensor, its robot model on the robot layer; rollback is per layer.
 """
 
 from __future__ import annotations
@@ -24,14 +25,15 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import (
-    FloatArray,
     as_nested_list,
     invert,
     parse_pose,
     rotation_angle_deg,
 )
 from backend.engine.robot_calibration import RobotCalibration
+from backend.services import robot_models
 from backend.services.errors import ConflictError, InvalidError
+from backend.services.robot_models import flange_difference, scan_joints
 from backend.services.rows import get_row
 from db.models import ActivationEvent, ActiveCalibration, Calibration, Sensor
 
@@ -133,8 +135,18 @@ def _set_active(
 
 
 def activate(session: Session, calibration_id: int, who: str, why: str) -> ActivationEvent:
-    """Put a calibration in force for its sensor (audited)."""
-    return _set_active(session, get_calibration(session, calibration_id), "activate", who, why)
+    """Put a calibration in force for its sensor (audited).
+
+    A robot calibration also puts its robot model in force (a second event, of the robot
+    layer, with the same who and why) unless that model already is.
+    """
+    calibration = get_calibration(session, calibration_id)
+    event = _set_active(session, calibration, "activate", who, why)
+    model = robot_models.identified_model_of(session, calibration.id)
+    in_force = robot_models.robot_model_id_in_force(session, calibration.station_id)
+    if model is not None and model.id != in_force:
+        robot_models.activate_robot_model(session, model.id, who, why)
+    return event
 
 
 def rollback(session: Session, sensor: Sensor, who: str, why: str) -> ActivationEvent:
@@ -199,41 +211,6 @@ class CalibrationDifference:
     flange: dict[str, Any] | None = None
 
 
-def flange_difference(
-    a: RobotCalibration | None, b: RobotCalibration | None, joints_deg: FloatArray
-) -> dict[str, Any]:
-    """How far the flange positions of two robot models differ over ``joints_deg`` (N, 6).
-
-    ``a`` or ``b`` ``None`` stands for the nominal model (a calibration without a robot
-    part leaves the controller's own kinematics in force); a robot model's flange is its
-    calibrated chain with its gravity deflection; mm, over each joint set.
-    """
-    robot = a if a is not None else b
-    assert robot is not None
-
-    def positions(model: RobotCalibration | None) -> FloatArray:
-        poses = (
-            robot.nominal.flange_poses(joints_deg)
-            if model is None
-            else model.flange_poses_from_joints(joints_deg)
-        )
-        return np.asarray(poses[:, :3, 3])
-
-    d = np.linalg.norm(positions(b) - positions(a), axis=1)
-    return {
-        "poses": len(d),
-        "median_mm": float(np.median(d)),
-        "rms_mm": float(np.sqrt(np.mean(d**2))),
-        "max_mm": float(np.max(d)),
-    }
-
-
-def _scan_joints(calibration: Calibration) -> FloatArray | None:
-    scans = calibration.inputs.get("scans") or []
-    joints = [s["joints_deg"] for s in scans if isinstance(s, dict) and "joints_deg" in s]
-    return np.asarray(joints, dtype=float).reshape(-1, 6) if joints else None
-
-
 def difference(session: Session, a_id: int, b_id: int) -> CalibrationDifference:
     """The difference of two calibrations of the same sensor, mm and degrees."""
     a, b = get_calibration(session, a_id), get_calibration(session, b_id)
@@ -246,8 +223,8 @@ def difference(session: Session, a_id: int, b_id: int) -> CalibrationDifference:
     robot_a, robot_b = robot_calibration_of(a), robot_calibration_of(b)
     if robot_a is not None or robot_b is not None:
         # Over the poses b's robot scans were taken at (else a's).
-        joints = _scan_joints(b) if robot_b is not None else None
-        joints = joints if joints is not None else _scan_joints(a)
+        joints = scan_joints(b) if robot_b is not None else None
+        joints = joints if joints is not None else scan_joints(a)
         if joints is not None:
             flange = flange_difference(robot_a, robot_b, joints)
     return CalibrationDifference(

@@ -38,7 +38,7 @@ from backend.engine.kinematics import SerialChain, chain_from_config
 from backend.engine.robot_calibration import RobotCalibration, RobotScan, identify_robot
 from backend.engine.robot_scan_plan import plan_scans
 from backend.engine.sphere_fit import sphere_centre_from_profile
-from backend.services import calibrations
+from backend.services import calibrations, robot_models
 from backend.services.errors import ConflictError, InvalidError
 from backend.services.rows import get_row
 from backend.services.stations import get_sensor, get_station, sensors_of
@@ -473,21 +473,23 @@ def _solve_robot(
         "warnings": list(robot.warnings),
         "robot": robot.as_json(),
     }
-    return [
-        calibrations.record_calibration(
-            session,
-            _flexible_sensor(session, station),
-            robot.T_flange_sensor,
-            inputs=inputs,
-            result=result,
-            residuals=residuals,
-            residual_rms=float(robot.residual_rms_mm),
-            warnings=list(robot.warnings),
-            who=who,
-            session_id=run.id,
-            kind="robot",
-        )
-    ]
+    calibration = calibrations.record_calibration(
+        session,
+        _flexible_sensor(session, station),
+        robot.T_flange_sensor,
+        inputs=inputs,
+        result=result,
+        residuals=residuals,
+        residual_rms=float(robot.residual_rms_mm),
+        warnings=list(robot.warnings),
+        who=who,
+        session_id=run.id,
+        kind="robot",
+    )
+    robot_models.record_robot_model(
+        session, station.id, robot, source="identified", who=who, calibration_id=calibration.id
+    )
+    return [calibration]
 
 
 def solve_session(
