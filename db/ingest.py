@@ -20,17 +20,27 @@ from sqlalchemy import Row, select
 from sqlalchemy.engine import Connection, Dialect
 from sqlalchemy.orm import Session
 
-from db.models import Calibration, FeaturePoint, OffsetValue, PointMeasurement, Product, Sensor
+from db.models import (
+    Calibration,
+    FeaturePoint,
+    OffsetValue,
+    PointMeasurement,
+    Product,
+    RobotModel,
+    Sensor,
+)
 
 AXES = ("x", "y", "z")
 
-#: What is in force, one row per sensor of the station, and in the same round trip the
+#: What is in force (calibrations, offset set, robot model), one row per sensor of the
+#: station, and in the same round trip the
 #: product this (serial, cycle) already is and the product this Idempotency-Key already
 #: stored (at most one of each: both are unique). Parameters: serial, cycle, key, station.
 IN_FORCE_SQL = (
     "SELECT st.id AS station_id, st.created_at AS station_created_at, "
     "se.id AS sensor_id, c.id AS calibration_id, c.created_at AS calibration_created_at, "
     "os.id AS offset_set_id, os.created_at AS offset_set_created_at, "
+    "rm.id AS robot_model_id, rm.created_at AS robot_model_created_at, "
     "p.id AS product_id, p.request_hash AS product_hash, "
     "ir.product_id AS key_product_id, ir.request_hash AS key_hash "
     "FROM stations st JOIN sensors se ON se.station_id = st.id "
@@ -38,6 +48,8 @@ IN_FORCE_SQL = (
     "LEFT JOIN calibrations c ON c.id = ac.calibration_id "
     "LEFT JOIN active_offset_sets ao ON ao.station_id = st.id "
     "LEFT JOIN offset_sets os ON os.id = ao.offset_set_id "
+    "LEFT JOIN active_robot_models ar ON ar.station_id = st.id "
+    "LEFT JOIN robot_models rm ON rm.id = ar.robot_model_id "
     "LEFT JOIN products p ON p.station_id = st.id AND p.serial = ? AND p.cycle = ? "
     "LEFT JOIN idempotency_records ir ON ir.key = ? "
     "WHERE st.name = ?"
@@ -61,6 +73,7 @@ class ProductRow(NamedTuple):
     rps_residuals: str  # JSON
     calibration_ids: str  # JSON
     offset_set_id: int | None
+    robot_model_id: int | None
     raw: str  # JSON: the request body
     request_hash: str
 
@@ -240,12 +253,18 @@ def station_points(session: Session, station_id: int) -> Sequence[Any]:
 
 
 def calibration_poses(session: Session, ids: Sequence[int]) -> Sequence[Any]:
-    """Calibrations' ``id``, ``T``, ``kind`` and ``result``."""
+    """Calibrations' ``id``, ``T`` and ``kind``."""
     return session.execute(
-        select(Calibration.id, Calibration.T, Calibration.kind, Calibration.result).where(
-            Calibration.id.in_(ids)
-        )
+        select(Calibration.id, Calibration.T, Calibration.kind).where(Calibration.id.in_(ids))
     ).all()
+
+
+def robot_model_json(session: Session, robot_model_id: int) -> dict[str, Any]:
+    """A robot model's ``model`` (``RobotCalibration.as_json``)."""
+    model: dict[str, Any] = session.execute(
+        select(RobotModel.model).where(RobotModel.id == robot_model_id)
+    ).scalar_one()
+    return model
 
 
 def offset_values(session: Session, offset_set_id: int) -> Sequence[Any]:

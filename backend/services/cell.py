@@ -516,9 +516,11 @@ class CellService:
             radius = self._sphere(sphere).radius_mm
             profile = self.driver.capture_profile(sensor)
             T_base_flange = self.driver.read_flange_pose()
+            joints = self._reported_joints()
         answer: dict[str, Any] = {
             "sensor": sensor,
             "T_base_flange": as_nested_list(T_base_flange),
+            "joints_deg": joints,
             "profile_mm": profile_json(profile),
             "n_points": int(np.sum(np.all(np.isfinite(profile), axis=1))),
             "fit": None,

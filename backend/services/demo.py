@@ -188,11 +188,13 @@ def _commission_hand_eye(
     scans = capture_sphere_scans(driver)
     run = sessions.create_session(session, station, "flexible", {}, WHO)
     for scan in scans:
-        body = {
+        body: dict[str, Any] = {
             "T_base_flange": as_nested_list(scan.T_base_flange),
             "motion": scan.motion,
             "profile_mm": profile_json(scan.profile_mm),
         }
+        if scan.joints_deg is not None:
+            body["joints_deg"] = [float(v) for v in scan.joints_deg]
         sessions.add_input(session, run.id, "sphere_scan", body, None)
     (made,) = sessions.solve_session(session, run.id, WHO)
     _activate(session, made)

@@ -1,11 +1,13 @@
 """What ingest reads once per engine: the rows of the store that never change.
 
 A station's sensors and points (never edited once imported), each calibration's pose
-(immutable once made; a robot calibration with its parsed model) and each offset set's
-values (immutable). Which calibrations and offset set are *in force* is not kept: ingest
-reads it on every request, in the request's own transaction, so an activation committed
-by any process is used by the next product. Every entry is keyed by its row id *and*
-creation time, so a row id reused after a rollback never answers with another row's data.
+(immutable once made), each robot model's parsed
+:class:`~backend.engine.robot_calibration.RobotCalibration` (immutable) and each offset
+set's values (immutable). Which calibrations, robot model and offset set are *in force*
+is not kept: ingest reads it on every request, in the request's own transaction, so an
+activation committed by any process (of either layer) is used by the next product. Every
+entry is keyed by its row id *and* creation time, so a row id reused after a rollback
+never answers with another row's data.
 """
 
 from __future__ import annotations
@@ -49,12 +51,11 @@ class StationData:
 
 @dataclass(frozen=True)
 class Pose:
-    """A calibration: its pose, kind and (kind ``"robot"``) robot calibration."""
+    """A calibration: its pose and kind."""
 
     id: int
     T: FloatArray
     kind: str
-    robot: RobotCalibration | None = None
 
 
 @dataclass
@@ -63,6 +64,7 @@ class IngestCache:
 
     stations: dict[tuple[int, Any], StationData] = field(default_factory=dict)
     poses: dict[tuple[int, Any], Pose] = field(default_factory=dict)
+    robots: dict[tuple[int, Any], RobotCalibration] = field(default_factory=dict)
     offsets: dict[tuple[int, Any, int], FloatArray] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -90,6 +92,15 @@ class IngestCache:
                 self._remember(self.poses, active[sensor], pose)
             out[sensor] = pose
         return out
+
+    def robot_model(self, session: Session, robot_model_id: int, stamp: Any) -> RobotCalibration:
+        """The parsed robot model ``(id, created_at)`` (the one in force)."""
+        key = (robot_model_id, stamp)
+        robot = self.robots.get(key)
+        if robot is None:
+            robot = RobotCalibration.from_json(queries.robot_model_json(session, robot_model_id))
+            self._remember(self.robots, key, robot)
+        return robot
 
     def offsets_of(
         self, session: Session, offset_set_id: int, stamp: Any, station: StationData
@@ -152,6 +163,5 @@ def _load_station(session: Session, station_id: int, name: str) -> StationData:
 def _load_poses(session: Session, ids: Sequence[int]) -> dict[int, Pose]:
     out = {}
     for row in queries.calibration_poses(session, ids):
-        robot = RobotCalibration.from_json(row.result["robot"]) if row.kind == "robot" else None
-        out[row.id] = Pose(row.id, np.asarray(row.T, dtype=float), row.kind, robot)
+        out[row.id] = Pose(row.id, np.asarray(row.T, dtype=float), row.kind)
     return out

@@ -62,7 +62,7 @@ class Reading:
     reported when the flexible sensor took the reading; stationary readings have none.
     ``sensor``, when given, must be the sensor the station assigns to the point.
     ``joints_deg`` (6,), optional on flexible readings, are the robot's joints at the
-    reading: a robot calibration in force then gives the flange pose from them (else from
+    reading: a robot model in force then gives the flange pose from them (else from
     the nominal inverse kinematics of ``T_base_flange``).
     """
 
@@ -90,6 +90,7 @@ def _answer(
     ok: bool,
     calibration_ids: Mapping[str, int],
     offset_set_id: int | None,
+    robot_model_id: int | None,
     T_work_base: list[list[float]],
     points: Iterable[tuple[str, bool, list[float], list[float], list[float], list[float]]],
 ) -> dict[str, Any]:
@@ -104,6 +105,7 @@ def _answer(
         "ok": ok,
         "calibration_ids": calibration_ids,
         "offset_set_id": offset_set_id,
+        "robot_model_id": robot_model_id,
         "T_work_base": T_work_base,
         "points": [
             {
@@ -131,6 +133,7 @@ def product_answer(session: Session, product: Product, station: Station) -> dict
         product.ok,
         product.calibration_ids,
         product.offset_set_id,
+        product.robot_model_id,
         product.T_work_base,
         (
             (
@@ -228,7 +231,7 @@ def ingest_product(
         no active calibration.
     InvalidError
         Unknown, repeated or missing points; a flange pose where none belongs or missing;
-        no flange pose from the robot calibration; no workpiece frame.
+        no flange pose from the robot model in force; no workpiece frame.
     InputError
         From the engine: a bad pose.
     """
@@ -273,7 +276,11 @@ def ingest_product(
     ordered = [readings[i] for i in order]
     flexible = _check_readings(ordered, order, station, poses)
     raw = np.array([r.p_sensor_mm for r in ordered], dtype=float).reshape(len(order), 3)
-    robots = [poses[station.sensor_of[k]].robot for k in flexible]
+    robot = (
+        None
+        if first.robot_model_id is None
+        else cache.robot_model(session, first.robot_model_id, first.robot_model_created_at)
+    )
     try:
         judged = judge_product(
             raw,
@@ -284,7 +291,7 @@ def ingest_product(
             station.tol,
             station.datum,
             offsets,
-            robots if any(r is not None for r in robots) else None,
+            None if robot is None else [robot] * len(flexible),
             [ordered[k].joints_deg for k in flexible],
         )
     except ReadingError as exc:
@@ -309,6 +316,7 @@ def ingest_product(
         ),
         calibration_ids=json.dumps(used),
         offset_set_id=first.offset_set_id,
+        robot_model_id=first.robot_model_id,
         raw=request.body_json.decode("utf-8"),
         request_hash=request.digest,
     )
@@ -367,6 +375,7 @@ def ingest_product(
         judged.ok,
         used,
         first.offset_set_id,
+        first.robot_model_id,
         T_work_base,
         zip(
             station.point_names,

@@ -1,11 +1,15 @@
 """Calibration sessions: the technician's guided runs that end in calibrations.
 
 A ``flexible`` session collects sphere scans (the flange pose with a stripe profile or a
-measured centre) and solves the hand-eye ``T_flange_sensor`` (paper section 3.1,
-Eq. 9-14); a ``stationary`` session collects target captures, one or more per stationary
-sensor (flange pose, the flexible camera's and the stationary camera's view of the two
-target faces as images or hole centres) and solves each ``T_base_sensor`` (section 3.2,
-Eq. 23) with the flexible sensor's active hand-eye. Both solves go through the solver
+measured centre, and the joints where the controller reports them) and solves the
+hand-eye ``T_flange_sensor`` (paper section 3.1, Eq. 9-14) through the robot model in
+force (``backend/services/robot_models.py``): the flange poses it solves with are the
+model's corrected ones; a ``stationary`` session collects target captures, one or more
+per stationary sensor (flange pose, the flexible camera's and the stationary camera's
+view of the two target faces as images or hole centres) and solves each
+``T_base_sensor`` (section 3.2, Eq. 23) with the flexible sensor's active hand-eye and
+the robot model in force. Each records the robot model it went through
+(``robot_model_id``, ``None`` for the nominal robot). Both solves go through the solver
 contract (:func:`backend.engine.contract.solve`), so the stored inputs are exactly what a
 ``hvi solve`` run would take. A solve makes new, inactive calibrations; the session and
 its inputs are kept for review.
@@ -17,8 +21,8 @@ spheres, with the condition number and the flange accuracy to expect), robot sca
 (joint angles, sphere, and the sphere centre in the sensor frame or the stripe it is
 fitted from), and solves with the certified distance of the two sphere centres
 (:func:`~backend.engine.robot_calibration.identify_robot`): a calibration of the flexible
-sensor of kind ``"robot"``. While one is in force, the stationary solve (Eq. 23) takes
-the flange pose at each calibration pose from the calibrated robot model.
+sensor of kind ``"robot"``, and its robot model (source ``"identified"``); activating
+the calibration puts both in force.
 """
 
 from __future__ import annotations
@@ -44,7 +48,14 @@ from backend.services.rows import get_row
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.station.captures import ROBOT_SCANS
 from backend.station.config import StationConfig, station_from_dict
-from db.models import Calibration, CalibrationSession, Sensor, SessionInput, Station
+from db.models import (
+    Calibration,
+    CalibrationSession,
+    RobotModel,
+    Sensor,
+    SessionInput,
+    Station,
+)
 
 KINDS = ("flexible", "stationary", "robot")
 #: The inputs each kind of session takes.
@@ -141,19 +152,22 @@ def _solve_flexible(
     if radius is None:
         spheres = station.config.get("spheres") or [{}]
         radius = spheres[0].get("radius_mm")
-    body: dict[str, Any] = {"sphere_radius_mm": radius, "scans": scans}
+    model, robot = robot_models.robot_model_in_force(session, station.id)
+    corrected, correction = _scan_flange_poses(robot, scans)
+    body: dict[str, Any] = {"sphere_radius_mm": radius, "scans": corrected}
     for key in ("method", "centre_side"):
         if run.params.get(key) is not None:
             body[key] = run.params[key]
     answer = solve("flexible", body)
+    through = model.id if model is not None else None
     flexible = next(s for s in sensors_of(session, station.id) if s.kind == "flexible")
     return [
         calibrations.record_calibration(
             session,
             flexible,
             answer["T_flange_sensor"],
-            inputs=body,
-            result=answer,
+            inputs={**body, "robot_model_id": through, **correction},
+            result={**answer, "robot_model_id": through},
             residuals=answer["residuals_mm"],
             residual_rms=answer["residual_rms_mm"],
             warnings=answer["warnings"],
@@ -161,6 +175,40 @@ def _solve_flexible(
             session_id=run.id,
         )
     ]
+
+
+def _scan_flange_poses(
+    robot: RobotCalibration | None, scans: Sequence[Mapping[str, Any]]
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The sphere scans as the contract's flexible solve takes them, each with the flange
+    pose where the flange really was: the robot model's rule
+    (:meth:`~backend.engine.robot_calibration.RobotCalibration.T_base_flange_at`, from the
+    joints the scan recorded, else the nominal inverse kinematics of its reported pose);
+    with the nominal robot, the reported pose. Also answers what the stored inputs keep
+    of the correction (the reported poses and joints, and where each flange pose came
+    from)."""
+    contract = [{k: v for k, v in scan.items() if k != "joints_deg"} for scan in scans]
+    if robot is None:
+        return contract, {}
+    reported = [
+        parse_pose(scan["T_base_flange"], f"scans[{k}].T_base_flange")
+        for k, scan in enumerate(scans)
+    ]
+    joints = [scan.get("joints_deg") for scan in scans]
+    try:
+        T = robot.T_base_flange_at(np.stack(reported), joints)
+    except InputError as exc:
+        raise _prefixed(exc, "scans") from exc
+    for scan, T_base_flange in zip(contract, T, strict=True):
+        scan["T_base_flange"] = as_nested_list(T_base_flange)
+    return contract, {
+        "T_base_flange_reported": [as_nested_list(T_r) for T_r in reported],
+        "joints_deg": joints,
+        "flange_correction": [
+            "nominal inverse kinematics of the reported pose" if q is None else "recorded joints"
+            for q in joints
+        ],
+    }
 
 
 def _camera(params: Mapping[str, Any], view: Mapping[str, Any]) -> dict[str, Any]:
@@ -213,7 +261,7 @@ def _solve_stationary(
         )
     hand_eye = calibrations.get_calibration(session, hand_eye_id)
     T_flange_flex = hand_eye.T
-    robot = calibrations.robot_calibration_of(hand_eye)
+    model, robot = robot_models.robot_model_in_force(session, station.id)
     latest = {capture.sensor_id: (k, capture) for k, capture in enumerate(captures)}
     made = []
     for sensor_id, (k, capture) in sorted(latest.items(), key=lambda item: item[1][0]):
@@ -233,7 +281,12 @@ def _solve_stationary(
                 session,
                 sensor,
                 answer["T_base_sensor"],
-                inputs={**body, "hand_eye_calibration_id": hand_eye_id, **correction},
+                inputs={
+                    **body,
+                    "hand_eye_calibration_id": hand_eye_id,
+                    "robot_model_id": model.id if model is not None else None,
+                    **correction,
+                },
                 result=answer,
                 residuals=answer["reprojection_rms_px"],
                 residual_rms=None,
@@ -250,8 +303,8 @@ def _flange_pose_at(
 ) -> tuple[Any, dict[str, Any]]:
     """The flange pose a target capture was taken at, for Eq. 23.
 
-    Without a robot calibration in force: the pose the controller reported. With one: the
-    robot model's rule,
+    With the nominal robot in force: the pose the controller reported. With a robot model
+    (``robot``): its rule,
     :meth:`~backend.engine.robot_calibration.RobotCalibration.T_base_flange_at` (the
     calibrated forward kinematics of the joints the capture recorded, else of the joints
     the nominal inverse kinematics puts at the reported pose). Also answers what the
@@ -275,6 +328,17 @@ def _flange_pose_at(
         "T_base_flange_reported": as_nested_list(T_reported),
         "flange_correction": source,
     }
+
+
+def _robot_model_with(
+    session: Session, station_id: int, hand_eye: Calibration
+) -> tuple[RobotModel | None, RobotCalibration | None]:
+    """The robot model in force once ``hand_eye`` is: a robot calibration's own model (its
+    activation puts it in force), else the one in force now."""
+    model = robot_models.identified_model_of(session, hand_eye.id)
+    if model is not None:
+        return model, robot_models.robot_of(model)
+    return robot_models.robot_model_in_force(session, station_id)
 
 
 # --- robot sessions -----------------------------------------------------------------
@@ -550,7 +614,7 @@ def preview_stationary(
         raise InvalidError(
             f"calibration {calibration_id} is not one of the flexible sensor's", "calibration_id"
         )
-    robot = calibrations.robot_calibration_of(hand_eye)
+    _, robot = _robot_model_with(session, station.id, hand_eye)
     answers = []
     for k, capture in enumerate(captures):
         sensor = by_name.get(capture["sensor"])

@@ -2,7 +2,8 @@
 
 - :func:`capture_sphere_scans`: the flexible sensor's hand-eye data (section 4.2): the
   robot visits the sphere's taught scan poses (four translations, six rotations) and the
-  flexible sensor takes one laser profile at each.
+  flexible sensor takes one laser profile at each, kept with the reported flange pose and
+  joints.
 - :func:`capture_stationary`: one stationary sensor's data (section 3.2): the robot holds
   the target at the sensor's calibration pose; the flexible sensor images the front face,
   the stationary sensor the back face. :func:`find_target_holes` finds the holes in both
@@ -40,11 +41,14 @@ ROBOT_SCANS = 60
 
 @dataclass(frozen=True)
 class SphereScan:
-    """One scan: the reported flange pose, the kind of motion, the laser profile."""
+    """One scan: the reported flange pose, the kind of motion, the laser profile, and the
+    joints the controller reported there (``None`` where a recording has none): a robot
+    model in force takes the flange pose from them."""
 
     motion: str
     T_base_flange: FloatArray
     profile_mm: FloatArray
+    joints_deg: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -89,8 +93,17 @@ def capture_sphere_scans(driver: StationDriver, sphere: str | None = None) -> li
     for pose in config.scan_poses:
         driver.move_to_pose(transform_from_xyzabc(pose.pose_xyzabc))
         T_base_flange = driver.read_flange_pose()
-        scans.append(SphereScan(pose.motion, T_base_flange, driver.capture_profile(flex)))
+        joints = reported_joints(driver)
+        scans.append(SphereScan(pose.motion, T_base_flange, driver.capture_profile(flex), joints))
     return scans
+
+
+def reported_joints(driver: StationDriver) -> FloatArray | None:
+    """The joints ``(6,)``, deg, the controller reports; ``None`` where a recording has none."""
+    try:
+        return np.asarray(driver.read_joints(), dtype=float)
+    except InputError:
+        return None
 
 
 def capture_stationary(driver: StationDriver, sensor: str) -> StationaryCapture:

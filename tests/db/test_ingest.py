@@ -34,6 +34,6 @@ def test_the_in_force_read_answers_named_columns(migrated_url: str) -> None:
     engine.dispose()
     assert names == [
         "station_id", "station_created_at", "sensor_id", "calibration_id",
-        "calibration_created_at", "offset_set_id", "offset_set_created_at", "product_id",
-        "product_hash", "key_product_id", "key_hash",
+        "calibration_created_at", "offset_set_id", "offset_set_created_at", "robot_model_id",
+        "robot_model_created_at", "product_id", "product_hash", "key_product_id", "key_hash",
     ]  # fmt: skip

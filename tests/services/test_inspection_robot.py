@@ -1,6 +1,6 @@
-"""Ingest with a robot calibration in force (issue 9): the flexible readings' flange poses
+"""Ingest with a robot model in force (issues 9, 15): the flexible readings' flange poses
 are the calibrated chain's, from the reading's joints or from the nominal inverse
-kinematics of the reported pose.
+kinematics of the reported pose; the robot layer back to nominal, they are the reported.
 
 The robot's known error here is a 1 mm shift of its whole chain along base x (the base
 frame is off): the flange really is ``T_shift @ T_reported`` at any joints, on either
@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import (
@@ -25,7 +26,7 @@ from backend.engine.frames import (
 )
 from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import RobotCalibration
-from backend.services import calibrations, inspection
+from backend.services import calibrations, inspection, robot_models
 from backend.services.errors import InvalidError
 from backend.services.stations import (
     get_sensor,
@@ -34,6 +35,7 @@ from backend.services.stations import (
     spec_from_config,
 )
 from backend.station.config import load_station
+from db.models import Product
 from tests.utils.seed import put_all_in_force
 from tests.utils.synthetic import known_robot
 
@@ -108,9 +110,13 @@ def test_a_robot_calibration_moves_the_flexible_points_by_its_known_error(
         inputs={}, result={"robot": robot.as_json()}, residuals=[], residual_rms=None,
         warnings=[], who="t", kind="robot",
     )  # fmt: skip
+    model = robot_models.record_robot_model(
+        session, station_id, robot, source="identified", who="t", calibration_id=made.id
+    )
     calibrations.activate(session, made.id, "t", "robot calibrated")
     after = _ingest(session, "R1", readings, joints)
     assert after["calibration_ids"][flexible] == made.id
+    assert before["robot_model_id"] is None and after["robot_model_id"] == model.id
     R_work_base = np.array(after["T_work_base"])[:3, :3]
     expected = R_work_base @ SHIFT_MM  # the locating points are stationary: same frame
     assert np.array(after["T_work_base"]) == pytest.approx(np.array(before["T_work_base"]))
@@ -129,6 +135,18 @@ def test_a_robot_calibration_moves_the_flexible_points_by_its_known_error(
     assert np.array([p["work_mm"] for p in again["points"]]) == pytest.approx(
         np.array([p["work_mm"] for p in after["points"]]), abs=1e-12
     )
+    # The robot layer alone back to nominal: the next product reads as before, with the
+    # robot calibration's hand-eye still in force (the cache follows the robot layer).
+    loss = robot_models.nominal_preview(session, station_id)["flange_difference_mm"]["median"]
+    assert loss == pytest.approx(1.0, abs=1e-9)  # the known shift, at any pose
+    robot_models.back_to_nominal(session, station_id, "t", "robot replaced", loss)
+    nominal = _ingest(session, "R3", readings, joints)
+    assert nominal["calibration_ids"][flexible] == made.id and nominal["robot_model_id"] is None
+    assert np.array([p["work_mm"] for p in nominal["points"]]) == pytest.approx(
+        np.array([p["work_mm"] for p in before["points"]]), abs=1e-9
+    )
+    stored = session.scalars(select(Product).order_by(Product.id)).all()
+    assert [p.robot_model_id for p in stored] == [None, model.id, model.id, None]
 
 
 def test_joints_on_a_stationary_reading_are_refused(session: Session) -> None:

@@ -49,12 +49,15 @@ class SessionCreate(Strict):
 
 
 class SphereScanCreate(Strict):
-    """One sphere scan: the flange pose and either the stripe or the sphere centre (sensor)."""
+    """One sphere scan: the flange pose and either the stripe or the sphere centre (sensor);
+    ``joints_deg``: the robot's joints there, if the cell reports them (a robot model in
+    force then takes the flange pose from them)."""
 
     T_base_flange: Pose
     motion: Literal["translation", "rotation"]
     profile_mm: list[Row3 | None] | None = Field(default=None, max_length=100_000)
     centre_mm: Vec3 | None = None
+    joints_deg: Joints | None = None
 
     @model_validator(mode="after")
     def _one_source(self) -> SphereScanCreate:

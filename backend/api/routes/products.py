@@ -93,6 +93,8 @@ class ProductPublic(BaseModel):
     ok: bool
     calibration_ids: dict[str, int]
     offset_set_id: int | None
+    #: The robot model in force when the product was judged (``None``: the nominal robot).
+    robot_model_id: int | None = None
     T_work_base: list[list[float]]
     points: list[PointJudgement]
 

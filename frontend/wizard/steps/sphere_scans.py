@@ -139,14 +139,14 @@ class SphereScans:
         run = api.create_session(s.station, "flexible")
         for scan in s.scans:
             assert scan.capture is not None
-            api.add_scan(
-                run["id"],
-                {
-                    "T_base_flange": scan.capture["T_base_flange"],
-                    "motion": scan.motion,
-                    "profile_mm": scan.capture["profile_mm"],
-                },
-            )
+            body = {
+                "T_base_flange": scan.capture["T_base_flange"],
+                "motion": scan.motion,
+                "profile_mm": scan.capture["profile_mm"],
+            }
+            if scan.capture.get("joints_deg") is not None:
+                body["joints_deg"] = scan.capture["joints_deg"]
+            api.add_scan(run["id"], body)
         made = api.solve_session(run["id"])
         s.hand_eye = made[0]
         s.previews.clear()
