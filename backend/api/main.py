@@ -23,6 +23,7 @@ from backend.api.routes import (
     health,
     offsets,
     products,
+    robot_models,
     solve,
     stations,
 )
@@ -75,7 +76,7 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
     api = APIRouter(prefix=API_PREFIX)
     for routes in (
         health, stations, products, calibrations, calibration_sessions, cmm, dashboards,
-        exports, offsets, solve, cell,
+        exports, offsets, robot_models, solve, cell,
     ):  # fmt: skip
         api.include_router(routes.router)
     app.include_router(api)

@@ -21,7 +21,7 @@ MODULES = {
     f"backend.api.routes.{name}"
     for name in (
         "stations", "products", "calibrations", "calibration_sessions", "cmm",
-        "dashboards", "exports", "offsets",
+        "dashboards", "exports", "offsets", "robot_models",
     )
 }  # fmt: skip
 #: Routes open to every caller, with or without a key.
@@ -56,6 +56,13 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     ("GET", "/calibration-sessions/{session_id}"): READERS,
     ("GET", "/stations/{station}/sensors/{sensor}/calibrations"): READERS,
     ("GET", "/calibrations/diff"): READERS,
+    # the robot layer: list, one, preview of back to nominal; activate, rollback, nominal
+    ("GET", "/stations/{station}/robot-models"): READERS,
+    ("GET", "/stations/{station}/robot-models/{robot_model_id}"): READERS,
+    ("GET", "/stations/{station}/robot-models/nominal-preview"): READERS,
+    ("POST", "/stations/{station}/robot-models/{robot_model_id}/activate"): CALIBRATE,
+    ("POST", "/stations/{station}/robot-models/rollback"): CALIBRATE,
+    ("POST", "/stations/{station}/robot-models/nominal"): CALIBRATE,
     # POST /products/{serial}/measurements; GET /products/{serial}
     ("POST", "/products/{serial}/measurements"): {PLC},
     ("GET", "/products/{serial}"): READERS,

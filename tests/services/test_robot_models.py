@@ -9,17 +9,12 @@ nominal one, so the predicted loss of going back to nominal is exactly ``SHIFT_M
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import replace
 from typing import Any
 
-import numpy as np
 import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from backend.engine.frames import transform_from_rt
-from backend.engine.kinematics import chain_from_config
-from backend.engine.robot_calibration import RobotCalibration
 from backend.services import calibrations
 from backend.services import robot_models as rm
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
@@ -27,7 +22,7 @@ from backend.services.stations import get_sensor, get_station, import_station, s
 from backend.station.config import load_station
 from db.models import ActivationEvent
 from db.session import make_engine, make_sessionmaker
-from tests.utils.synthetic import known_robot
+from tests.utils.synthetic import shifted_robot
 
 JOINTS = [[0.0, -60.0, 100.0, 0.0, 50.0, 0.0], [20.0, -70.0, 95.0, 10.0, 40.0, -30.0],
           [-15.0, -55.0, 110.0, -20.0, 60.0, 45.0]]  # fmt: skip
@@ -43,15 +38,6 @@ def session(migrated_url: str) -> Iterator[Session]:
     engine.dispose()
 
 
-def _robot(shift_x_mm: float) -> RobotCalibration:
-    config = load_station()
-    nominal = chain_from_config(config.robot)
-    T_parent_joint = nominal.T_parent_joint.copy()
-    T_parent_joint[0] = transform_from_rt(np.eye(3), [shift_x_mm, 0.0, 0.0]) @ T_parent_joint[0]
-    chain = replace(nominal, T_parent_joint=T_parent_joint)
-    return known_robot(nominal, chain, config.flexible_sensor.design_pose(), kept=["base x"])
-
-
 def _station_id(session: Session) -> int:
     return get_station(session, load_station().name).id
 
@@ -60,7 +46,7 @@ def _robot_calibration(session: Session, shift_x_mm: float) -> tuple[int, int]:
     """A robot calibration as a robot session's solve records it: (calibration, model)."""
     config = load_station()
     station_id = _station_id(session)
-    robot = _robot(shift_x_mm)
+    robot = shifted_robot(shift_x_mm)
     made = calibrations.record_calibration(
         session, get_sensor(session, station_id, config.flexible_sensor.name),
         robot.T_flange_sensor.tolist(),
@@ -90,7 +76,13 @@ def test_activation_is_audited_and_rollback_stacks_on_the_robot_layer(session: S
     _, a = _robot_calibration(session, 1.0)
     _, b = _robot_calibration(session, 2.0)
     drift = rm.record_robot_model(
-        session, station_id, _robot(2.5), source="drift", who="check", parent_id=b, note="warm"
+        session,
+        station_id,
+        shifted_robot(2.5),
+        source="drift",
+        who="check",
+        parent_id=b,
+        note="warm",
     ).id
     with pytest.raises(InvalidError) as refused:
         rm.activate_robot_model(session, a, "ann", "  ")
@@ -106,7 +98,7 @@ def test_activation_is_audited_and_rollback_stacks_on_the_robot_layer(session: S
     row, robot = rm.robot_model_in_force(session, station_id)
     assert row is not None and row.id == drift and row.parent_id == b and row.source == "drift"
     assert robot is not None and robot.chain.T_parent_joint[0][0, 3] == pytest.approx(
-        _robot(2.5).chain.T_parent_joint[0][0, 3]
+        shifted_robot(2.5).chain.T_parent_joint[0][0, 3]
     )
     rm.rollback_robot_model(session, station_id, "dan", "drift update was wrong")
     assert rm.robot_model_id_in_force(session, station_id) == b
@@ -176,7 +168,7 @@ def test_a_model_without_robot_scans_is_previewed_over_random_work_poses(
     session: Session,
 ) -> None:
     station_id = _station_id(session)
-    model = rm.record_robot_model(session, station_id, _robot(0.5), source="drift", who="t")
+    model = rm.record_robot_model(session, station_id, shifted_robot(0.5), source="drift", who="t")
     rm.activate_robot_model(session, model.id, "t", "test")
     preview = rm.nominal_preview(session, station_id)
     assert preview["poses_from"] == "random work poses" and preview["poses"] == rm.PREVIEW_POSES
@@ -219,7 +211,7 @@ def test_bad_robot_models_are_refused(
     session: Session, kwargs: dict[str, Any], field: str, error: type[Exception]
 ) -> None:
     with pytest.raises(error) as refused:
-        rm.record_robot_model(session, _station_id(session), _robot(1.0), who="t", **kwargs)
+        rm.record_robot_model(session, _station_id(session), shifted_robot(1.0), who="t", **kwargs)
     assert refused.value.field == field  # type: ignore[attr-defined]
     with pytest.raises(NotFoundError) as missing:
         rm.activate_robot_model(session, 999, "t", "why")

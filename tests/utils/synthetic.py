@@ -9,7 +9,7 @@ cameras, and 3-2-1 locating data. Everything in mm and degrees, frames ``T_a_b``
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -26,8 +26,9 @@ from backend.engine.frames import (
     transform_from_xyzabc,
     transform_points,
 )
-from backend.engine.kinematics import SerialChain
+from backend.engine.kinematics import SerialChain, chain_from_config
 from backend.engine.robot_calibration import RobotCalibration
+from backend.station.config import load_station
 
 #: Standard DH rows (a mm, alpha deg, d mm, theta offset deg) of a KR16-class arm.
 KR16_DH = np.array(
@@ -390,3 +391,17 @@ def known_robot(
         residual_rms_mm=0.0,
         expected_flange_error_mm=0.0,
     )
+
+
+def shifted_robot(shift_x_mm: float) -> RobotCalibration:
+    """A robot model of the paper cell's robot whose whole chain is shifted along base x
+    by ``shift_x_mm`` (its base frame is off): at any joints its flange is exactly that
+    far from the nominal one; its hand-eye is the flexible sensor's design pose."""
+    config = load_station()
+    nominal = chain_from_config(config.robot)
+    T_parent_joint = nominal.T_parent_joint.copy()
+    shift = np.eye(4)
+    shift[0, 3] = shift_x_mm
+    T_parent_joint[0] = shift @ T_parent_joint[0]
+    chain = replace(nominal, T_parent_joint=T_parent_joint)
+    return known_robot(nominal, chain, config.flexible_sensor.design_pose(), kept=["base x"])
