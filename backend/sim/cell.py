@@ -20,6 +20,11 @@ Time enters through the shop temperature: a product measured ``day`` days after 
 calibration sees the shop ``temperature_trend_k_per_day * day`` warmer (plus a daily
 scatter); the robot's links and the part grow with it. This is the drift a per-point
 offset fixed on early products cannot follow (section 4.3's one-month follow-up).
+:meth:`SimulatedCell.set_day` puts the whole cell on a shop day instead (one scatter per
+calendar day): every move, sphere profile and reading after it, and the products loaded
+with no day of their own, see that day's warm robot and sensors (a drift check between
+products). Robot time is counted: PTP moves (:class:`backend.sim.robot.MotionTime`) and
+profiles (:data:`PROFILE_TIME_S`), :attr:`SimulatedCell.robot_time_s`.
 """
 
 from __future__ import annotations
@@ -53,6 +58,10 @@ DEPTH_OF_FIELD_MM = 60.0
 # Independent random streams of one cell seed (the second word of each generator's seed).
 _STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE, _STREAM_CMM = range(6)
 _STREAM_CERTIFICATE = 6
+_STREAM_SHOP = 7
+
+#: Time a laser-line profile takes (a few frames averaged at the sensor's rate), s.
+PROFILE_TIME_S = 0.1
 
 #: Standard deviation of the sphere-distance certificate (a CMM's), mm.
 CERTIFICATE_SIGMA_MM = 0.002
@@ -282,6 +291,10 @@ class SimulatedCell:
         self._product: ClampedPart | None = None
         self._measure_rng: np.random.Generator | None = None
         self._delta_k = 0.0
+        self._day: float | None = None
+        #: Seconds the flexible sensor spent taking profiles (the robot's time is
+        #: ``robot.motion_time_s``).
+        self.profile_time_s = 0.0
         self._holes_front = np.asarray(target.holes_front_mm, dtype=float)
         self._holes_back = np.asarray(target.holes_back_mm, dtype=float)
         outline = np.asarray(target.plate_outline_mm, dtype=float)
@@ -330,8 +343,11 @@ class SimulatedCell:
         T_sensor_base = invert(self._T_base_sensor_true(sensor))
         seed = int(np.random.default_rng(self._next_capture_seed()).integers(2**31))
         best = np.full((p.profile_points, 3), np.nan)
+        self.profile_time_s += PROFILE_TIME_S
+        # A warm sensor reads everything shifted by its thermal drift, the stripe too.
+        shift = self._delta_k * sensor.thermal_drift_mm_per_k
         for name, centre in self.truth.sphere_centres_base_mm.items():
-            c_sensor = T_sensor_base[:3, :3] @ centre + T_sensor_base[:3, 3]
+            c_sensor = T_sensor_base[:3, :3] @ centre + T_sensor_base[:3, 3] + shift
             profile = laser_stripe_on_sphere(
                 c_sensor,
                 self.sphere_radius_mm[name],
@@ -399,21 +415,62 @@ class SimulatedCell:
         scatter = rng.normal(0.0, p.temperature_daily_sigma_k) if day > 0 else 0.0
         return float(p.temperature_trend_k_per_day * day + scatter)
 
+    def shop_delta_k_of_day(self, day: float) -> float:
+        """The shop's temperature above the calibration's on shop time ``day``: the trend
+        plus one scatter per calendar day (drawn per cell seed and day), the state
+        :meth:`set_day` puts the cell in."""
+        p = self.params
+        if day <= 0:
+            return float(p.temperature_trend_k_per_day * day)
+        rng = np.random.default_rng([self.seed, _STREAM_SHOP, int(np.floor(day))])
+        return float(
+            p.temperature_trend_k_per_day * day + rng.normal(0.0, p.temperature_daily_sigma_k)
+        )
+
+    def _warm(self, delta_k: float) -> None:
+        self.robot.set_thermal_state(
+            delta_k * self.params.robot_expansion_per_k, delta_k * self.thermal_zero_drift_deg_per_k
+        )
+        self._delta_k = delta_k
+
+    def set_day(self, day: float) -> float:
+        """Set the shop time to ``day`` days after the calibration: the robot warms and the
+        sensors drift for that day's temperature (:meth:`shop_delta_k_of_day`), seen by
+        every move, profile and reading from now on, and by the products loaded with no
+        ``day`` of their own. Returns the shop's temperature above the calibration's, K."""
+        if not np.isfinite(day) or day < 0:
+            raise InputError("the shop day must be a number of days >= 0", "day")
+        self._day = float(day)
+        self._warm(self.shop_delta_k_of_day(self._day))
+        return self._delta_k
+
+    @property
+    def day(self) -> float | None:
+        """The shop time of :meth:`set_day` (``None``: products keep their own day)."""
+        return self._day
+
+    @property
+    def robot_time_s(self) -> float:
+        """Robot time spent so far: moves (:attr:`SimRobot.motion_time_s`) and profiles."""
+        return self.robot.motion_time_s + self.profile_time_s
+
     def part(self, serial: str, seed: int) -> Part:
         """The physical part ``(serial, seed)``: the same part every time it is asked for."""
         rng = np.random.default_rng([self.seed, _STREAM_PART, *_product_key(serial, seed)])
         return self.panels.make_part(serial, rng)
 
-    def load_product(self, serial: str, seed: int, day: float = 0.0) -> ClampedPart:
-        """Clamp part ``(serial, seed)`` in the fixture, ``day`` days after the calibration."""
+    def load_product(self, serial: str, seed: int, day: float | None = None) -> ClampedPart:
+        """Clamp part ``(serial, seed)`` in the fixture, ``day`` days after the calibration
+        (its own temperature scatter); with no ``day``, at the shop time of :meth:`set_day`
+        (that day's temperature), else on day 0."""
         rng = np.random.default_rng([self.seed, _STREAM_MEASURE, *_product_key(serial, seed)])
-        delta_k = self.shop_delta_k(day, rng)
-        self.robot.set_thermal_state(
-            delta_k * self.params.robot_expansion_per_k, delta_k * self.thermal_zero_drift_deg_per_k
-        )
+        if day is None and self._day is not None:
+            delta_k = self.shop_delta_k_of_day(self._day)
+        else:
+            delta_k = self.shop_delta_k(0.0 if day is None else day, rng)
+        self._warm(delta_k)
         self.robot.set_rng(rng)
         self._measure_rng = rng
-        self._delta_k = delta_k
         self._product = self.panels.clamp(
             self.part(serial, seed), self.T_base_work_fixture, delta_k, rng
         )
@@ -451,7 +508,7 @@ class SimulatedCell:
             )
         return sensor.read_feature(p_sensor, self._measure_rng, self._delta_k)
 
-    def measure_product(self, serial: str, seed: int, day: float = 0.0) -> ProductReading:
+    def measure_product(self, serial: str, seed: int, day: float | None = None) -> ProductReading:
         """Clamp part ``(serial, seed)`` and read every feature point, in station order.
 
         Flexible points are read from their taught poses (the reported flange pose goes

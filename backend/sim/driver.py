@@ -65,9 +65,20 @@ class SimDriver:
     def measure_point(self, point: str) -> FloatArray:
         return self.cell.measure_feature(point)
 
-    def load_product(self, serial: str, seed: int, day: float = 0.0) -> None:
-        """Clamp part ``(serial, seed)`` in the fixture (what the line's PLC does)."""
+    def load_product(self, serial: str, seed: int, day: float | None = None) -> None:
+        """Clamp part ``(serial, seed)`` in the fixture (what the line's PLC does); with no
+        ``day``, at the shop time of :meth:`set_day`."""
         self.cell.load_product(serial, seed, day)
+
+    def set_day(self, day: float) -> float:
+        """Set the shop time (the robot and sensors warm for that day); the shop's
+        temperature above the calibration's, K (:meth:`SimulatedCell.set_day`)."""
+        return self.cell.set_day(day)
+
+    @property
+    def robot_time_s(self) -> float:
+        """Robot time spent so far: PTP moves with settling, and profiles, s."""
+        return self.cell.robot_time_s
 
     def unload_product(self) -> None:
         """Empty the fixture."""

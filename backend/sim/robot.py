@@ -158,6 +158,30 @@ class RobotErrors:
     masses_kg: tuple[float, float, float] = (25.0, 30.0, 12.0)
 
 
+@dataclass(frozen=True)
+class MotionTime:
+    """How long a synchronised PTP move takes: each axis a trapezoidal speed profile, the
+    slowest axis sets the time, then the arm settles.
+
+    The speeds are below a KR 16-2's rated axis speeds (about 200, 175, 190, 370, 310 and
+    535 deg/s): a cell moves a sensor near fixtures at reduced override.
+    """
+
+    speed_deg_s: tuple[float, ...] = (150.0, 150.0, 150.0, 300.0, 300.0, 300.0)
+    accel_deg_s2: tuple[float, ...] = (300.0, 300.0, 300.0, 600.0, 600.0, 600.0)
+    settle_s: float = 0.3
+
+    def move_time_s(self, q_from_deg: FloatArray, q_to_deg: FloatArray) -> float:
+        """Duration of the PTP move between two joint sets (6,), s (0 when none moves)."""
+        d = np.abs(np.asarray(q_to_deg, dtype=float) - np.asarray(q_from_deg, dtype=float))
+        if not np.any(d > 0):
+            return 0.0
+        v, a = np.asarray(self.speed_deg_s), np.asarray(self.accel_deg_s2)
+        ramp = v * v / a  # the distance speeding up and slowing down takes
+        t = np.where(d >= ramp, d / v + v / a, 2.0 * np.sqrt(d / a))
+        return float(np.max(t) + self.settle_s)
+
+
 class SimRobot:
     """A robot cell's arm: commanded joints, nominal reports, true poses with noise.
 
@@ -191,6 +215,9 @@ class SimRobot:
         self.home_deg = np.asarray(home_deg, dtype=float)
         self._q_commanded = self.home_deg.copy()
         self._q_actual = self.home_deg.copy()
+        self.motion = MotionTime()
+        #: Seconds of moving so far (:class:`MotionTime` of each commanded move).
+        self.motion_time_s = 0.0
 
     def set_thermal_state(self, growth: float, zero_drift_deg: FloatArray) -> None:
         """Warm the true arm from its reference state (see :meth:`KinematicModel.warmed`)."""
@@ -207,6 +234,7 @@ class SimRobot:
             raise InputError("joint angles must be 6 finite numbers in degrees", "joints_deg")
         if not self.nominal.within_limits(q):
             raise InputError("joint angles outside the robot's limits", "joints_deg")
+        self.motion_time_s += self.motion.move_time_s(self._q_commanded, q)
         self._q_commanded = q.copy()
         self._q_actual = q + self._rng.normal(0.0, self._joint_noise_deg, 6)
 

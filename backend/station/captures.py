@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.engine.drift_check import DriftPlan
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
 from backend.engine.holes import hole_centres_from_image
@@ -152,9 +153,9 @@ def capture_product(driver: StationDriver) -> list[PointCapture]:
 
 
 def capture_robot_scans(
-    driver: StationDriver, plan: ScanPlan, skipped: list[int] | None = None
+    driver: StationDriver, plan: ScanPlan | DriftPlan, skipped: list[int] | None = None
 ) -> list[RobotScan]:
-    """Scan the spheres from a robot calibration plan's joints.
+    """Scan the spheres from a robot calibration plan's (or a drift check's) joints.
 
     At each planned joint set the robot moves (``move_to_joints``), the flexible sensor
     takes a laser profile and the sphere centre is fitted to it in the sensor frame

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from backend.engine.errors import InputError
 from backend.engine.frames import invert, rotation_between_deg, transform_from_xyzabc
+from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.sim.cell import SimParams, SimulatedCell
+from backend.sim.robot import RobotErrors
 from backend.sim.sensors import PAPER_HAND_EYE_PRINTED, PAPER_T_FLANGE_SENSOR
 from backend.station.config import load_station
 
@@ -137,3 +141,59 @@ def test_shop_warms_over_the_month() -> None:
     assert cell.shop_delta_k(0.0, rng) == 0.0
     warm = [cell.shop_delta_k(30.0, rng) for _ in range(200)]
     assert np.mean(warm) == pytest.approx(30 * cell.params.temperature_trend_k_per_day, abs=0.3)
+
+
+def test_shop_day_warms_the_robot_and_sensors_as_its_products_see_them() -> None:
+    params = replace(SimParams(), robot=replace(RobotErrors(), joint_noise_deg=0.0))
+    a, b = SimulatedCell(STATION, 3, params), SimulatedCell(STATION, 3, params)
+    assert a.day is None
+    delta = a.set_day(12.5)
+    assert a.day == 12.5 and b.set_day(12.5) == delta
+    # One scatter per calendar day: the trend of the day plus the day's own draw.
+    assert a.shop_delta_k_of_day(12.0) - 12.0 * 0.25 == pytest.approx(delta - 12.5 * 0.25)
+    assert a.shop_delta_k_of_day(13.0) - 13.0 * 0.25 != pytest.approx(delta - 12.5 * 0.25)
+    assert a.shop_delta_k_of_day(0.0) == 0.0
+    growth = delta * a.params.robot_expansion_per_k
+    expected = a.truth.robot.warmed(growth, delta * a.thermal_zero_drift_deg_per_k)
+    q = np.asarray(STATION.robot.home_deg, dtype=float) + 10.0
+    a.move_joints(q)
+    np.testing.assert_allclose(a.robot.true_flange_pose(), expected.flange_pose(q), atol=1e-9)
+    # A product loaded with no day of its own is read at the shop's day; with one, at its own.
+    fixed = next(p for p in STATION.points if p.taught_pose_xyzabc is None)
+    sensor = a.sensors[fixed.sensor]
+    a.load_product("D-1", 1)
+    b.load_product("D-1", 1, day=0.0)
+    np.testing.assert_allclose(
+        a.measure_feature(fixed.name) - b.measure_feature(fixed.name),
+        delta * sensor.thermal_drift_mm_per_k,
+        atol=6 * sensor.feature_noise_mm,
+    )
+    with pytest.raises(InputError) as err:
+        a.set_day(-1.0)
+    assert err.value.field == "day"
+
+
+def test_a_warm_sensor_sees_the_sphere_shifted_by_its_drift() -> None:
+    params = replace(
+        SimParams.noise_free(),
+        sensor_thermal_drift_mm_per_k=0.015,
+        temperature_trend_k_per_day=0.25,
+        robot_expansion_per_k=0.0,
+    )
+    cold, warm = SimulatedCell(STATION, 5, params), SimulatedCell(STATION, 5, params)
+    assert warm.set_day(20.0) == pytest.approx(5.0)
+    sphere = STATION.spheres[0]
+    flex = STATION.flexible_sensor
+    fits = []
+    for cell in (cold, warm):
+        cell.move_flange(transform_from_xyzabc(sphere.scan_poses[0].pose_xyzabc))
+        fits.append(
+            sphere_centre_from_profile(
+                cell.capture_profile(flex.name),
+                sphere.radius_mm,
+                laser_plane=flex.laser_plane.as_tuple(),
+            ).centre_mm
+        )
+    shift = 5.0 * warm.sensors[flex.name].thermal_drift_mm_per_k
+    np.testing.assert_allclose(fits[1] - fits[0], shift, atol=1e-6)
+    assert cold.profile_time_s == warm.profile_time_s == pytest.approx(0.1)

@@ -7,7 +7,7 @@ import pytest
 
 from backend.engine.errors import InputError
 from backend.engine.frames import transform_from_xyzabc
-from backend.sim.robot import KinematicModel, RobotErrors, SimRobot
+from backend.sim.robot import KinematicModel, MotionTime, RobotErrors, SimRobot
 from backend.station.config import load_station
 
 STATION = load_station()
@@ -124,3 +124,24 @@ def test_gravity_bends_the_arm_down() -> None:
     compliant = NOMINAL.with_compliance(np.full(6, 1e-6), np.array([25.0, 30.0, 12.0]))
     sag = compliant.flange_pose(q)[:3, 3] - stiff[:3, 3]
     assert sag[2] < -0.2 and np.linalg.norm(sag) < 3.0
+
+
+def test_moves_take_the_time_of_their_slowest_axis() -> None:
+    motion = MotionTime()
+    home = HOME
+    assert motion.move_time_s(home, home) == 0.0
+    # 90 deg of A1 at 150 deg/s, 300 deg/s^2: 0.6 s cruising + 0.5 s of ramps, + settling.
+    far = home + np.array([90.0, 0, 0, 0, 0, 0])
+    assert motion.move_time_s(home, far) == pytest.approx(90 / 150 + 150 / 300 + 0.3)
+    # A short move never reaches full speed: 2 sqrt(d / a).
+    near = home + np.array([0, 0, 0, 0, 0, 6.0])
+    assert motion.move_time_s(home, near) == pytest.approx(2 * np.sqrt(6.0 / 600.0) + 0.3)
+    # Axes move together: the slowest sets the time.
+    both = home + np.array([90.0, 0, 0, 0, 0, 6.0])
+    assert motion.move_time_s(home, both) == pytest.approx(motion.move_time_s(home, far))
+    arm = robot(9)
+    arm.move_joints(far)
+    arm.move_joints(both)
+    assert arm.motion_time_s == pytest.approx(
+        motion.move_time_s(home, far) + motion.move_time_s(far, both)
+    )
