@@ -46,6 +46,7 @@ __all__ = [
     "CalibrationSession",
     "CmmDaily",
     "CmmResult",
+    "DriftCheckRow",
     "FeaturePoint",
     "IdempotencyRecord",
     "OffsetSet",
@@ -217,6 +218,45 @@ class ActiveRobotModel(Base):
         ForeignKey("stations.id", ondelete="CASCADE"), primary_key=True
     )
     robot_model_id: Mapped[int] = mapped_column(ForeignKey("robot_models.id"))
+
+
+class DriftCheckRow(Base):
+    """One drift check of the robot model in force against the spheres (its scans, residuals,
+    verdict and proposed update); the ``applied_*`` columns are set once, when its update
+    is put in force (a ``source="drift"`` robot model and the hand-eye it moves)."""
+
+    __tablename__ = "drift_checks"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), index=True
+    )
+    robot_model_id: Mapped[int] = mapped_column(ForeignKey("robot_models.id"))
+    hand_eye_calibration_id: Mapped[int] = mapped_column(ForeignKey("calibrations.id"))
+    scans: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    limit_mm: Mapped[float] = mapped_column(Float)
+    #: "ok" or "out".
+    verdict: Mapped[str] = mapped_column(String(10))
+    residual_rms_mm: Mapped[float] = mapped_column(Float)
+    residual_max_mm: Mapped[float] = mapped_column(Float)
+    residual_rms_after_mm: Mapped[float] = mapped_column(Float)
+    plausible: Mapped[bool] = mapped_column(Boolean)
+    #: Raised when the update is not plausible: its reason (empty: no alarm).
+    alarm: Mapped[str] = mapped_column(Text, default="")
+    #: :meth:`~backend.engine.drift_check.DriftCheck.as_json`.
+    result: Mapped[dict[str, Any]] = mapped_column(JSON)
+    #: The updated :class:`~backend.engine.robot_calibration.RobotCalibration` (``as_json``).
+    proposed: Mapped[dict[str, Any]] = mapped_column(JSON)
+    applied_robot_model_id: Mapped[int | None] = mapped_column(
+        ForeignKey("robot_models.id"), nullable=True
+    )
+    applied_calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibrations.id"), nullable=True
+    )
+    applied_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    applied_at: Mapped[datetime | None] = mapped_column(Stamp, nullable=True)
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
 
 
 class OffsetSet(Base):

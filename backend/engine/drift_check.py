@@ -139,13 +139,21 @@ class _Problem:
     def residual(self, u: FloatArray) -> FloatArray:
         return np.asarray((self.points(u) - self.C).ravel())
 
-    def jacobian(self, u: FloatArray, step: float = 1e-6) -> FloatArray:
-        cols = []
-        for k in range(len(u)):
-            du = np.zeros(len(u))
-            du[k] = step
-            cols.append((self.residual(u + du) - self.residual(u - du)) / (2.0 * step))
-        return np.column_stack(cols)
+    def jacobian(self, u: FloatArray) -> FloatArray:
+        """``d r / d u`` (3N, 10), analytic: a joint zero turns the point about its joint's
+        axis (``a_j x (p - o_j)``); a growth of every link moves the flange origin along
+        itself (``p_flange / (1 + g)``); the reading offset moves it by ``-R_base_sensor``."""
+        chain, T_fs = _drifted(self.robot, u)
+        q = np.radians(self.Q + chain.zero_offsets_deg) + self.dq
+        origins, axes, T = chain.frames(q)
+        T_s = T @ T_fs
+        p = np.einsum("nij,nj->ni", T_s[:, :3, :3], self.c) + T_s[:, :3, 3]
+        n = len(self.Q)
+        J = np.zeros((n, 3, len(PARAMETERS)))
+        J[:, :, :6] = np.cross(axes, p[:, None, :] - origins).transpose(0, 2, 1) * ZERO_SCALE_RAD
+        J[:, :, 6] = T[:, :3, 3] / (1.0 + u[6] * GROWTH_SCALE) * GROWTH_SCALE
+        J[:, :, 7:10] = -T_s[:, :3, :3]
+        return J.reshape(3 * n, len(PARAMETERS))
 
 
 @dataclass(frozen=True)

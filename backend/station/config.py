@@ -231,6 +231,21 @@ class PointConfig(_Model):
     rps: Literal["A", "B", "C"] | None = None
 
 
+class DriftCheckConfig(_Model):
+    """How the station watches its robot's drift (``docs/robot_calibration.md``, Drift
+    check): the verdict's limit, whether a plausible update of a check that is out is put
+    in force by itself, how often the line checks, and the bounds of a plausible update."""
+
+    limit_mm: float = Field(default=0.05, gt=0)
+    auto_apply: bool = False
+    #: The simulated line (``hvi run``) checks after every this many products (0: never).
+    every_n_products: int = Field(default=0, ge=0)
+    n_scans: int = Field(default=10, ge=6, le=30)
+    zero_bound_deg: float = Field(default=0.1, gt=0)
+    growth_bound_ppm: float = Field(default=500.0, gt=0)
+    offset_bound_mm: float = Field(default=1.0, gt=0)
+
+
 class StationConfig(_Model):
     """A whole cell, as the station YAML describes it."""
 
@@ -242,6 +257,7 @@ class StationConfig(_Model):
     target: TargetConfig
     panel: PanelConfig
     points: tuple[PointConfig, ...] = Field(min_length=3)
+    drift_check: DriftCheckConfig = DriftCheckConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> StationConfig:

@@ -23,77 +23,20 @@ from backend.engine.drift_check import (
     solve_drift_check,
 )
 from backend.engine.errors import InputError
-from backend.engine.frames import FloatArray, invert
-from backend.engine.kinematics import chain_from_config
-from backend.engine.robot_calibration import RobotCalibration, RobotScan, random_work_joints
-from tests.engine.conftest import STATION
-
-NOMINAL = chain_from_config(STATION.robot)
-FLEX = STATION.flexible_sensor
-RADII = {s.name: s.radius_mm for s in STATION.spheres}
-ZEROS = np.array([0.012, -0.008, 0.015, -0.006, 0.010, 0.007])
-GROWTH = 150e-6
-OFFSET = np.array([0.05, -0.03, 0.02])
-
-
-def _in_force() -> RobotCalibration:
-    rng = np.random.default_rng(4)
-    origins = NOMINAL.T_parent_joint.copy()
-    origins[:, :3, 3] += rng.normal(0.0, 0.4, (6, 3))
-    chain = replace(
-        NOMINAL,
-        T_parent_joint=origins,
-        zero_offsets_deg=NOMINAL.zero_offsets_deg + rng.normal(0.0, 0.04, 6),
-    )
-    compliance = np.zeros((6, 3))
-    compliance[1:3, :] = [[20.0, 25.0, 30.0], [40.0, 35.0, 30.0]]
-    return RobotCalibration(
-        nominal=NOMINAL,
-        chain=chain,
-        T_flange_sensor=FLEX.design_pose(),
-        sphere_centres_base_mm={
-            s.name: np.asarray(s.centre_base_mm, dtype=float) for s in STATION.spheres
-        },
-        kept=["A2.x"],
-        dropped=["+1.00 A1.y"],
-        singular_values=np.ones(3),
-        condition_number=3.0,
-        residuals_mm=np.full(4, 0.02),
-        residual_rms_mm=0.02,
-        expected_flange_error_mm=0.04,
-        compliance=compliance,
-        warnings=["kept"],
-    )
-
-
-IN_FORCE = _in_force()
-
-
-def warmed(
-    robot: RobotCalibration,
-    zeros: FloatArray = ZEROS,
-    growth: float = GROWTH,
-    offset: FloatArray = OFFSET,
-) -> RobotCalibration:
-    """The truth: ``robot`` warmed, its sensor's readings moved by ``offset``."""
-    T_fs = robot.T_flange_sensor.copy()
-    T_fs[:3, 3] -= T_fs[:3, :3] @ offset
-    return replace(robot, chain=drifted_chain(robot.chain, zeros, growth), T_flange_sensor=T_fs)
-
-
-def scans_of(
-    truth: RobotCalibration,
-    plan: DriftPlan,
-    centres: dict[str, FloatArray] | None = None,
-) -> list[RobotScan]:
-    """Noise-free scans: each sphere centre (``centres``, else the truth's) in the sensor
-    frame of the truth at the plan's joints."""
-    spheres = centres or truth.sphere_centres_base_mm
-    T = truth.flange_poses_from_joints(plan.joints_deg) @ truth.T_flange_sensor
-    return [
-        RobotScan(name, q, (invert(T_k) @ np.append(spheres[name], 1.0))[:3])
-        for q, name, T_k in zip(plan.joints_deg, plan.spheres, T, strict=True)
-    ]
+from backend.engine.frames import FloatArray
+from backend.engine.robot_calibration import RobotScan, random_work_joints
+from tests.utils.drift import (
+    FLEX,
+    GROWTH,
+    IN_FORCE,
+    NOMINAL,
+    OFFSET,
+    RADII,
+    STATION,
+    ZEROS,
+    scans_of,
+    warmed,
+)
 
 
 @pytest.fixture(scope="module")
@@ -329,3 +272,22 @@ def test_drifted_chain_scales_every_link_and_moves_the_zeros() -> None:
     rotations = chain.T_parent_joint[:, :3, :3]
     np.testing.assert_array_equal(rotations, NOMINAL.T_parent_joint[:, :3, :3])
     np.testing.assert_allclose(chain.zero_offsets_deg, NOMINAL.zero_offsets_deg + ZEROS)
+
+
+def test_the_analytic_jacobian_is_the_residual_s_derivative(plan: DriftPlan) -> None:
+    from backend.engine.drift_check import _Problem
+
+    scans = scans_of(warmed(IN_FORCE), plan)
+    Q = np.array([s.joints_deg for s in scans])
+    C = np.array([IN_FORCE.sphere_centres_base_mm[s.sphere] for s in scans])
+    c = np.array([s.centre_sensor_mm for s in scans])
+    problem = _Problem(IN_FORCE, Q, C, c)
+    u = np.array([0.3, -0.2, 0.1, 0.4, -0.3, 0.2, 0.15, 0.05, -0.02, 0.03])
+    step = 1e-6
+    numeric = np.column_stack(
+        [
+            (problem.residual(u + step * e) - problem.residual(u - step * e)) / (2 * step)
+            for e in np.eye(len(u))
+        ]
+    )
+    np.testing.assert_allclose(problem.jacobian(u), numeric, atol=1e-6)
