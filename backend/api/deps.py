@@ -150,6 +150,8 @@ QualityCaller = Annotated[Principal, Depends(caller("admin", "quality"))]
 PlcKey = Annotated[KeyCheck, Depends(deferred_caller("plc"))]
 ReaderCaller = Annotated[Principal, Depends(caller(*READERS))]
 AnyCaller = Annotated[Principal, Depends(caller(*READERS, "plc"))]
+#: The PLC bridge between products and the technician (a drift check).
+PlcTechnicianCaller = Annotated[Principal, Depends(caller("admin", "technician", "plc"))]
 
 #: A time range's bounds as query parameters (UTC when naive): ``[start, end)``.
 Start = Query(default=None, description="From this time (inclusive, ISO 8601).")

@@ -19,6 +19,7 @@ from backend.api.routes import (
     cmm,
     dashboard_page,
     dashboards,
+    drift_checks,
     exports,
     health,
     offsets,
@@ -75,7 +76,7 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
     api = APIRouter(prefix=API_PREFIX)
     for routes in (
         health, stations, products, calibrations, calibration_sessions, cmm, dashboards,
-        exports, offsets, solve, cell,
+        exports, offsets, solve, cell, drift_checks,
     ):  # fmt: skip
         api.include_router(routes.router)
     app.include_router(api)

@@ -21,7 +21,7 @@ MODULES = {
     f"backend.api.routes.{name}"
     for name in (
         "stations", "products", "calibrations", "calibration_sessions", "cmm",
-        "dashboards", "exports", "offsets",
+        "dashboards", "exports", "offsets", "drift_checks",
     )
 }  # fmt: skip
 #: Routes open to every caller, with or without a key.
@@ -82,6 +82,12 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     },
     ("GET", "/dashboards/me"): CMM,
     ("GET", "/stations/{station}/offset-sets"): READERS,
+    # drift checks: the PLC bridge and the technician check, the technician applies
+    ("GET", "/stations/{station}/drift-checks/plan"): {*READERS, PLC},
+    ("POST", "/stations/{station}/drift-checks"): {*CALIBRATE, PLC},
+    ("GET", "/stations/{station}/drift-checks"): {*READERS, PLC},
+    ("GET", "/stations/{station}/drift-checks/{check_id}"): {*READERS, PLC},
+    ("POST", "/stations/{station}/drift-checks/{check_id}/apply"): CALIBRATE,
     ("GET", "/offset-sets/{offset_set_id}"): READERS,
     # the cell
     ("GET", "/cell/state"): set(),
