@@ -308,6 +308,53 @@ class SimulatedCell:
             return self.robot.true_flange_pose() @ sensor.T_mount_sensor
         return sensor.T_mount_sensor
 
+    def knock_sensor(
+        self, name: str, translation_mm: FloatArray, rotation_deg: FloatArray
+    ) -> FloatArray:
+        """Knock stationary sensor ``name`` on its mount: its true ``T_base_sensor`` becomes
+        ``T_base_sensor @ T_delta``, a motion in the sensor's own frame.
+
+        Parameters
+        ----------
+        name : str
+            A stationary sensor of the cell.
+        translation_mm : ndarray, shape (3,)
+            How far the sensor moves, mm, along its own axes.
+        rotation_deg : ndarray, shape (3,)
+            The turn it takes, a rotation vector in degrees, its own axes.
+
+        Returns
+        -------
+        T_base_sensor : ndarray, shape (4, 4)
+            The new true mount (also in ``truth.T_base_sensor``); readings taken from now on
+            see it, the calibration in force does not know it.
+
+        Raises
+        ------
+        InputError
+            Unknown sensor or the flexible one (``sensor``); a motion not three finite
+            numbers (``translation_mm`` / ``rotation_deg``).
+        """
+        sensor = self.sensor(name)
+        if sensor.kind != "stationary":
+            raise InputError(f"sensor {name!r} is not a stationary sensor", "sensor")
+        motion = {}
+        given = (("translation_mm", translation_mm), ("rotation_deg", rotation_deg))
+        for field_name, value in given:
+            v = np.asarray(value, dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise InputError(f"{field_name} must be three finite numbers", field_name)
+            motion[field_name] = v
+        T_delta = transform_from_rt(
+            rotation_from_rotvec(np.radians(motion["rotation_deg"])), motion["translation_mm"]
+        )
+        T_base_sensor = sensor.T_mount_sensor @ T_delta
+        self.sensors[name] = replace(sensor, T_mount_sensor=T_base_sensor)
+        self.truth = replace(
+            self.truth, T_base_sensor={**self.truth.T_base_sensor, name: T_base_sensor}
+        )
+        return T_base_sensor
+
     def sensor(self, name: str) -> SimSensor:
         """The simulated sensor ``name``; :class:`InputError` naming ``sensor`` if unknown."""
         if name not in self.sensors:

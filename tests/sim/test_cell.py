@@ -137,3 +137,44 @@ def test_shop_warms_over_the_month() -> None:
     assert cell.shop_delta_k(0.0, rng) == 0.0
     warm = [cell.shop_delta_k(30.0, rng) for _ in range(200)]
     assert np.mean(warm) == pytest.approx(30 * cell.params.temperature_trend_k_per_day, abs=0.3)
+
+
+def test_a_knocked_sensor_reads_its_points_through_its_moved_mount() -> None:
+    cell = SimulatedCell(STATION, 8, SimParams.noise_free())
+    before = cell.measure_product("K-1", 1)
+    name = STATION.stationary_sensors[2].name
+    T_old = cell.truth.T_base_sensor[name]
+    T_new = cell.knock_sensor(name, np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.1, 0.0]))
+    T_delta = invert(T_old) @ T_new
+    np.testing.assert_allclose(T_delta[:3, 3], [0.5, 0.0, 0.0], atol=1e-12)
+    assert rotation_between_deg(T_delta[:3, :3], np.eye(3)) == pytest.approx(0.1)
+    np.testing.assert_array_equal(cell.truth.T_base_sensor[name], T_new)
+    after = cell.measure_product("K-1", 1)
+    moved = 0
+    for r0, r1 in zip(before.readings, after.readings, strict=True):
+        if r0.sensor == name:
+            expected = invert(T_delta)[:3, :3] @ r0.p_sensor_mm + invert(T_delta)[:3, 3]
+            np.testing.assert_allclose(r1.p_sensor_mm, expected, atol=1e-9)
+            moved += 1
+        else:
+            np.testing.assert_array_equal(r1.p_sensor_mm, r0.p_sensor_mm)
+    assert moved > 0
+
+
+@pytest.mark.parametrize(
+    ("sensor", "translation", "rotation", "field"),
+    [
+        ("nope", [0.5, 0, 0], [0, 0, 0], "sensor"),
+        ("flex", [0.5, 0, 0], [0, 0, 0], "sensor"),
+        (None, [0.5, 0], [0, 0, 0], "translation_mm"),
+        (None, [0.5, 0, 0], [0, float("nan"), 0], "rotation_deg"),
+    ],
+)
+def test_knocking_refuses_bad_input(
+    sensor: str | None, translation: list[float], rotation: list[float], field: str
+) -> None:
+    cell = SimulatedCell(STATION, 8, SimParams.noise_free())
+    name = sensor or STATION.stationary_sensors[0].name
+    with pytest.raises(InputError) as err:
+        cell.knock_sensor(name, np.array(translation), np.array(rotation))
+    assert err.value.field == field
