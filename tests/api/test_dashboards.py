@@ -280,3 +280,36 @@ def test_refusals_and_roles(store: Store) -> None:
         assert store.client.get(f"{BASE}/{path}").status_code == 401
         assert store.get(path.split("?")[0], role="plc", point="P01").status_code == 403
         assert store.get(path.split("?")[0], role="technician", point="P01").status_code == 200
+
+
+def test_change_points_over_rest(store: Store) -> None:
+    # 20 products: too few for the test's 200-product reference; S3's count starts again
+    # at its last calibration change (calibration a again from product 15)
+    answer = store.get("change-points", series=10)
+    assert answer.status_code == 200, answer.text
+    body = answer.json()
+    assert body["station"] == STATION and body["changed"] == []
+    assert body["limits"]["reference_products"] == 200 and body["limits"]["k"] == 0.5
+    sensors = {s["sensor"]: s for s in body["sensors"]}
+    assert set(sensors) == {FLEXIBLE, *STATIONARY}
+    for name, s in sensors.items():
+        assert s["status"] == "not enough products"
+        assert s["upper"] == [] and s["changed_from"] is None and s["shift_mm"] is None
+        first = 15 if name == "S3" else 0
+        assert s["products"] == N - first
+        assert s["first"]["serial"] == serial(first)
+        assert datetime.fromisoformat(s["first"]["measured_at"]) == START + first * EVERY
+    assert sensors["S3"]["calibration_id"] == store.s3[0]
+
+
+def test_change_points_refusals(store: Store) -> None:
+    for series, field in ((0, "series"), ("many", "series"), (50_001, "series")):
+        response = store.get("change-points", series=series)
+        assert response.status_code == 422, response.text
+        assert response.json()["field"] == field
+    response = store.client.get(
+        "/api/v1/dashboards/ghost/change-points", headers={"X-API-Key": store.keys["quality"]}
+    )
+    assert response.status_code == 404 and response.json()["field"] == "station"
+    assert store.client.get(f"{BASE}/change-points").status_code == 401
+    assert store.get("change-points", role="plc").status_code == 403

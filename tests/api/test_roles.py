@@ -78,6 +78,7 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
             "overview",
             "individuals",
             "vector",
+            "change-points",
         )
     },
     ("GET", "/dashboards/me"): CMM,

@@ -3,10 +3,12 @@ read-only views the dashboard page builds on.
 
 The statistics (tag ``dashboards``): per point and axis deviation and Cp/Cpk, hybrid
 against CMM per vector with the paper's Table 1 (section 4.3), and one point's trend.
+The change points (tag ``dashboards``): per sensor, whether it moved, from which product.
 The views (tag ``dashboard views``): who signed in, what the filters offer, the window of
 the filters, products, overview, individuals chart and one vector against the CMM.
-Queries and statistics are :mod:`backend.services.dashboards` and
-:mod:`backend.services.dashboard_views`; the answers are ``api/schemas/dashboards.py``.
+Queries and statistics are :mod:`backend.services.dashboards`,
+:mod:`backend.services.dashboard_views` and :mod:`backend.services.change_points`; the
+answers are ``api/schemas/dashboards.py``.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from backend.api.deps import End, QualityCaller, RangeDep, ReaderCaller, Session
 from backend.api.schemas.common import READ_ERRORS as ERRORS
 from backend.api.schemas.common import Message, Name
 from backend.api.schemas.dashboards import (
+    ChangePointsPublic,
     ContextPublic,
     CorrelationPublic,
     IndividualsPublic,
@@ -32,6 +35,7 @@ from backend.api.schemas.dashboards import (
     VectorPublic,
     WindowPublic,
 )
+from backend.services import change_points as change_point_service
 from backend.services import dashboard_views as views
 from backend.services import dashboards as service
 
@@ -81,6 +85,29 @@ def trend(
     """One point's mean deviation and NOK count per hour or day."""
     data = service.trend(session, station, point, span.start, span.end, bucket)
     return TrendPublic.model_validate({"point": point, "bucket": bucket, "data": data})
+
+
+@router.get(
+    "/{station}/change-points",
+    response_model=ChangePointsPublic,
+    responses=ERRORS,
+    tags=STATISTICS,
+)
+def change_points(
+    station: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    series: int = Query(
+        default=change_point_service.SERIES_PRODUCTS,
+        ge=1,
+        le=50_000,
+        description="How many of the latest CUSUM values per sensor to give (a chart's).",
+    ),
+) -> ChangePointsPublic:
+    """Per sensor, a CUSUM change-point test on its points' deviations across the products
+    of its calibration in force: in control, or the product from which it moved."""
+    found = change_point_service.station_change_points(session, station, series=series)
+    return ChangePointsPublic.model_validate(found)
 
 
 @router.get("/me", response_model=SignedIn, responses={401: {"model": Message}}, tags=VIEWS)

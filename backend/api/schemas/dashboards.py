@@ -231,3 +231,43 @@ class VectorPublic(BaseModel):
     std_deviation_mm: float | None
     lilliefors_d: float | None
     lilliefors_p: float | None
+
+
+# --- change points -----------------------------------------------------------------------
+
+
+class ProductRef(BaseModel):
+    id: int
+    serial: str
+    measured_at: datetime
+
+
+class SensorChangePublic(BaseModel):
+    sensor: str
+    kind: str
+    status: Literal["in control", "changed", "not enough products"]
+    calibration_id: int | None
+    products: int
+    first: ProductRef | None
+    changed_from: ProductRef | None
+    alarm_at: ProductRef | None
+    axis: Literal["x", "y", "z"] | None
+    shift_mm: list[float] | None
+    series_start: int
+    upper: list[list[float]]
+    lower: list[list[float]]
+
+
+class ChangePointLimits(BaseModel):
+    k: float
+    h: float
+    reference_products: int
+    lag_products: int
+    arl0_products: float
+
+
+class ChangePointsPublic(BaseModel):
+    station: str
+    sensors: list[SensorChangePublic]
+    changed: list[str]
+    limits: ChangePointLimits
