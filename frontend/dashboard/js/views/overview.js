@@ -1,7 +1,9 @@
 // Overview: the window's products and OK/NOK rate, the latest products, what is in
-// force, and warnings (old calibrations, points drifting out of their band).
+// force, and warnings (old calibrations, points drifting out of their band), and whether
+// a sensor has moved (./change_points.js).
 
 import { el, fmt, note, pct, table, when } from "../format.js";
+import * as changePoints from "./change_points.js";
 
 export async function render(root, ctx) {
   const age = el("input", { id: "max-age", type: "number", min: "1", step: "1", value: "90", size: "5" });
@@ -87,6 +89,7 @@ function content(o, ctx) {
     cards,
     el("h3", {}, "Warnings"),
     warnings,
+    changePoints.section(ctx),
     el("div", { class: "columns" },
       el("div", {}, el("h3", {}, "Calibrations in force"), calibrations),
       el("div", {}, el("h3", {}, "Offset set in force"), offset,
