@@ -85,6 +85,7 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
             "overview",
             "individuals",
             "vector",
+            "change-points",
         )
     },
     ("GET", "/dashboards/me"): CMM,
