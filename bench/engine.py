@@ -170,7 +170,13 @@ def simulated_cell_errors(ideal: bool, seeds: range) -> dict[str, Any]:
     default's excess over the paper in units of its own reported std (norm of
     ``std_translation_mm``)."""
     station = load_station()
-    robot = RobotErrors(0.0, 0.0, 0.0, compliance_rad_per_nm=(0.0,) * 6) if ideal else None
+    robot = (
+        RobotErrors(
+            0.0, 0.0, 0.0, compliance_rad_per_nm=(0.0,) * 6, transmission_amplitude_deg=(0.0, 0.0)
+        )
+        if ideal
+        else None
+    )
     params = replace(SimParams(), robot=robot) if robot else SimParams()
     errors: dict[str, list[list[float]]] = {"paper": [], "default": [], "joint": []}
     excess, chose_paper = [], 0

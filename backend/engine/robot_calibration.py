@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from scipy.linalg import qr
 from scipy.optimize import least_squares
 
@@ -57,7 +58,7 @@ from backend.engine.frames import (
     rotation_from_rotvec,
     transform_from_rt,
 )
-from backend.engine.kinematics import SerialChain
+from backend.engine.kinematics import SerialChain, axis_rotations
 
 #: Singular values below this fraction of the largest are dropped (scaled Jacobian).
 RCOND = 1e-3
@@ -83,7 +84,22 @@ WORK_BOX_DEG = np.array(
         [-150.0, 150.0],
     ]
 )
+#: Periodic transmission-error families (harmonic: cycles per joint turn), each per joint
+#: ``dq_j = a_jh sin(h q_j) + b_jh cos(h q_j)`` with ``q_j`` the controller's joint angle.
+TRANSMISSION_HARMONICS = (1, 2)
+#: Prior standard deviation of each transmission coefficient, deg (a gear train's few
+#: millidegrees): a Gaussian prior in the solves, so weakly seen combinations stay small.
+TRANSMISSION_PRIOR_DEG = 0.005
+#: Folds of the cross-validation over the scans that chooses the model's families.
+FOLDS = 5
+#: A family is taken only when it lowers the held-out RMS by more than this fraction (and
+#: by more than ``1e-3 noise_mm``, so rounding never takes one on noise-free scans).
+MIN_HELD_OUT_GAIN = 0.02
+#: Model-mismatch rule: held-out RMS above this many times the expected centre noise
+#: (``sqrt(3) noise_mm``, the RMS length of an isotropic centre error).
+MISMATCH_FACTOR = 2.0
 NDArrayInt = Any
+BoolArray = npt.NDArray[np.bool_]
 _XYZ = ("x", "y", "z")
 _RXYZ = ("rx", "ry", "rz")
 
@@ -133,9 +149,27 @@ def _compliance_mask() -> FloatArray:
     return mask
 
 
+def transmission_error_rad(Q_deg: FloatArray, coefficients: FloatArray) -> FloatArray:
+    """Periodic transmission error ``dq`` (N, 6), rad, of joints ``Q_deg`` (N, 6) for
+    ``coefficients`` (6, 4): per joint ``a1 sin q + b1 cos q + a2 sin 2q + b2 cos 2q``
+    (the one- and two-cycle-a-turn errors of a gear train)."""
+    q = np.radians(np.asarray(Q_deg, dtype=float))
+    k = np.asarray(coefficients, dtype=float)
+    return np.asarray(
+        k[:, 0] * np.sin(q)
+        + k[:, 1] * np.cos(q)
+        + k[:, 2] * np.sin(2 * q)
+        + k[:, 3] * np.cos(2 * q)
+    )
+
+
 class IdentificationModel:
-    """The parametrised chain + hand-eye + sphere centres (+ compliance): ``theta`` of the
-    module docstring, scaled to ``u`` (shared with :mod:`backend.engine.robot_scan_plan`)."""
+    """The parametrised chain + hand-eye + sphere centres (+ compliance, + periodic
+    transmission error of the harmonics in ``transmission``): ``theta`` of the module
+    docstring, scaled to ``u`` (shared with :mod:`backend.engine.robot_scan_plan`).
+
+    Transmission parameters are ``t<h>.A<j>.sin`` and ``.cos`` (mrad scaled, deg shown),
+    after the compliance ones; :meth:`family_mask` selects a family's columns."""
 
     def __init__(
         self,
@@ -144,6 +178,7 @@ class IdentificationModel:
         spheres: Sequence[str],
         centres0: FloatArray,
         compliance: bool,
+        transmission: Sequence[int] = (),
     ) -> None:
         self.nominal = nominal
         self.T_fs0 = T_flange_sensor0
@@ -170,6 +205,17 @@ class IdentificationModel:
                 for j in range(carried_by):
                     names.append(f"k.A{j + 1}.{mass}")
                     scales.append(COMPLIANCE_SCALE)
+        self.n_rigid = len(names)
+        self.transmission = tuple(int(h) for h in transmission)
+        for h in self.transmission:
+            if h not in TRANSMISSION_HARMONICS:
+                raise InputError(
+                    f"transmission harmonic {h} is not one of {list(TRANSMISSION_HARMONICS)}",
+                    "transmission",
+                )
+            for j in range(6):
+                names += [f"t{h}.A{j + 1}.sin", f"t{h}.A{j + 1}.cos"]
+                scales += [ANGLE_SCALE] * 2
         self.names = names
         self.scales = np.array(scales)
 
@@ -197,19 +243,120 @@ class IdentificationModel:
         centres = self.centres0 + th[54 : 54 + 3 * n_s].reshape(n_s, 3)
         kappa = np.zeros((6, 3))
         if self.compliance:
-            kappa.T[self.mask.T] = th[self.n_geometric :]
+            kappa.T[self.mask.T] = th[self.n_geometric : self.n_rigid]
         chain = SerialChain(origins, self.nominal.axes, zeros, flange, self.nominal.limits_deg)
         return chain, T_fs, centres, kappa
 
+    def transmission_coefficients(self, u: FloatArray) -> FloatArray:
+        """Transmission coefficients (6, 4), rad: ``sin q, cos q, sin 2q, cos 2q`` per joint
+        (zero for the harmonics not in the model)."""
+        th = self.theta(u)
+        out = np.zeros((6, 4))
+        for k, h in enumerate(self.transmission):
+            block = th[self.n_rigid + 12 * k : self.n_rigid + 12 * (k + 1)].reshape(6, 2)
+            out[:, 2 * (h - 1) : 2 * h] = block
+        return out
+
+    def family_mask(self, family: str) -> BoolArray:
+        """Boolean mask (P,) of the parameters of ``family`` (``"transmission.<h>"``)."""
+        h = int(family.split(".")[1])
+        prefix = f"t{h}."
+        return np.array([n.startswith(prefix) for n in self.names])
+
 
 def _deflected_poses(
-    chain: SerialChain, kappa: FloatArray, Q_deg: FloatArray, G: FloatArray | None
+    chain: SerialChain,
+    kappa: FloatArray,
+    Q_deg: FloatArray,
+    G: FloatArray | None,
+    transmission: FloatArray | None = None,
 ) -> FloatArray:
-    """``T_base_flange`` (N, 4, 4) of the calibrated chain with the gravity deflection."""
+    """``T_base_flange`` (N, 4, 4) of the calibrated chain with the gravity deflection and
+    the periodic transmission error (coefficients (6, 4), rad)."""
     q = np.radians(Q_deg + chain.zero_offsets_deg)
+    if transmission is not None and np.any(transmission):
+        q = q + transmission_error_rad(Q_deg, transmission)
     if G is not None and np.any(kappa):
         q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
     return chain.chain_poses(q)
+
+
+def point_jacobian(
+    model: IdentificationModel,
+    u: FloatArray,
+    Q_deg: FloatArray,
+    G: FloatArray | None,
+    c_sensor: FloatArray | None,
+) -> tuple[FloatArray, FloatArray]:
+    """Base-frame points (N, 3) and their analytic Jacobian (N, 3, P) in scaled ``u``.
+
+    The points are the sensor-frame points ``c_sensor`` (N, 3) carried by the calibrated
+    arm at joints ``Q_deg`` (``None``: the flange origin). A joint's angle (its zero, the
+    compliance and transmission terms enter through it) turns the points about its axis;
+    an origin's shift moves them in its parent's frame, its tilt turns them about its
+    origin; a sphere centre does not move them (the residual subtracts it). First order in
+    the rotation vectors (exact at ``u = 0``; off by ``|theta|/2``, a few 1e-4, elsewhere,
+    which moves only the solver's path, not its fixed point).
+    """
+    chain, T_fs, _, kappa = model.unpack(u)
+    tr = model.transmission_coefficients(u)
+    Q = np.asarray(Q_deg, dtype=float)
+    n = len(Q)
+    q = np.radians(Q + chain.zero_offsets_deg)
+    if np.any(tr):
+        q = q + transmission_error_rad(Q, tr)
+    if G is not None and np.any(kappa):
+        q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
+    T = np.broadcast_to(np.eye(4), (n, 4, 4))
+    before, at = [], []
+    for i in range(6):
+        before.append(T)
+        T = T @ chain.T_parent_joint[i]
+        at.append(T)
+        T = T @ axis_rotations(chain.axes[i], q[:, i])
+    F6 = T
+    Tf = F6 @ chain.T_link6_flange
+    if c_sensor is None:
+        p = Tf[:, :3, 3].copy()
+    else:
+        Ts = Tf @ T_fs
+        p = np.einsum("nij,nj->ni", Ts[:, :3, :3], c_sensor) + Ts[:, :3, 3]
+    D = np.zeros((n, 3, model.size))
+
+    def turn(R: FloatArray, origin: FloatArray) -> FloatArray:
+        lever = p - origin
+        return np.stack([np.cross(R[:, :, k], lever) for k in range(3)], axis=-1)
+
+    for i in range(6):
+        D[:, :, 6 * i : 6 * i + 3] = before[i][:, :3, :3]
+        D[:, :, 6 * i + 3 : 6 * i + 6] = turn(at[i][:, :3, :3], at[i][:, :3, 3])
+    dq = np.stack(
+        [
+            np.cross(np.einsum("nij,j->ni", at[j][:, :3, :3], chain.axes[j]), p - at[j][:, :3, 3])
+            for j in range(6)
+        ],
+        axis=-1,
+    )  # (N, 3, 6): the points' motion per radian of each joint
+    D[:, :, 36:42] = dq
+    D[:, :, 42:45] = F6[:, :3, :3]
+    D[:, :, 45:48] = turn(Tf[:, :3, :3], Tf[:, :3, 3])
+    if c_sensor is not None:
+        D[:, :, 48:51] = Tf[:, :3, :3]
+        D[:, :, 51:54] = turn(Ts[:, :3, :3], Ts[:, :3, 3])
+    col = model.n_geometric
+    if model.compliance:
+        for k, (_, carried_by) in enumerate(MASS_POINTS):
+            for j in range(carried_by):
+                g = np.zeros(n) if G is None else G[:, j, k]
+                D[:, :, col] = dq[:, :, j] * (1e-6 * g)[:, None]
+                col += 1
+    Qr = np.radians(Q)
+    for h in model.transmission:
+        for j in range(6):
+            D[:, :, col] = dq[:, :, j] * np.sin(h * Qr[:, j])[:, None]
+            D[:, :, col + 1] = dq[:, :, j] * np.cos(h * Qr[:, j])[:, None]
+            col += 2
+    return p, D * model.scales
 
 
 @dataclass
@@ -231,6 +378,9 @@ class IdentificationProblem:
         Weight of the distance residual against the scans'.
     G : ndarray, shape (N, 6, 3) or None
         :func:`gravity_terms` of the scans' joints, with compliance.
+    prior : ndarray, shape (P,), optional
+        Weights of prior rows ``prior * u`` appended to the residual (zero: no row), the
+        Gaussian prior of the transmission terms; ``None``: none.
     """
 
     model: IdentificationModel
@@ -240,6 +390,7 @@ class IdentificationProblem:
     distance: float | None
     w: float
     G: FloatArray | None = field(init=False)
+    prior: FloatArray | None = None
 
     def __post_init__(self) -> None:
         nominal = self.model.nominal
@@ -252,17 +403,20 @@ class IdentificationProblem:
     def points(self, u: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Scan centres in base (N, 3) and the sphere centres (S, 3)."""
         chain, T_fs, centres, kappa = self.model.unpack(u)
-        T = _deflected_poses(chain, kappa, self.Q, self.G) @ T_fs
+        tr = self.model.transmission_coefficients(u)
+        T = _deflected_poses(chain, kappa, self.Q, self.G, tr) @ T_fs
         p = np.einsum("nij,nj->ni", T[:, :3, :3], self.c) + T[:, :3, 3]
         return p, centres
 
     def residual(self, u: FloatArray) -> FloatArray:
         p, centres = self.points(u)
         r = (p - centres[self.idx]).ravel()
-        if self.distance is None:
-            return r
-        gap = float(np.linalg.norm(centres[0] - centres[1])) - self.distance
-        return np.append(r, self.w * gap)
+        if self.distance is not None:
+            gap = float(np.linalg.norm(centres[0] - centres[1])) - self.distance
+            r = np.append(r, self.w * gap)
+        if self.prior is not None:
+            r = np.concatenate([r, (self.prior * u)[self.prior > 0]])
+        return r
 
     def jacobian(
         self,
@@ -271,8 +425,40 @@ class IdentificationProblem:
         step: float = 1e-6,
         central: bool = True,
     ) -> FloatArray:
+        """Jacobian of :meth:`residual` along ``basis`` columns: analytic
+        (:func:`point_jacobian`); ``step`` and ``central`` are kept for callers and apply
+        only to :meth:`jacobian_fd`."""
+        _, D = point_jacobian(self.model, u, self.Q, self.G, self.c)
+        n, s = len(self.Q), len(self.model.spheres)
+        J = D.reshape(3 * n, -1)
+        base = self.model.n_geometric - 3 * s
+        for k in range(s):
+            rows = np.flatnonzero(np.repeat(self.idx == k, 3))
+            J[rows, base + 3 * k + (rows % 3)] -= self.model.scales[base + 3 * k]
+        if self.distance is not None:
+            _, centres = self.points(u)
+            d = centres[0] - centres[1]
+            g = self.w * d / max(float(np.linalg.norm(d)), 1e-12)
+            row = np.zeros(self.model.size)
+            row[base : base + 3] = g * self.model.scales[base : base + 3]
+            row[base + 3 : base + 6] = -g * self.model.scales[base + 3 : base + 6]
+            J = np.vstack([J, row])
+        if self.prior is not None:
+            on = np.flatnonzero(self.prior > 0)
+            prior_rows = np.zeros((len(on), self.model.size))
+            prior_rows[np.arange(len(on)), on] = self.prior[on]
+            J = np.vstack([J, prior_rows])
+        return J if basis is None else J @ basis
+
+    def jacobian_fd(
+        self,
+        u: FloatArray,
+        basis: FloatArray | None = None,
+        step: float = 1e-6,
+        central: bool = True,
+    ) -> FloatArray:
         """Finite-difference Jacobian of :meth:`residual` along ``basis`` columns (central,
-        or forward for the solver's iterations: half the evaluations)."""
+        or forward: half the evaluations); the check of :meth:`jacobian`."""
         B = np.eye(len(u)) if basis is None else basis
         cols = []
         r0 = None if central else self.residual(u)
@@ -354,21 +540,9 @@ def position_std(
     """Position standard deviation (N,) of the flange (or a sensor-frame point) at
     ``Q_eval``, for parameter covariance ``sigma^2 basis info_inv basis^T``."""
     G = gravity_terms(model.nominal, np.radians(Q_eval)) if model.compliance else None
-
-    def position(uu: FloatArray) -> FloatArray:
-        chain, T_fs, _, kappa = model.unpack(uu)
-        T = _deflected_poses(chain, kappa, Q_eval, G)
-        if tool_sensor is None:
-            return T[:, :3, 3]
-        T = T @ T_fs
-        return np.asarray(np.einsum("nij,j->ni", T[:, :3, :3], tool_sensor) + T[:, :3, 3])
-
-    step = 1e-6
-    cols = [
-        (position(u + step * basis[:, k]) - position(u - step * basis[:, k])) / (2 * step)
-        for k in range(basis.shape[1])
-    ]
-    D = np.stack(cols, axis=-1)  # (N, 3, r)
+    c = None if tool_sensor is None else np.broadcast_to(tool_sensor, (len(Q_eval), 3))
+    _, D_full = point_jacobian(model, u, Q_eval, G, c)
+    D = D_full @ basis  # (N, 3, r)
     cov = np.einsum("nir,rs,njs->nij", D, info_inv, D) * sigma**2
     return np.asarray(np.sqrt(np.clip(np.trace(cov, axis1=1, axis2=2), 0.0, None)))
 
@@ -410,6 +584,23 @@ class RobotCalibration:
     compliance : ndarray, shape (6, 3)
         Compliance-mass products ``k_jk`` (urad per N m/kg); zero without compliance.
     warnings : list of str
+    transmission_deg : ndarray, shape (6, 4)
+        Periodic transmission error per joint, deg: the coefficients of ``sin q, cos q,
+        sin 2q, cos 2q`` (``q`` the controller's joint angle); zero for a family not taken.
+    model_selection : list of dict
+        One entry per candidate family beyond geometry and compliance: ``family``,
+        ``parameters``, ``identifiable`` (combinations it adds above ``rcond``), ``taken``,
+        ``held_out_rms_mm_without`` / ``held_out_rms_mm_with`` (``None`` when not solved)
+        and ``reason``.
+    held_out_rms_mm : float or None
+        RMS over the scans of each scan's residual when it was held out (k-fold
+        cross-validation of the chosen model); ``None`` for calibrations stored before it.
+    held_out_folds : int
+    mismatch_threshold_mm : float or None
+        :data:`MISMATCH_FACTOR` times the expected centre noise ``sqrt(3) noise_mm``.
+    model_mismatch : bool
+        ``held_out_rms_mm > mismatch_threshold_mm``: the model does not describe this arm
+        (a warning gives the figures).
     """
 
     nominal: SerialChain
@@ -428,6 +619,22 @@ class RobotCalibration:
     parameter_std: dict[str, float] = field(default_factory=dict)
     compliance: FloatArray = field(default_factory=lambda: np.zeros((6, 3)))
     warnings: list[str] = field(default_factory=list)
+    transmission_deg: FloatArray = field(default_factory=lambda: np.zeros((6, 4)))
+    model_selection: list[dict[str, Any]] = field(default_factory=list)
+    held_out_rms_mm: float | None = None
+    held_out_folds: int = 0
+    mismatch_threshold_mm: float | None = None
+    model_mismatch: bool = False
+
+    @property
+    def terms(self) -> list[str]:
+        """The model's families: ``geometry``, ``compliance`` if identified, and each taken
+        transmission family."""
+        out = ["geometry"]
+        if np.any(self.compliance):
+            out.append("compliance")
+        out += [str(e["family"]) for e in self.model_selection if e.get("taken")]
+        return out
 
     def flange_poses_from_joints(self, Q_deg: FloatArray) -> FloatArray:
         """Calibrated ``T_base_flange`` (N, 4, 4) of joint angles (N, 6), deg."""
@@ -437,7 +644,8 @@ class RobotCalibration:
         G = None
         if np.any(self.compliance):
             G = gravity_terms(self.nominal, np.radians(Q + self.nominal.zero_offsets_deg))
-        return _deflected_poses(self.chain, self.compliance, Q, G)
+        tr = np.radians(np.asarray(self.transmission_deg, dtype=float))
+        return _deflected_poses(self.chain, self.compliance, Q, G, tr)
 
     def corrected_flange_poses(
         self, T_reported: FloatArray, near_deg: FloatArray | None = None
@@ -519,6 +727,16 @@ class RobotCalibration:
             "parameter_std": {k: float(v) for k, v in self.parameter_std.items()},
             "compliance": [[float(v) for v in row] for row in self.compliance],
             "warnings": list(self.warnings),
+            "transmission_deg": [[float(v) for v in row] for row in self.transmission_deg],
+            "model_selection": [_json_entry(e) for e in self.model_selection],
+            "held_out_rms_mm": None
+            if self.held_out_rms_mm is None
+            else float(self.held_out_rms_mm),
+            "held_out_folds": int(self.held_out_folds),
+            "mismatch_threshold_mm": (
+                None if self.mismatch_threshold_mm is None else float(self.mismatch_threshold_mm)
+            ),
+            "model_mismatch": bool(self.model_mismatch),
         }
 
     @classmethod
@@ -531,6 +749,14 @@ class RobotCalibration:
             compliance = np.asarray(data.get("compliance", np.zeros((6, 3))), dtype=float)
             if compliance.shape != (6, 3):
                 raise InputError("compliance must be 6x3 numbers", "compliance")
+            transmission = np.asarray(data.get("transmission_deg", np.zeros((6, 4))), dtype=float)
+            if transmission.shape != (6, 4) or not np.all(np.isfinite(transmission)):
+                raise InputError("transmission_deg must be 6x4 finite numbers", "transmission_deg")
+            selection = data.get("model_selection", [])
+            if not isinstance(selection, list) or not all(isinstance(e, dict) for e in selection):
+                raise InputError("model_selection must be a list of objects", "model_selection")
+            held = data.get("held_out_rms_mm")
+            threshold = data.get("mismatch_threshold_mm")
             return cls(
                 nominal=SerialChain.from_json(data["nominal"]),
                 chain=SerialChain.from_json(data["chain"]),
@@ -550,6 +776,12 @@ class RobotCalibration:
                 parameter_std={k: float(v) for k, v in data.get("parameter_std", {}).items()},
                 compliance=compliance,
                 warnings=[str(v) for v in data.get("warnings", [])],
+                transmission_deg=transmission,
+                model_selection=[_json_entry(e) for e in selection],
+                held_out_rms_mm=None if held is None else float(held),
+                held_out_folds=int(data.get("held_out_folds", 0)),
+                mismatch_threshold_mm=None if threshold is None else float(threshold),
+                model_mismatch=bool(data.get("model_mismatch", False)),
             )
         except KeyError as exc:
             raise InputError(f"robot calibration lacks {exc.args[0]}", str(exc.args[0])) from exc
@@ -557,6 +789,21 @@ class RobotCalibration:
             if isinstance(exc, InputError):
                 raise
             raise InputError(f"malformed robot calibration: {exc}", "robot") from exc
+
+
+def _json_entry(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """A model-selection entry with JSON-safe values."""
+    out: dict[str, Any] = {}
+    for k, v in entry.items():
+        if isinstance(v, (bool, np.bool_)):
+            out[str(k)] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            out[str(k)] = int(v)
+        elif isinstance(v, (float, np.floating)):
+            out[str(k)] = float(v)
+        else:
+            out[str(k)] = v if v is None else str(v)
+    return out
 
 
 def check_pose(T: Any, name: str) -> FloatArray:
@@ -619,16 +866,108 @@ def _check_scans(
     return np.array(Q), np.array(idx), np.array(c)
 
 
-def _solve(problem: IdentificationProblem, u0: FloatArray, basis: FloatArray) -> FloatArray:
+def _held_out_residuals(
+    problem: IdentificationProblem,
+    u: FloatArray,
+    basis: FloatArray,
+    J: FloatArray,
+    folds: int,
+    iterations: int = 3,
+) -> FloatArray:
+    """Each scan's residual (N,), mm, when its fold is left out of the fit.
+
+    The scans are dealt into ``folds`` folds (each sphere's in turn, in a fixed shuffled
+    order). Each fold's fit starts from the full solution ``u`` and takes Gauss-Newton
+    steps with the full solution's Jacobian ``J`` (rows of the kept scans only, along
+    ``basis``): the problem is nearly linear at these scales (fractions of a mm and mrad),
+    so a few steps reach the fold's own least-squares solution at a fraction of a re-solve.
+    """
+    n = len(problem.Q)
+    rng = np.random.default_rng(20)
+    fold_of = np.empty(n, dtype=int)
+    start = 0
+    for k in range(len(problem.model.spheres)):
+        members = np.flatnonzero(problem.idx == k)
+        members = members[rng.permutation(len(members))]
+        fold_of[members] = (start + np.arange(len(members))) % folds
+        start += len(members)
+    out = np.empty(n)
+    extra = J.shape[0] - 3 * n
+    for k in range(folds):
+        test = fold_of == k
+        rows = np.concatenate([np.repeat(~test, 3), np.ones(extra, dtype=bool)])
+        pinv = np.linalg.pinv(J[rows], rcond=1e-9)
+        z = np.zeros(basis.shape[1])
+        for _ in range(iterations):
+            r = problem.residual(u + basis @ z)[rows]
+            dz = -pinv @ r
+            z = z + dz
+            if np.linalg.norm(dz) < 1e-9:
+                break
+        p, C = problem.points(u + basis @ z)
+        out[test] = np.linalg.norm(p[test] - C[problem.idx[test]], axis=1)
+    return out
+
+
+def _solve(
+    problem: IdentificationProblem,
+    u0: FloatArray,
+    basis: FloatArray,
+    z0: FloatArray | None = None,
+) -> FloatArray:
+    """Levenberg-Marquardt over ``u0 + basis z`` from ``z0`` (default 0)."""
+
     def fun(z: FloatArray) -> FloatArray:
         return problem.residual(u0 + basis @ z)
 
     def jac(z: FloatArray) -> FloatArray:
         return problem.jacobian(u0 + basis @ z, basis, central=False)
 
-    z0 = np.zeros(basis.shape[1])
+    z0 = np.zeros(basis.shape[1]) if z0 is None else z0
     result = least_squares(fun, z0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
     return np.asarray(u0 + basis @ result.x)
+
+
+@dataclass
+class _Fit:
+    """One candidate model solved: its active parameters, subspace, solution, held-out."""
+
+    active: BoolArray
+    singular_values: FloatArray
+    V: FloatArray
+    rank: int
+    basis: FloatArray
+    u: FloatArray
+    J: FloatArray
+    held_out: FloatArray
+
+    @property
+    def held_out_rms(self) -> float:
+        return float(np.sqrt(np.mean(self.held_out**2)))
+
+
+def _fit(
+    problem: IdentificationProblem,
+    J0: FloatArray,
+    active: BoolArray,
+    u0: FloatArray,
+    rcond: float,
+    folds: int,
+    rank_only: bool = False,
+) -> _Fit:
+    """Solve the model of the ``active`` parameters from ``u0`` (warm start: its projection
+    on the model's identifiable subspace, so the dropped directions stay at zero whatever
+    the path of the selection) and cross-validate it; with ``rank_only`` just its
+    identifiable subspace."""
+    s, V, rank = identifiable_subspace(J0[:, active], rcond)
+    basis = np.zeros((len(active), rank))
+    basis[active] = V[:, :rank]
+    if rank_only:
+        return _Fit(active, s, V, rank, basis, u0, np.zeros((0, rank)), np.zeros(0))
+    u = _solve(problem, np.zeros(len(active)), basis, basis.T @ u0)
+    J = problem.jacobian(u, basis)
+    held = _held_out_residuals(problem, u, basis, J, folds)
+    return _Fit(active, s, V, rank, basis, u, J, held)
 
 
 def identify_robot(
@@ -642,8 +981,20 @@ def identify_robot(
     compliance: bool = True,
     rcond: float = RCOND,
     sphere_centres0: Mapping[str, FloatArray] | None = None,
+    transmission: bool = True,
+    folds: int = FOLDS,
+    transmission_prior_deg: float | None = TRANSMISSION_PRIOR_DEG,
 ) -> RobotCalibration:
-    """Identify the robot's geometric errors jointly with the hand-eye and sphere centres.
+    """Identify the robot's geometric errors jointly with the hand-eye and sphere centres,
+    and the non-geometric terms the scans support.
+
+    The model starts as geometry (+ compliance). Each transmission family
+    (:data:`TRANSMISSION_HARMONICS`: one, then two cycles a joint turn, every joint) is a
+    candidate: it is taken only when it adds identifiable combinations (SVD above
+    ``rcond``) and lowers the ``folds``-fold cross-validated RMS of the scan residuals by
+    more than :data:`MIN_HELD_OUT_GAIN`; never on its fit alone
+    (``RobotCalibration.model_selection`` says which and why). The chosen model's held-out
+    RMS is compared with the expected centre noise (model-mismatch verdict).
 
     Parameters
     ----------
@@ -660,7 +1011,7 @@ def identify_robot(
     sphere_pair : (str, str)
     noise_mm : float
         Expected standard deviation of a fitted centre (per axis), mm: the weight of the
-        distance constraint and the floor of the noise estimate.
+        distance constraint and the noise of the model-mismatch rule.
     compliance : bool
         Identify the joint compliance-mass products too (gravity deflection).
     rcond : float
@@ -669,6 +1020,11 @@ def identify_robot(
         Starting sphere centres (base frame); by default the mean of each sphere's scan
         centres through the nominal model. The dropped (gauge) directions are held at this
         start, so it fixes which of the equivalent solutions is returned.
+    transmission : bool
+        Offer the periodic transmission-error families to the cross-validation (``False``:
+        geometry and compliance only, still cross-validated).
+    folds : int
+        Folds of the cross-validation over the scans (2 to the number of scans).
 
     Raises
     ------
@@ -676,7 +1032,7 @@ def identify_robot(
         Too few scans or one sphere only (``scans``), a scan of another sphere
         (``scans[i].sphere``), a malformed or non-finite value (``scans[i].joints_deg``,
         ``scans[i].centre_sensor_mm``, ``T_flange_sensor0``, ``certified_distance_mm``,
-        ``noise_mm``).
+        ``noise_mm``), ``folds`` not an integer in ``[2, len(scans)]``.
     """
     T_fs0 = check_pose(T_flange_sensor0, "T_flange_sensor0")
     Q, idx, c = _check_scans(scans, sphere_pair)
@@ -688,6 +1044,17 @@ def identify_robot(
         )
     if not np.isfinite(noise_mm) or noise_mm <= 0:
         raise InputError("noise_mm must be a positive number of mm", "noise_mm")
+    if transmission_prior_deg is not None and (
+        not np.isfinite(transmission_prior_deg) or transmission_prior_deg <= 0
+    ):
+        raise InputError(
+            "transmission_prior_deg must be a positive number of degrees or None",
+            "transmission_prior_deg",
+        )
+    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)):
+        raise InputError("folds must be an integer", "folds")
+    if not 2 <= folds <= len(Q):
+        raise InputError(f"folds must be between 2 and the {len(Q)} scans", "folds")
     warnings: list[str] = []
     if certified_distance_mm is None:
         warnings.append(
@@ -704,7 +1071,8 @@ def identify_robot(
             if centre.shape != (3,) or not np.all(np.isfinite(centre)):
                 raise InputError(f"starting centre of {name} must be 3 numbers", "sphere_centres0")
             centres0[k] = centre
-    model = IdentificationModel(nominal, T_fs0, sphere_pair, centres0, compliance)
+    harmonics = TRANSMISSION_HARMONICS if transmission else ()
+    model = IdentificationModel(nominal, T_fs0, sphere_pair, centres0, compliance, harmonics)
     weight = noise_mm / CERTIFIED_DISTANCE_SIGMA_MM
     problem = IdentificationProblem(
         model,
@@ -714,14 +1082,55 @@ def identify_robot(
         None if certified_distance_mm is None else float(certified_distance_mm),
         weight,
     )
-    u = np.zeros(model.size)
-    J0 = problem.jacobian(u)
-    s0, V0, rank = identifiable_subspace(J0, rcond)
-    kept, dropped = _name_subspaces(V0, rank, model.names)
-    basis = V0[:, :rank]
-    u = _solve(problem, u, basis)
-    Jr = problem.jacobian(u, basis)
-    _, sr, Vtr = np.linalg.svd(Jr, full_matrices=False)
+    J0 = problem.jacobian(np.zeros(model.size))
+    if transmission_prior_deg is not None and transmission:
+        # Identifiability is the scans' own (J0 above); the solves carry the prior.
+        prior = np.zeros(model.size)
+        prior[model.n_rigid :] = noise_mm * ANGLE_SCALE / np.radians(transmission_prior_deg)
+        problem.prior = prior
+    families = [f"transmission.{h}" for h in harmonics]
+    masks = {f: model.family_mask(f) for f in families}
+    active = np.ones(model.size, dtype=bool)
+    for m in masks.values():
+        active &= ~m
+    best = _fit(problem, J0, active, np.zeros(model.size), rcond, folds)
+    selection: list[dict[str, Any]] = []
+    for family in families:
+        trial = best.active | masks[family]
+        added = _fit(problem, J0, trial, best.u, rcond, folds, rank_only=True).rank - best.rank
+        entry: dict[str, Any] = {
+            "family": family,
+            "parameters": int(masks[family].sum()),
+            "identifiable": int(added),
+            "taken": False,
+            "held_out_rms_mm_without": best.held_out_rms,
+            "held_out_rms_mm_with": None,
+        }
+        if added <= 0:
+            entry["reason"] = "not identifiable from these scans (no singular value above rcond)"
+            selection.append(entry)
+            continue
+        candidate = _fit(problem, J0, trial, best.u, rcond, folds)
+        entry["held_out_rms_mm_with"] = candidate.held_out_rms
+        gain = best.held_out_rms - candidate.held_out_rms
+        if gain > max(MIN_HELD_OUT_GAIN * best.held_out_rms, 1e-3 * noise_mm):
+            entry["taken"] = True
+            entry["reason"] = (
+                f"{added} identifiable combinations; held-out RMS "
+                f"{best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm"
+            )
+            best = candidate
+        else:
+            entry["reason"] = (
+                f"held-out RMS {best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm: "
+                f"not lower by more than {MIN_HELD_OUT_GAIN:.0%}"
+            )
+        selection.append(entry)
+    u, basis, rank, active = best.u, best.basis, best.rank, best.active
+    names = [n for n, a in zip(model.names, active, strict=True) if a]
+    kept, dropped = _name_subspaces(best.V, rank, names)
+    s0 = best.singular_values
+    _, sr, Vtr = np.linalg.svd(best.J, full_matrices=False)
     info_inv = (Vtr.T / sr**2) @ Vtr
     r = problem.residual(u)
     n_obs = len(r)
@@ -745,6 +1154,17 @@ def identify_robot(
             f"scan residual RMS {rms:.3f} mm is over ten times the expected {noise_mm:g} mm: "
             "wrong sphere labels, a moved sphere, or an arm the model cannot describe"
         )
+    held_out = best.held_out_rms
+    expected = float(np.sqrt(3.0) * noise_mm)
+    threshold = MISMATCH_FACTOR * expected
+    mismatch = held_out > threshold
+    if mismatch:
+        warnings.append(
+            f"model mismatch: held-out scan RMS {held_out:.3f} mm ({folds}-fold "
+            f"cross-validation) is over {MISMATCH_FACTOR:g}x the expected centre noise "
+            f"{expected:.3f} mm; the arm has an error this model cannot describe (or a moved "
+            "sphere, wrong labels), and its predictions are only good to about that"
+        )
     return RobotCalibration(
         nominal=nominal,
         chain=chain,
@@ -758,14 +1178,26 @@ def identify_robot(
         residual_rms_mm=rms,
         expected_flange_error_mm=float(np.median(flange_std)),
         expected_point_error_mm=float(np.median(point_std)),
-        parameters=dict(zip(model.names, (float(v) for v in display), strict=True)),
-        parameter_std=dict(zip(model.names, (float(v) for v in display_std), strict=True)),
+        parameters={n: float(v) for n, v, a in zip(model.names, display, active, strict=True) if a},
+        parameter_std={
+            n: float(v) for n, v, a in zip(model.names, display_std, active, strict=True) if a
+        },
         compliance=kappa,
         warnings=warnings,
+        transmission_deg=np.degrees(model.transmission_coefficients(u)),
+        model_selection=selection,
+        held_out_rms_mm=held_out,
+        held_out_folds=int(folds),
+        mismatch_threshold_mm=threshold,
+        model_mismatch=bool(mismatch),
     )
 
 
 __all__ = [
+    "FOLDS",
+    "MIN_HELD_OUT_GAIN",
+    "MISMATCH_FACTOR",
+    "TRANSMISSION_HARMONICS",
     "IdentificationModel",
     "IdentificationProblem",
     "RobotCalibration",
@@ -774,6 +1206,8 @@ __all__ = [
     "gravity_terms",
     "identifiable_subspace",
     "identify_robot",
+    "point_jacobian",
     "position_std",
     "random_work_joints",
+    "transmission_error_rad",
 ]

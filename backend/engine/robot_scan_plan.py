@@ -33,6 +33,7 @@ from backend.engine.robot_calibration import (
     MIN_SCANS,
     MIN_SCANS_PER_SPHERE,
     RCOND,
+    TRANSMISSION_HARMONICS,
     IdentificationModel,
     IdentificationProblem,
     check_pose,
@@ -186,6 +187,7 @@ def plan_scans(
     compliance: bool = True,
     rcond: float = RCOND,
     greedy: bool = True,
+    transmission: bool = True,
 ) -> ScanPlan:
     """A scan plan of both spheres that maximises the identification's observability.
 
@@ -242,7 +244,8 @@ def plan_scans(
     Q_all, C_all, idx_all = np.concatenate(Qs), np.concatenate(Cs), np.concatenate(idxs)
     names = [s[0] for s in spheres]
     centres0 = np.array([np.asarray(s[1], dtype=float) for s in spheres])
-    model = IdentificationModel(nominal, T_fs, names, centres0, compliance)
+    harmonics = TRANSMISSION_HARMONICS if transmission else ()
+    model = IdentificationModel(nominal, T_fs, names, centres0, compliance, harmonics)
     distance = float(np.linalg.norm(centres0[0] - centres0[1]))
     problem = IdentificationProblem(
         model, Q_all, idx_all, C_all, distance, noise_mm / CERTIFIED_DISTANCE_SIGMA_MM

@@ -471,6 +471,12 @@ def _solve_robot(
             k: [float(x) for x in v] for k, v in robot.sphere_centres_base_mm.items()
         },
         "warnings": list(robot.warnings),
+        "terms": robot.terms,
+        "model_selection": robot.as_json()["model_selection"],
+        "held_out_rms_mm": robot.held_out_rms_mm,
+        "held_out_folds": robot.held_out_folds,
+        "mismatch_threshold_mm": robot.mismatch_threshold_mm,
+        "model_mismatch": robot.model_mismatch,
         "robot": robot.as_json(),
     }
     return [

@@ -53,6 +53,8 @@ DEPTH_OF_FIELD_MM = 60.0
 # Independent random streams of one cell seed (the second word of each generator's seed).
 _STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE, _STREAM_CMM = range(6)
 _STREAM_CERTIFICATE = 6
+#: The robot's periodic transmission error (a stream apart from the others).
+_STREAM_TRANSMISSION = 20
 
 #: Standard deviation of the sphere-distance certificate (a CMM's), mm.
 CERTIFICATE_SIGMA_MM = 0.002
@@ -92,7 +94,9 @@ class SimParams:
         Mounting errors and part variation stay: they are truths to be recovered.
         """
         return cls(
-            robot=RobotErrors(0.0, 0.0, 0.0, 0.0, 0.0, (0.0,) * 6),
+            robot=RobotErrors(
+                0.0, 0.0, 0.0, 0.0, 0.0, (0.0,) * 6, transmission_amplitude_deg=(0.0, 0.0)
+            ),
             panel=replace(PanelVariation(), clamp_deformation_sigma_mm=0.0),
             feature_noise_mm=0.0,
             sensor_thermal_drift_mm_per_k=0.0,
@@ -228,6 +232,10 @@ class SimulatedCell:
         true_robot = nominal.with_errors(
             rng, p.robot.link_sigma_mm, p.robot.origin_angle_sigma_deg, p.robot.zero_sigma_deg
         ).with_compliance(np.asarray(p.robot.compliance_rad_per_nm), np.asarray(p.robot.masses_kg))
+        # Its own stream: the transmission error leaves every other draw of the seed as it was.
+        true_robot = true_robot.with_transmission(
+            p.robot.draw_transmission(np.random.default_rng([self.seed, _STREAM_TRANSMISSION]))
+        )
         self.sensors: dict[str, SimSensor] = {}
         T_base_sensor: dict[str, FloatArray] = {}
         for s in station.sensors:

@@ -28,13 +28,15 @@ import numpy as np
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, rotation_from_rotvec, transform_from_rt
 from backend.engine.kinematics import SerialChain, chain_from_config
+from backend.engine.robot_calibration import transmission_error_rad
 from backend.station.config import RobotConfig
 
 
 @dataclass(frozen=True)
 class KinematicModel(SerialChain):
     """The engine's serial chain (:class:`backend.engine.kinematics.SerialChain`) with a real
-    arm's non-geometric error: joints that give way under gravity.
+    arm's non-geometric errors: joints that give way under gravity, and the periodic
+    transmission error of their gear trains.
 
     Attributes
     ----------
@@ -44,10 +46,16 @@ class KinematicModel(SerialChain):
     masses_kg : ndarray, shape (3,)
         Point masses loading the joints: at A3 (upper arm and A3 motor), at the wrist
         centre (forearm, wrist motors) and at the flange (sensor, rod, target).
+    transmission_deg : ndarray, shape (6, 4)
+        Periodic transmission error per joint, deg: coefficients of ``sin q, cos q, sin 2q,
+        cos 2q`` of the commanded joint angle ``q`` (one and two cycles a turn; zero in a
+        controller's model). The same terms as
+        :func:`backend.engine.robot_calibration.transmission_error_rad`.
     """
 
     compliance_rad_per_nm: FloatArray = field(default_factory=lambda: np.zeros(6))
     masses_kg: FloatArray = field(default_factory=lambda: np.zeros(3))
+    transmission_deg: FloatArray = field(default_factory=lambda: np.zeros((6, 4)))
 
     @classmethod
     def from_config(cls, robot: RobotConfig) -> KinematicModel:
@@ -56,7 +64,7 @@ class KinematicModel(SerialChain):
         return cls(**vars(chain_from_config(robot)))
 
     def rigid(self) -> SerialChain:
-        """The geometric chain alone (no compliance)."""
+        """The geometric chain alone (no compliance, no transmission error)."""
         return SerialChain(
             self.T_parent_joint,
             self.axes,
@@ -85,13 +93,16 @@ class KinematicModel(SerialChain):
     def flange_poses(self, Q_deg: FloatArray) -> FloatArray:
         """Forward kinematics ``T_base_flange`` ``(N, 4, 4)`` of joint angles ``(N, 6)``, deg.
 
-        With joint compliance, each joint first gives way under the gravity torque of the
-        arm's pose (one fixed-point step: the deflection is tiny next to the angles).
+        The gear trains' periodic transmission error moves each joint off its angle; with
+        joint compliance, each joint then gives way under the gravity torque of the arm's
+        pose (one fixed-point step: the deflection is tiny next to the angles).
         """
         Q = np.asarray(Q_deg, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != 6:
             raise InputError("joint angles must be an (N, 6) array of degrees", "joints_deg")
         q = np.radians(Q + self.zero_offsets_deg)
+        if np.any(self.transmission_deg):
+            q = q + transmission_error_rad(Q, np.radians(self.transmission_deg))
         if np.any(self.compliance_rad_per_nm):
             q = q + self.compliance_rad_per_nm * self.gravity_torques_batch_nm(q)
         return self.chain_poses(q)
@@ -129,6 +140,13 @@ class KinematicModel(SerialChain):
             masses_kg=np.asarray(masses_kg, dtype=float),
         )
 
+    def with_transmission(self, transmission_deg: FloatArray) -> KinematicModel:
+        """This model with periodic transmission errors (6, 4), deg (see the attribute)."""
+        k = np.asarray(transmission_deg, dtype=float)
+        if k.shape != (6, 4) or not np.all(np.isfinite(k)):
+            raise InputError("transmission_deg must be 6x4 finite numbers", "transmission_deg")
+        return replace(self, transmission_deg=k)
+
     def warmed(self, growth: float, zero_drift_deg: FloatArray) -> KinematicModel:
         """This model warmed up: links longer by the relative ``growth`` (1e-5 = 10 um/m)
         and joint zeros drifted by ``zero_drift_deg`` (6,) (warm motors and gears)."""
@@ -156,6 +174,26 @@ class RobotErrors:
     compliance_rad_per_nm: tuple[float, ...] = (0.25e-6, 0.75e-6, 1.0e-6, 0.5e-6, 2.0e-6, 0.5e-6)
     #: Masses at A3, at the wrist centre and at the flange (sensor on its rod, target), kg.
     masses_kg: tuple[float, float, float] = (25.0, 30.0, 12.0)
+    #: Range of the periodic transmission error's amplitude, deg, drawn uniformly per joint
+    #: and per harmonic (one and two cycles a turn) with a uniform phase; ``(0, 0)`` for a
+    #: robot without it.
+    transmission_amplitude_deg: tuple[float, float] = (0.002, 0.006)
+
+    def draw_transmission(self, rng: np.random.Generator) -> FloatArray:
+        """One robot's transmission coefficients (6, 4), deg: ``sin q, cos q, sin 2q, cos 2q``
+        per joint, amplitudes in :attr:`transmission_amplitude_deg`, random phases."""
+        lo, hi = self.transmission_amplitude_deg
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or hi < lo:
+            raise InputError(
+                "transmission_amplitude_deg must be (low, high) with 0 <= low <= high",
+                "transmission_amplitude_deg",
+            )
+        amplitude = rng.uniform(lo, hi, (6, 2))
+        phase = rng.uniform(0.0, 2 * np.pi, (6, 2))
+        out = np.zeros((6, 4))
+        out[:, 0::2] = amplitude * np.cos(phase)
+        out[:, 1::2] = amplitude * np.sin(phase)
+        return out
 
 
 class SimRobot:

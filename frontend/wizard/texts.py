@@ -213,6 +213,37 @@ def _count(names: list[str]) -> dict[str, int]:
     return counts
 
 
+def _model_rows(r: Mapping[str, Any]) -> list[str]:
+    """The robot model's terms, why each candidate was (not) taken, and the held-out
+    verdict (absent from calibrations solved before the model selection)."""
+    held = r.get("held_out_rms_mm")
+    if held is None:
+        return []
+    rows = [
+        "Model: **" + " + ".join(r.get("terms") or ["geometry"]) + "**",
+        "",
+    ]
+    for e in r.get("model_selection") or []:
+        verdict = "taken" if e.get("taken") else "not taken"
+        rows += [f"- {e['family']}: {verdict} ({e.get('reason', '')})"]
+    if r.get("model_selection"):
+        rows.append("")
+    threshold = r.get("mismatch_threshold_mm")
+    rows.append(
+        f"Held-out scan RMS **{held:.4f} mm** ({r.get('held_out_folds', 0)}-fold "
+        "cross-validation)" + ("" if threshold is None else f", limit {threshold:.4f} mm")
+    )
+    rows.append("")
+    if r.get("model_mismatch"):
+        rows += [
+            f"**Model mismatch**: the held-out error {held:.4f} mm stays above the limit; "
+            "this arm has an error the model cannot describe (or a sphere moved, or the "
+            "labels are wrong). Check the spheres and rescan before using it.",
+            "",
+        ]
+    return rows
+
+
 def robot_text(calibration: Mapping[str, Any], diff: Mapping[str, Any] | None) -> str:
     r = calibration["result"]
     residuals = np.asarray(r["residuals_mm"], dtype=float)
@@ -228,6 +259,7 @@ def robot_text(calibration: Mapping[str, Any], diff: Mapping[str, Any] | None) -
         f"Condition number {r['condition_number']:.1f}; expected flange error "
         f"**{r['expected_flange_error_mm']:.3f} mm**",
         "",
+        *_model_rows(r),
         f"Kept ({len(r['kept'])}): " + (", ".join(r["kept"]) or "none"),
         "",
         f"Dropped ({len(r['dropped'])}, not determined by these scans): "

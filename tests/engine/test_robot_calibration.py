@@ -234,3 +234,234 @@ def test_flange_pose_rule_joints_else_inverse_kinematics() -> None:
     with pytest.raises(InputError) as err:
         robot.T_base_flange_at(T_rep, [None])
     assert err.value.field == "joints_deg"
+
+
+# --- beyond geometry: transmission error, model selection, model mismatch (issue 20) ----
+
+
+def _scans_of(
+    model: IdentificationModel,
+    u: FloatArray,
+    Q: FloatArray,
+    spheres: list[str],
+    extra_rad: FloatArray | None = None,
+) -> list[RobotScan]:
+    """Noise-free scans of the model at ``u`` (transmission included), with an optional
+    extra joint error ``extra_rad`` (N, 6) the model does not have."""
+    from backend.engine.robot_calibration import (
+        _deflected_poses,
+        gravity_terms,
+        transmission_error_rad,
+    )
+
+    chain, T_fs, centres, kappa = model.unpack(u)
+    tr = model.transmission_coefficients(u)
+    G = gravity_terms(model.nominal, np.radians(Q))
+    if extra_rad is None:
+        T = _deflected_poses(chain, kappa, Q, G, tr) @ T_fs
+    else:
+        # The extra error moves the joints; the model's own terms stay those of Q.
+        shifted = Q + np.degrees(transmission_error_rad(Q, tr) + extra_rad)
+        T = _deflected_poses(chain, kappa, shifted, G) @ T_fs
+    return [
+        RobotScan(name, q, Ti[:3, :3].T @ (centres[PAIR.index(name)] - Ti[:3, 3]))
+        for q, name, Ti in zip(Q, spheres, T, strict=True)
+    ]
+
+
+def _transmission_truth(
+    robot_plan: ScanPlan, z_scale: float, seed: int
+) -> tuple[IdentificationModel, FloatArray, list[RobotScan], float]:
+    """A truth with geometry, compliance and transmission error inside the identifiable
+    subspace of the full model (fixed-point rounds as above), and its noise-free scans."""
+    centres0 = np.array([s[1] for s in SPHERES])
+    model = IdentificationModel(NOMINAL, X0, PAIR, centres0, True, (1, 2))
+    Q = robot_plan.joints_deg
+    idx = np.array([PAIR.index(s) for s in robot_plan.spheres])
+    distance = float(np.linalg.norm(centres0[0] - centres0[1]))
+    z = np.random.default_rng(seed).normal(0.0, z_scale, model.size)
+    scans = _scans_of(model, np.zeros(model.size), Q, robot_plan.spheres)
+    u_true = np.zeros(model.size)
+    for _ in range(4):
+        c = np.array([s.centre_sensor_mm for s in scans])
+        problem = IdentificationProblem(model, Q, idx, c, distance, 5.0)
+        _, V, rank = identifiable_subspace(problem.jacobian(np.zeros(model.size)), 1e-3)
+        u_true = V[:, :rank] @ z[:rank]
+        scans = _scans_of(model, u_true, Q, robot_plan.spheres)
+    _, _, centres_true, _ = model.unpack(u_true)
+    return model, u_true, scans, float(np.linalg.norm(centres_true[0] - centres_true[1]))
+
+
+def test_analytic_jacobian_is_the_finite_difference_one(robot_plan: ScanPlan) -> None:
+    centres0 = np.array([s[1] for s in SPHERES])
+    model = IdentificationModel(NOMINAL, X0, PAIR, centres0, True, (1, 2))
+    idx = np.array([PAIR.index(s) for s in robot_plan.spheres])
+    problem = IdentificationProblem(
+        model, robot_plan.joints_deg, idx, robot_plan.centre_sensor_mm, 1700.0, 5.0
+    )
+    u = np.zeros(model.size)
+    J, J_fd = problem.jacobian(u), problem.jacobian_fd(u)
+    assert J.shape == J_fd.shape == (3 * len(idx) + 1, model.size)
+    np.testing.assert_allclose(J, J_fd, atol=1e-6 * np.abs(J_fd).max())
+    # Away from the nominal the rotation vectors enter to first order only (|theta| / 2).
+    u = np.random.default_rng(3).normal(0.0, 0.3, model.size)
+    err = np.abs(problem.jacobian(u) - problem.jacobian_fd(u)).max()
+    assert err < 2e-3 * np.abs(J_fd).max()
+
+
+def test_noise_free_transmission_error_is_taken_and_recovered(robot_plan: ScanPlan) -> None:
+    model, u_true, scans, distance = _transmission_truth(robot_plan, 0.3, 11)
+    centres0 = np.array([s[1] for s in SPHERES])
+    cal = identify_robot(
+        NOMINAL,
+        scans,
+        X0,
+        distance,
+        sphere_pair=PAIR,
+        sphere_centres0=dict(zip(PAIR, centres0, strict=True)),
+        transmission_prior_deg=None,
+    )
+    families = {e["family"]: e for e in cal.model_selection}
+    assert set(families) == {"transmission.1", "transmission.2"}
+    for e in families.values():
+        assert e["taken"] and e["identifiable"] > 0
+        assert e["held_out_rms_mm_with"] < 0.98 * e["held_out_rms_mm_without"]
+    # One cycle a turn alone leaves the truth's two cycles; both leave nothing.
+    assert families["transmission.2"]["held_out_rms_mm_with"] < 1e-6
+    assert families["transmission.1"]["held_out_rms_mm_with"] > 1e-3
+    assert cal.terms == ["geometry", "compliance", "transmission.1", "transmission.2"]
+    assert families["transmission.1"]["held_out_rms_mm_without"] > 0.01
+    assert cal.residual_rms_mm < 1e-7 and cal.held_out_rms_mm is not None
+    assert cal.held_out_rms_mm < 1e-6 and not cal.model_mismatch
+    # The predictions of flange x hand-eye equal the truth's at random work poses.
+    from backend.engine.robot_calibration import _deflected_poses, gravity_terms
+
+    Qe = random_work_joints(NOMINAL, 100, 3)
+    chain_t, T_fs_t, _, kappa_t = model.unpack(u_true)
+    G = gravity_terms(NOMINAL, np.radians(Qe))
+    T_true = _deflected_poses(chain_t, kappa_t, Qe, G, model.transmission_coefficients(u_true))
+    T_id = cal.flange_poses_from_joints(Qe) @ cal.T_flange_sensor
+    np.testing.assert_allclose(T_id[:, :3, 3], (T_true @ T_fs_t)[:, :3, 3], atol=1e-5)
+    # The flange-pose rule and the stored form carry the transmission terms.
+    again = RobotCalibration.from_json(cal.as_json())
+    T_rep = NOMINAL.flange_poses(Qe[:4])
+    np.testing.assert_allclose(
+        again.T_base_flange_at(T_rep, Qe[:4]),
+        T_id[:4] @ np.linalg.inv(cal.T_flange_sensor),
+        atol=1e-9,
+    )
+    np.testing.assert_array_equal(again.transmission_deg, cal.transmission_deg)
+    assert again.model_selection == cal.as_json()["model_selection"]
+    assert np.any(cal.transmission_deg != 0.0)
+    # With the default prior (5 mdeg per coefficient) the terms are still taken.
+    shrunk = identify_robot(
+        NOMINAL,
+        scans,
+        X0,
+        distance,
+        sphere_pair=PAIR,
+        sphere_centres0=dict(zip(PAIR, centres0, strict=True)),
+    )
+    assert shrunk.terms == cal.terms
+
+
+def test_robot_without_transmission_error_does_not_take_it(robot_plan: ScanPlan) -> None:
+    """On the simulated cell's robot with its gear trains perfect (amplitude 0), the
+    cross-validation refuses both transmission families: they fit the noise only."""
+    params = replace(SimParams(), robot=replace(RobotErrors(), transmission_amplitude_deg=(0, 0)))
+    driver = SimDriver(STATION, 2, params)
+    assert not np.any(driver.cell.truth.robot.transmission_deg)
+    scans = capture_robot_scans(driver, robot_plan)
+    distance = driver.cell.certified_sphere_distance_mm(*PAIR)
+    cal = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR)
+    assert [e["family"] for e in cal.model_selection] == ["transmission.1", "transmission.2"]
+    for e in cal.model_selection:
+        assert not e["taken"]
+        assert e["held_out_rms_mm_with"] > 0.98 * e["held_out_rms_mm_without"]
+        assert "not lower" in e["reason"]
+    assert cal.terms == ["geometry", "compliance"]
+    assert not np.any(cal.transmission_deg)
+    assert not any(n.startswith("t1.") or n.startswith("t2.") for n in cal.parameters)
+    # Well described: the held-out error is at the noise, no mismatch.
+    assert cal.held_out_rms_mm is not None and cal.mismatch_threshold_mm is not None
+    assert cal.held_out_rms_mm < cal.mismatch_threshold_mm and not cal.model_mismatch
+    assert cal.mismatch_threshold_mm == pytest.approx(2 * np.sqrt(3) * 0.01)
+
+
+def test_mismatch_verdict_for_an_error_the_model_cannot_describe(robot_plan: ScanPlan) -> None:
+    """A five-cycle-a-turn error of A2 and A3 (no family has it) leaves the held-out error
+    far above the noise: the answer says so with the figure."""
+    model, u_true, scans, distance = _transmission_truth(robot_plan, 0.1, 12)
+    Q = robot_plan.joints_deg
+    extra = np.zeros((len(Q), 6))
+    extra[:, 1] = np.radians(0.01) * np.sin(5 * np.radians(Q[:, 1]))
+    extra[:, 2] = np.radians(0.01) * np.cos(5 * np.radians(Q[:, 2]))
+    bad = _scans_of(model, u_true, Q, robot_plan.spheres, extra)
+    cal = identify_robot(NOMINAL, bad, X0, distance, sphere_pair=PAIR)
+    assert cal.model_mismatch
+    assert cal.held_out_rms_mm is not None and cal.mismatch_threshold_mm is not None
+    assert cal.held_out_rms_mm > cal.mismatch_threshold_mm
+    warning = next(w for w in cal.warnings if w.startswith("model mismatch"))
+    assert f"{cal.held_out_rms_mm:.3f} mm" in warning
+    # The same arm without the extra error is described: no verdict.
+    good = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR)
+    assert not good.model_mismatch and not any("mismatch" in w for w in good.warnings)
+
+
+def test_old_stored_calibration_reads_with_defaults() -> None:
+    """A ``RobotCalibration.as_json`` stored before issue 20 (no transmission, selection,
+    held-out or verdict fields) reads back with their defaults and the same flange poses."""
+    chain = replace(NOMINAL, zero_offsets_deg=NOMINAL.zero_offsets_deg + 0.05)
+    robot = known_robot(NOMINAL, chain, np.eye(4), kept=[])
+    stored = robot.as_json()
+    for key in (
+        "transmission_deg",
+        "model_selection",
+        "held_out_rms_mm",
+        "held_out_folds",
+        "mismatch_threshold_mm",
+        "model_mismatch",
+    ):
+        stored.pop(key)
+    old = RobotCalibration.from_json(stored)
+    assert old.held_out_rms_mm is None and old.mismatch_threshold_mm is None
+    assert not old.model_mismatch and old.model_selection == [] and old.held_out_folds == 0
+    np.testing.assert_array_equal(old.transmission_deg, np.zeros((6, 4)))
+    Q = random_work_joints(NOMINAL, 5, 1)
+    np.testing.assert_allclose(old.flange_poses_from_joints(Q), chain.flange_poses(Q), atol=1e-9)
+    assert RobotCalibration.from_json(old.as_json()).as_json() == old.as_json()
+    # dataclasses.replace keeps the new fields (a drift check's updated model).
+    moved = replace(old, chain=NOMINAL)
+    assert moved.held_out_rms_mm is None and moved.terms == old.terms
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("transmission_deg", [[0.0] * 4] * 5),
+        ("transmission_deg", [[0.0, 0.0, float("nan"), 0.0]] * 6),
+        ("model_selection", {"family": "transmission.1"}),
+        ("held_out_rms_mm", "lots"),
+    ],
+)
+def test_bad_stored_fields_name_themselves(key: str, value: object) -> None:
+    robot = known_robot(NOMINAL, NOMINAL, np.eye(4), kept=[])
+    stored = {**robot.as_json(), key: value}
+    with pytest.raises(InputError) as info:
+        RobotCalibration.from_json(stored)
+    assert info.value.field in (key, "robot")
+    assert info.value.message
+
+
+@pytest.mark.parametrize("folds", [1, 17, 2.5, True])
+def test_bad_folds_name_their_field(folds: object) -> None:
+    with pytest.raises(InputError) as info:
+        identify_robot(NOMINAL, _scans(), X0, 1700.0, sphere_pair=PAIR, folds=folds)  # type: ignore[arg-type]
+    assert info.value.field == "folds"
+
+
+def test_bad_transmission_harmonic_names_its_field() -> None:
+    centres0 = np.array([s[1] for s in SPHERES])
+    with pytest.raises(InputError) as info:
+        IdentificationModel(NOMINAL, X0, PAIR, centres0, True, (3,))
+    assert info.value.field == "transmission"

@@ -27,7 +27,12 @@ from backend.station.config import load_station
 from tests.utils.synthetic import translation_error_mm
 
 STATION = load_station()
-IDEAL = replace(SimParams(), robot=RobotErrors(0.0, 0.0, 0.0, compliance_rad_per_nm=(0.0,) * 6))
+IDEAL = replace(
+    SimParams(),
+    robot=RobotErrors(
+        0.0, 0.0, 0.0, compliance_rad_per_nm=(0.0,) * 6, transmission_amplitude_deg=(0.0, 0.0)
+    ),
+)
 SEEDS = range(6)
 
 
