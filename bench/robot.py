@@ -67,6 +67,7 @@ class Answer:
     median: float
     p95: float
     held_out: float
+    limit_ratio: float
     mismatch: bool
     terms: str
     seconds: float
@@ -91,12 +92,15 @@ def main() -> None:
     configs = (("today 60", 60, False), ("new 60", 60, True), ("new 120", 120, True))
     print(
         f"working-point error over {N_POSES} random work poses after base registration, "
-        f"median / p95 mm; held-out = 5-fold CV scan RMS mm (* = model-mismatch verdict); "
+        "median / p95 mm; held-out = 5-fold CV scan RMS mm (* = model-mismatch verdict), "
+        "/lim = held-out over the verdict's limit; "
         f"extra centre noise {CENTRE_NOISE_MM} mm RMS, noise_mm={NOISE_MM}"
     )
     print(
         f"{'seed':>4} {'robot':<22} {'nominal':>13} | "
-        + " | ".join(f"{name:<8} {'point':>13} {'held':>7} {'s':>5}" for name, _, _ in configs)
+        + " | ".join(
+            f"{name:<8} {'point':>13} {'held':>7} {'/lim':>4} {'s':>5}" for name, _, _ in configs
+        )
         + " | terms of new 120"
     )
     results: dict[str, dict[str, list[Answer]]] = {r: {c[0]: [] for c in configs} for r in ROBOTS}
@@ -157,6 +161,7 @@ def main() -> None:
                     float(np.median(point)),
                     float(np.percentile(point, 95)),
                     float(cal.held_out_rms_mm or 0.0),
+                    float(cal.held_out_rms_mm or 0.0) / float(cal.mismatch_threshold_mm or 1.0),
                     cal.model_mismatch,
                     "+".join(cal.terms),
                     seconds,
@@ -164,7 +169,8 @@ def main() -> None:
                 results[robot_name][name].append(answer)
                 cells.append(
                     f"{'':<8} {answer.median:.3f} / {answer.p95:.3f} "
-                    f"{answer.held_out:>6.4f}{'*' if answer.mismatch else ' '} {seconds:>5.1f}"
+                    f"{answer.held_out:>6.4f}{'*' if answer.mismatch else ' '} "
+                    f"{answer.limit_ratio:>4.2f} {seconds:>5.1f}"
                 )
             assert cal is not None
             print(

@@ -95,9 +95,10 @@ FOLDS = 5
 #: A family is taken only when it lowers the held-out RMS by more than this fraction (and
 #: by more than ``1e-3 noise_mm``, so rounding never takes one on noise-free scans).
 MIN_HELD_OUT_GAIN = 0.02
-#: Model-mismatch rule: held-out RMS above this many times the expected centre noise
-#: (``sqrt(3) noise_mm``, the RMS length of an isotropic centre error).
-MISMATCH_FACTOR = 2.0
+#: Model-mismatch rule: held-out RMS above this many times what a correct model's would be,
+#: ``sqrt(3) noise_mm sqrt(1 + rank / dof)`` (the RMS length of an isotropic centre error,
+#: inflated by predicting from a fit of ``rank`` parameters to ``dof + rank`` rows).
+MISMATCH_FACTOR = 1.5
 NDArrayInt = Any
 BoolArray = npt.NDArray[np.bool_]
 _XYZ = ("x", "y", "z")
@@ -597,7 +598,9 @@ class RobotCalibration:
         cross-validation of the chosen model); ``None`` for calibrations stored before it.
     held_out_folds : int
     mismatch_threshold_mm : float or None
-        :data:`MISMATCH_FACTOR` times the expected centre noise ``sqrt(3) noise_mm``.
+        :data:`MISMATCH_FACTOR` times the held-out RMS a correct model would have:
+        ``sqrt(3) noise_mm sqrt(1 + rank / dof)``, ``dof`` the rows of a fold's fit less
+        ``rank``.
     model_mismatch : bool
         ``held_out_rms_mm > mismatch_threshold_mm``: the model does not describe this arm
         (a warning gives the figures).
@@ -896,11 +899,15 @@ def _held_out_residuals(
     for k in range(folds):
         test = fold_of == k
         rows = np.concatenate([np.repeat(~test, 3), np.ones(extra, dtype=bool)])
-        pinv = np.linalg.pinv(J[rows], rcond=1e-9)
+        Jt = J[rows]
+        # Normal equations (a small ridge for a fold that loses a direction): an inverse of
+        # rank x rank, no SVD, which the shared BLAS threads make slow.
+        A = Jt.T @ Jt
+        A_inv = np.linalg.inv(A + 1e-12 * np.trace(A) / len(A) * np.eye(len(A)))
         z = np.zeros(basis.shape[1])
         for _ in range(iterations):
             r = problem.residual(u + basis @ z)[rows]
-            dz = -pinv @ r
+            dz = -A_inv @ (Jt.T @ r)
             z = z + dz
             if np.linalg.norm(dz) < 1e-9:
                 break
@@ -953,17 +960,15 @@ def _fit(
     u0: FloatArray,
     rcond: float,
     folds: int,
-    rank_only: bool = False,
+    subspace: tuple[FloatArray, FloatArray, int] | None = None,
 ) -> _Fit:
     """Solve the model of the ``active`` parameters from ``u0`` (warm start: its projection
     on the model's identifiable subspace, so the dropped directions stay at zero whatever
-    the path of the selection) and cross-validate it; with ``rank_only`` just its
-    identifiable subspace."""
-    s, V, rank = identifiable_subspace(J0[:, active], rcond)
+    the path of the selection) and cross-validate it. ``subspace``: the identifiable
+    subspace of ``J0[:, active]`` if already decomposed."""
+    s, V, rank = subspace or identifiable_subspace(J0[:, active], rcond)
     basis = np.zeros((len(active), rank))
     basis[active] = V[:, :rank]
-    if rank_only:
-        return _Fit(active, s, V, rank, basis, u0, np.zeros((0, rank)), np.zeros(0))
     u = _solve(problem, np.zeros(len(active)), basis, basis.T @ u0)
     J = problem.jacobian(u, basis)
     held = _held_out_residuals(problem, u, basis, J, folds)
@@ -1097,7 +1102,8 @@ def identify_robot(
     selection: list[dict[str, Any]] = []
     for family in families:
         trial = best.active | masks[family]
-        added = _fit(problem, J0, trial, best.u, rcond, folds, rank_only=True).rank - best.rank
+        sub = identifiable_subspace(J0[:, trial], rcond)
+        added = sub[2] - best.rank
         entry: dict[str, Any] = {
             "family": family,
             "parameters": int(masks[family].sum()),
@@ -1110,7 +1116,7 @@ def identify_robot(
             entry["reason"] = "not identifiable from these scans (no singular value above rcond)"
             selection.append(entry)
             continue
-        candidate = _fit(problem, J0, trial, best.u, rcond, folds)
+        candidate = _fit(problem, J0, trial, best.u, rcond, folds, subspace=sub)
         entry["held_out_rms_mm_with"] = candidate.held_out_rms
         gain = best.held_out_rms - candidate.held_out_rms
         if gain > max(MIN_HELD_OUT_GAIN * best.held_out_rms, 1e-3 * noise_mm):
@@ -1130,8 +1136,7 @@ def identify_robot(
     names = [n for n, a in zip(model.names, active, strict=True) if a]
     kept, dropped = _name_subspaces(best.V, rank, names)
     s0 = best.singular_values
-    _, sr, Vtr = np.linalg.svd(best.J, full_matrices=False)
-    info_inv = (Vtr.T / sr**2) @ Vtr
+    info_inv = np.linalg.inv(best.J.T @ best.J)
     r = problem.residual(u)
     n_obs = len(r)
     ssr = float(r @ r)
@@ -1155,15 +1160,19 @@ def identify_robot(
             "wrong sphere labels, a moved sphere, or an arm the model cannot describe"
         )
     held_out = best.held_out_rms
-    expected = float(np.sqrt(3.0) * noise_mm)
+    # A correct model's held-out RMS: the centre noise, inflated by predicting from a fit
+    # of (1 - 1/folds) of the scans with ``rank`` parameters.
+    dof = max(3 * len(Q) * (1.0 - 1.0 / folds) - rank, 1.0)
+    expected = float(np.sqrt(3.0) * noise_mm * np.sqrt(1.0 + rank / dof))
     threshold = MISMATCH_FACTOR * expected
     mismatch = held_out > threshold
     if mismatch:
         warnings.append(
             f"model mismatch: held-out scan RMS {held_out:.3f} mm ({folds}-fold "
-            f"cross-validation) is over {MISMATCH_FACTOR:g}x the expected centre noise "
-            f"{expected:.3f} mm; the arm has an error this model cannot describe (or a moved "
-            "sphere, wrong labels), and its predictions are only good to about that"
+            f"cross-validation) is over {MISMATCH_FACTOR:g}x the {expected:.3f} mm a correct "
+            f"model would leave (centre noise {noise_mm:g} mm per axis); the arm has an error "
+            "this model cannot describe (or a moved sphere, wrong labels), and its "
+            "predictions are only good to about that"
         )
     return RobotCalibration(
         nominal=nominal,

@@ -368,6 +368,11 @@ def calibrate_robot(
         "certified_distance_mm": distance,
         "identification_seconds": identify_s,
         "residual_rms_mm": robot.residual_rms_mm,
+        "held_out_rms_mm": robot.held_out_rms_mm,
+        "mismatch_threshold_mm": robot.mismatch_threshold_mm,
+        "model_mismatch": robot.model_mismatch,
+        "terms": robot.terms,
+        "model_selection": robot.as_json()["model_selection"],
         "condition_number": robot.condition_number,
         "kept": len(robot.kept),
         "dropped": robot.dropped,
@@ -546,6 +551,9 @@ def _format_robot(methods: Mapping[str, Any], paper: Mapping[str, Any], vectors:
         f"expected flange error {plan['expected_flange_error_mm']:.3f} mm); identified in "
         f"{info['identification_seconds']:.1f} s, residual RMS {info['residual_rms_mm']:.4f} mm, "
         f"{info['kept']} parameters kept, {len(info['dropped'])} combinations dropped",
+        f"   model {' + '.join(info['terms'])}; held-out RMS {info['held_out_rms_mm']:.4f} mm "
+        f"(5-fold CV; limit {info['mismatch_threshold_mm']:.4f} mm"
+        + (", MODEL MISMATCH)" if info["model_mismatch"] else ")"),
         f"   over 200 random work poses (base frame registered), median / p95 mm: working "
         f"point {point['nominal']['median']:.3f} / {point['nominal']['p95']:.3f} nominal -> "
         f"{point['identified']['median']:.3f} / {point['identified']['p95']:.3f} identified; "

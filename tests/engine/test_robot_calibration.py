@@ -385,7 +385,10 @@ def test_robot_without_transmission_error_does_not_take_it(robot_plan: ScanPlan)
     # Well described: the held-out error is at the noise, no mismatch.
     assert cal.held_out_rms_mm is not None and cal.mismatch_threshold_mm is not None
     assert cal.held_out_rms_mm < cal.mismatch_threshold_mm and not cal.model_mismatch
-    assert cal.mismatch_threshold_mm == pytest.approx(2 * np.sqrt(3) * 0.01)
+    rank = len(cal.kept)
+    dof = 3 * len(scans) * 0.8 - rank
+    expected = np.sqrt(3) * 0.01 * np.sqrt(1 + rank / dof)
+    assert cal.mismatch_threshold_mm == pytest.approx(1.5 * expected)
 
 
 def test_mismatch_verdict_for_an_error_the_model_cannot_describe(robot_plan: ScanPlan) -> None:

@@ -187,6 +187,13 @@ def test_eq23_takes_the_calibrated_robots_flange_pose(session: Session) -> None:
     calibration = calibrations.get_calibration(session, robot_id)
     assert calibration.kind == "robot" and calibration.sensor_id == flex.id
     assert calibration.result["residual_rms_mm"] < 0.01
+    # The answer carries the model selection and the held-out verdict (issue 20).
+    result = calibration.result
+    assert result["terms"][0] == "geometry" and result["held_out_folds"] == 5
+    assert result["held_out_rms_mm"] < result["mismatch_threshold_mm"]
+    assert result["model_mismatch"] is False
+    assert [e["family"] for e in result["model_selection"]] == ["transmission.1", "transmission.2"]
+    assert result["robot"]["held_out_rms_mm"] == result["held_out_rms_mm"]
     robot = calibrations.robot_calibration_of(calibration)
     assert robot is not None
     calibrations.activate(session, robot_id, "test", "robot calibrated")

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from backend.engine.errors import InputError
 from backend.engine.frames import invert, rotation_between_deg, transform_from_xyzabc
 from backend.sim.cell import SimParams, SimulatedCell
+from backend.sim.robot import RobotErrors
 from backend.sim.sensors import PAPER_HAND_EYE_PRINTED, PAPER_T_FLANGE_SENSOR
 from backend.station.config import load_station
 
@@ -137,3 +140,26 @@ def test_shop_warms_over_the_month() -> None:
     assert cell.shop_delta_k(0.0, rng) == 0.0
     warm = [cell.shop_delta_k(30.0, rng) for _ in range(200)]
     assert np.mean(warm) == pytest.approx(30 * cell.params.temperature_trend_k_per_day, abs=0.3)
+
+
+def test_robot_has_a_transmission_error_by_default_and_not_when_noise_free() -> None:
+    """New seeds' robots carry 2-6 mdeg of periodic transmission error per joint and
+    harmonic (its own random stream: every other draw of the seed is unchanged); the
+    noise-free cell and amplitude 0 have none."""
+    default = SimulatedCell(STATION, 3)
+    k = default.truth.robot.transmission_deg
+    amplitude = np.hypot(k[:, 0::2], k[:, 1::2])
+    assert np.all((amplitude >= 0.002 - 1e-12) & (amplitude <= 0.006 + 1e-12))
+    off = SimulatedCell(
+        STATION,
+        3,
+        replace(SimParams(), robot=replace(RobotErrors(), transmission_amplitude_deg=(0.0, 0.0))),
+    )
+    assert not np.any(off.truth.robot.transmission_deg)
+    # The same robot otherwise: geometry, compliance, mounts.
+    np.testing.assert_array_equal(
+        off.truth.robot.T_parent_joint, default.truth.robot.T_parent_joint
+    )
+    np.testing.assert_array_equal(off.truth.T_flange_flex, default.truth.T_flange_flex)
+    noise_free = SimulatedCell(STATION, 3, SimParams.noise_free())
+    assert not np.any(noise_free.truth.robot.transmission_deg)

@@ -124,3 +124,43 @@ def test_gravity_bends_the_arm_down() -> None:
     compliant = NOMINAL.with_compliance(np.full(6, 1e-6), np.array([25.0, 30.0, 12.0]))
     sag = compliant.flange_pose(q)[:3, 3] - stiff[:3, 3]
     assert sag[2] < -0.2 and np.linalg.norm(sag) < 3.0
+
+
+def test_transmission_error_turns_each_joint_by_its_periodic_terms() -> None:
+    """``transmission_deg`` (6, 4): per joint ``a1 sin q + b1 cos q + a2 sin 2q + b2 cos 2q``
+    added to the commanded angle before the chain turns."""
+    k = np.zeros((6, 4))
+    k[1] = [0.004, -0.002, 0.003, 0.001]
+    k[4] = [0.0, 0.005, -0.002, 0.0]
+    geared = NOMINAL.with_transmission(k)
+    Q = np.array([[10.0, -60.0, 80.0, 20.0, 50.0, 30.0], [-40.0, -100.0, 120.0, -90.0, 80.0, 0.0]])
+    q = np.radians(Q)
+    shift = k[:, 0] * np.sin(q) + k[:, 1] * np.cos(q) + k[:, 2] * np.sin(2 * q)
+    shift += k[:, 3] * np.cos(2 * q)
+    np.testing.assert_allclose(geared.flange_poses(Q), NOMINAL.flange_poses(Q + shift), atol=1e-9)
+    moved = np.linalg.norm(geared.flange_poses(Q)[:, :3, 3] - NOMINAL.flange_poses(Q)[:, :3, 3])
+    assert 0.01 < moved < 0.5
+    # Kept by warming up, dropped by the rigid chain.
+    np.testing.assert_array_equal(geared.warmed(1e-5, np.zeros(6)).transmission_deg, k)
+    with pytest.raises(InputError) as info:
+        NOMINAL.with_transmission(np.zeros((6, 3)))
+    assert info.value.field == "transmission_deg"
+
+
+def test_drawn_transmission_amplitudes_lie_in_the_range() -> None:
+    e = RobotErrors()
+    assert e.transmission_amplitude_deg == (0.002, 0.006)
+    k = e.draw_transmission(np.random.default_rng(3))
+    amplitude = np.hypot(k[:, 0::2], k[:, 1::2])  # per joint, one and two cycles a turn
+    assert amplitude.shape == (6, 2)
+    assert np.all(amplitude >= 0.002 - 1e-12) and np.all(amplitude <= 0.006 + 1e-12)
+    # Random phases: both the sine and the cosine terms occur.
+    assert np.any(np.abs(k[:, 0]) > 0.001) and np.any(np.abs(k[:, 1]) > 0.001)
+    off = RobotErrors(transmission_amplitude_deg=(0.0, 0.0)).draw_transmission(
+        np.random.default_rng(3)
+    )
+    np.testing.assert_array_equal(off, np.zeros((6, 4)))
+    for bad in ((-0.001, 0.002), (0.004, 0.002), (0.0, float("nan"))):
+        with pytest.raises(InputError) as info:
+            RobotErrors(transmission_amplitude_deg=bad).draw_transmission(np.random.default_rng(0))
+        assert info.value.field == "transmission_amplitude_deg"

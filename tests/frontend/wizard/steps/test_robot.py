@@ -93,6 +93,13 @@ def test_robot_step_plans_scans_solves_and_activates(
     assert f"Kept ({len(result['kept'])}): " in text and result["kept"][0] in text
     assert f"Dropped ({len(result['dropped'])}" in text and result["dropped"][0] in text
     assert "Hand-eye change from calibration" in text and "Flange moved" in text
+    # The model the data chose, each candidate's verdict and the held-out error (issue 20).
+    assert "Model: **" + " + ".join(result["terms"]) + "**" in text
+    for entry in result["model_selection"]:
+        assert f"- {entry['family']}: " in text
+    assert f"Held-out scan RMS **{result['held_out_rms_mm']:.4f} mm**" in text
+    assert f"limit {result['mismatch_threshold_mm']:.4f} mm" in text
+    assert ("**Model mismatch**" in text) == result["model_mismatch"]
     assert result["residual_rms_mm"] < 0.1
     # Not yet in force.
     assert calibration_history(station, "flex")["active_id"] == before["active_id"]
