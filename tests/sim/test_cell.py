@@ -238,3 +238,26 @@ def test_knocking_refuses_bad_input(
     with pytest.raises(InputError) as err:
         cell.knock_sensor(name, np.array(translation), np.array(rotation))
     assert err.value.field == field
+
+
+def test_robot_has_a_transmission_error_by_default_and_not_when_noise_free() -> None:
+    """New seeds' robots carry 2-6 mdeg of periodic transmission error per joint and
+    harmonic (its own random stream: every other draw of the seed is unchanged); the
+    noise-free cell and amplitude 0 have none."""
+    default = SimulatedCell(STATION, 3)
+    k = default.truth.robot.transmission_deg
+    amplitude = np.hypot(k[:, 0::2], k[:, 1::2])
+    assert np.all((amplitude >= 0.002 - 1e-12) & (amplitude <= 0.006 + 1e-12))
+    off = SimulatedCell(
+        STATION,
+        3,
+        replace(SimParams(), robot=replace(RobotErrors(), transmission_amplitude_deg=(0.0, 0.0))),
+    )
+    assert not np.any(off.truth.robot.transmission_deg)
+    # The same robot otherwise: geometry, compliance, mounts.
+    np.testing.assert_array_equal(
+        off.truth.robot.T_parent_joint, default.truth.robot.T_parent_joint
+    )
+    np.testing.assert_array_equal(off.truth.T_flange_flex, default.truth.T_flange_flex)
+    noise_free = SimulatedCell(STATION, 3, SimParams.noise_free())
+    assert not np.any(noise_free.truth.robot.transmission_deg)
