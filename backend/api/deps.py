@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass
-from datetime import datetime
 from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Query, Request, Security, status
@@ -22,6 +21,7 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.api.schemas.common import QueryTime
 from backend.services.keys import Principal, authenticate
 from backend.settings import Settings
 
@@ -165,8 +165,8 @@ class TimeRange:
     order.
     """
 
-    start: datetime | None = Start
-    end: datetime | None = End
+    start: QueryTime | None = Start
+    end: QueryTime | None = End
 
 
 RangeDep = Annotated[TimeRange, Depends()]

@@ -8,6 +8,9 @@
   Python's JSON parser would otherwise accept.
 - A locked, unreachable or failing database answers 503 with ``Retry-After``: the caller
   may retry; it never sees a 500 for the store's sake.
+- Every other refusal (401, 403, an unknown route's 404, 405) has the same body, the field
+  naming what is at fault (``X-API-Key``, ``path``); a body FastAPI cannot parse (JSON
+  nested deeper than its parser goes) is 422 ``body``, not FastAPI's 400 ``{"detail"}``.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError, DBAPIError, DisconnectionError, IntegrityError
 from sqlalchemy.exc import TimeoutError as PoolTimeoutError
+from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.engine.errors import InputError
@@ -31,8 +35,9 @@ RETRY_AFTER_S = "2"
 
 
 def field_path(location: Sequence[int | str]) -> str:
-    """``("body", "readings", 3, "point")`` -> ``"readings[3].point"``."""
-    parts = list(location)
+    """``("body", "readings", 3, "point")`` -> ``"readings[3].point"``; a union's tag
+    (``"<4x4>"``, ``backend.api.schemas.common.Pose``) is left out."""
+    parts = [p for p in location if not (isinstance(p, str) and p.startswith("<"))]
     if parts and parts[0] in {"body", "query", "path", "header", "cookie"}:
         parts = parts[1:]
     path = ""
@@ -69,8 +74,27 @@ async def _store_unavailable(_request: Request, exc: Exception) -> JSONResponse:
     )
 
 
+#: FastAPI's 400 for a body its JSON parser gave up on (RecursionError, nested ~1,000 deep).
+_UNPARSED_BODY = "There was an error parsing the body"
+#: What a refusal of FastAPI's or Starlette's is about, by status.
+_HTTP_FIELDS = {401: "X-API-Key", 403: "X-API-Key", 404: "path", 405: "method"}
+
+
+async def _http_error(_request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, HTTPException)
+    if exc.status_code == 400 and exc.detail == _UNPARSED_BODY:
+        body = {"error": "the body is not JSON this station reads (nested too deeply?)"}
+        return JSONResponse({**body, "field": "body"}, status_code=422)
+    return JSONResponse(
+        {"error": str(exc.detail), "field": _HTTP_FIELDS.get(exc.status_code, "")},
+        status_code=exc.status_code,
+        headers=exc.headers,
+    )
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Register the handlers above on ``app``."""
+    app.add_exception_handler(HTTPException, _http_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(InputError, _input_error)
     app.add_exception_handler(ServiceError, _service_error)
@@ -186,3 +210,39 @@ class BodyGuard:
             }
         )
         await send({"type": "http.response.body", "body": payload})
+
+
+#: The answers every operation may give besides its own, as the OpenAPI document lists
+#: them: (status, when it applies, description).
+_ANSWERS = (
+    (401, "key", "No API key, or an unknown or revoked one."),
+    (403, "key", "A key of a role the operation does not admit."),
+    (413, "body", "The body is over the station's limit (HVI_MAX_BODY_BYTES)."),
+    (422, "input", "Bad input: `field` names it."),
+    (503, "any", "The store (or, on /cell, the cell's process) is unavailable: retry "
+     "after `Retry-After` seconds."),
+)  # fmt: skip
+_MESSAGE_REF = {"$ref": "#/components/schemas/Message"}
+
+
+def document_error_answers(document: dict[str, Any]) -> dict[str, Any]:
+    """An OpenAPI ``document`` whose operations list the refusals they may answer, each
+    with the ``{"error", "field"}`` body (``Message``): 401 and 403 where a key is needed,
+    413 where a body is read, 422 where there is input, 503 everywhere (unless an operation
+    lists them itself)."""
+    for item in document.get("paths", {}).values():
+        for operation in item.values():
+            responses = operation.setdefault("responses", {})
+            for status, where, description in _ANSWERS:
+                applies = {
+                    "key": bool(operation.get("security")),
+                    "body": "requestBody" in operation,
+                    "input": "requestBody" in operation or bool(operation.get("parameters")),
+                    "any": True,
+                }[where]
+                if applies and str(status) not in responses:
+                    responses[str(status)] = {
+                        "description": description,
+                        "content": {"application/json": {"schema": _MESSAGE_REF}},
+                    }
+    return document

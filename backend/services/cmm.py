@@ -12,6 +12,10 @@ DFQ (AQDEF K-field format): ``K1001`` part, ``K2001/n`` characteristic number an
 the product serial, ``K0006`` may carry the cycle. A value set ends when a characteristic's
 value appears again. Compact value lines (fields separated by 0x0F, characteristics by
 0x14) are read too; the K0014 line after one gives its part ident.
+
+Limits, checked before any parsing (413, field ``body``): :data:`MAX_FILE_BYTES` and
+:data:`MAX_FILE_LINES` (some 1,700 products of 58 points as CSV). A value is a finite
+number within +/- :data:`MAX_VALUE_MM`; a cycle ASCII digits.
 """
 
 from __future__ import annotations
@@ -29,11 +33,17 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import AXES, FloatArray
-from backend.services.errors import ConflictError, InvalidError
+from backend.services.errors import ConflictError, InvalidError, TooLargeError
 from backend.services.rollups import add_to_cmm_daily
 from backend.services.stations import get_station, points_of
 from db.models import CmmResult, PointMeasurement, Product, Station
 
+#: The largest CMM file imported, in bytes and in lines.
+MAX_FILE_BYTES = 8 << 20
+MAX_FILE_LINES = 100_000
+#: The largest coordinate a CMM value may have (mm), as the API's coordinates.
+MAX_VALUE_MM = 10_000.0
+_DIGITS = re.compile(r"[0-9]+")
 _K_LINE = re.compile(r"^K(\d{4})(?:/(\d+))?\s?(.*)$")
 _CHAR_NAME = re.compile(r"^(.+?)[._ ]([xyzXYZ])$")
 
@@ -56,6 +66,8 @@ def _number(text: str, where: str) -> float:
         raise InvalidError(f"not a number: {text.strip()!r}", where) from exc
     if not math.isfinite(value):
         raise InvalidError("NaN or infinite value", where)
+    if abs(value) > MAX_VALUE_MM:
+        raise InvalidError(f"a CMM value lies within +/- {MAX_VALUE_MM:g} mm", where)
     return value
 
 
@@ -63,7 +75,7 @@ def _cycle(text: str, where: str) -> int | None:
     text = text.strip()
     if not text:
         return None
-    if not text.isdigit() or int(text) > 2**31 - 1:
+    if _DIGITS.fullmatch(text) is None or int(text) > 2**31 - 1:
         raise InvalidError(f"a cycle is a non-negative integer, got {text!r}", where)
     return int(text)
 
@@ -71,6 +83,13 @@ def _cycle(text: str, where: str) -> int | None:
 def parse_csv(text: str) -> list[CmmRow]:
     """Rows of a CMM CSV file (header ``serial,point,x,y,z[,cycle]``)."""
     reader = csv.DictReader(io.StringIO(text))
+    try:
+        return _csv_rows(reader)
+    except csv.Error as exc:  # a bare CR in a field, a field over the csv module's limit
+        raise InvalidError(f"not CSV: {exc}", f"line {reader.line_num}") from exc
+
+
+def _csv_rows(reader: csv.DictReader[str]) -> list[CmmRow]:
     fields = {f.strip().lower() for f in reader.fieldnames or []}
     missing = {"serial", "point", "x", "y", "z"} - fields
     if missing:
@@ -260,7 +279,18 @@ def import_rows(
 def import_file(
     session: Session, station_name: str, filename: str, content: bytes
 ) -> ImportSummary:
-    """Import a ``.csv`` or ``.dfq`` file (by its name; DFQ also when it starts with K)."""
+    """Import a ``.csv`` or ``.dfq`` file (by its name; DFQ also when it starts with K).
+
+    Raises
+    ------
+    TooLargeError
+        Over :data:`MAX_FILE_BYTES` or :data:`MAX_FILE_LINES`, before anything is parsed.
+    """
+    if len(content) > MAX_FILE_BYTES:
+        raise TooLargeError(f"a CMM file is at most {MAX_FILE_BYTES} bytes", "body")
+    lines = content.count(b"\n") + content.count(b"\r") - content.count(b"\r\n")
+    if lines > MAX_FILE_LINES:
+        raise TooLargeError(f"a CMM file is at most {MAX_FILE_LINES} lines", "body")
     try:
         text = content.decode("utf-8")
     except UnicodeDecodeError:

@@ -27,3 +27,9 @@ class InvalidError(ServiceError):
     """Input that is well-formed but wrong: an unknown point or sensor, a missing datum."""
 
     status_code = 422
+
+
+class TooLargeError(ServiceError):
+    """An input over a stated size limit, refused before any work (413)."""
+
+    status_code = 413

@@ -12,13 +12,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import yaml
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from backend.engine.errors import InputError
 from backend.services.errors import ConflictError, InvalidError, NotFoundError
-from backend.station.config import StationConfig, station_from_dict
+from backend.station.config import StationConfig, parse_station_yaml, station_from_dict
 from db.models import FeaturePoint, Sensor, Station
 
 SENSOR_KINDS = ("flexible", "stationary")
@@ -129,11 +127,7 @@ def import_station(session: Session, spec: StationSpec) -> Station:
 
 def spec_from_yaml(text: str) -> StationSpec:
     """A station spec from the text of a station YAML (refused: ``InputError`` naming the field)."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise InputError(f"not valid YAML: {exc}", "body") from exc
-    return spec_from_config(station_from_dict(data))
+    return spec_from_config(station_from_dict(parse_station_yaml(text, "body")))
 
 
 def spec_from_config(config: StationConfig) -> StationSpec:

@@ -15,16 +15,28 @@ normal is a unit vector pointing away from the sensor origin (``d_mm >= 0``).
 
 :func:`load_station` reads a file; a file the model refuses raises
 :class:`~backend.engine.errors.InputError` naming the offending field (``points[3].sensor``).
+:func:`parse_station_yaml` refuses, before building anything, a text over
+:data:`MAX_YAML_BYTES`, nested deeper than :data:`MAX_YAML_DEPTH` or holding more than
+:data:`MAX_YAML_NODES` values once its aliases are expanded (a station file is some 20 kB,
+6 deep, 2,100 values); names are 1-100 characters, as the API's.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
@@ -34,6 +46,16 @@ FIELD_MARK = "\u241f"
 
 #: The default station: the paper's rear-underbody cell (section 4.1).
 PAPER_CELL_PATH = Path(__file__).resolve().parent / "cells" / "paper_cell.yaml"
+
+#: A station's, sensor's, joint's or point's name: 1-100 characters (as the API's names).
+Name = Annotated[str, StringConstraints(min_length=1, max_length=100)]
+#: The largest station text read, its deepest nesting, its most values (aliases expanded).
+MAX_YAML_BYTES = 1 << 20
+MAX_YAML_DEPTH = 20
+MAX_YAML_NODES = 100_000
+#: libyaml's parser when PyYAML has it: its scanner is linear where the pure-Python one
+#: slows down on deep flow nesting (10,000 ``[`` took seconds before a refusal).
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 Vec3 = tuple[float, float, float]
 XyzAbc = tuple[float, float, float, float, float, float]
@@ -58,7 +80,7 @@ class JointConfig(_Model):
     with ``origin_rpy_deg`` the URDF roll-pitch-yaw, ``R = Rz(yaw) Ry(pitch) Rx(roll)``.
     """
 
-    name: str
+    name: Name
     origin_xyz_mm: Vec3
     origin_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
     axis: Vec3
@@ -86,7 +108,7 @@ class FlangeConfig(_Model):
 class RobotConfig(_Model):
     """A 6-axis serial robot as a URDF-like chain of revolute joints."""
 
-    model: str
+    model: Name
     joints: tuple[JointConfig, ...] = Field(min_length=6, max_length=6)
     flange: FlangeConfig
     home_deg: tuple[float, float, float, float, float, float]
@@ -120,7 +142,7 @@ class SensorConfig(_Model):
     flexible sensor's (section 3.2).
     """
 
-    name: str
+    name: Name
     kind: Literal["flexible", "stationary"]
     K: tuple[Vec3, Vec3, Vec3]
     dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
@@ -168,7 +190,7 @@ class SphereConfig(_Model):
     """A standard sphere fixed in the workspace (section 4.2): design centre in base, and
     the taught flange poses that scan it (translations share one orientation)."""
 
-    name: str
+    name: Name
     radius_mm: float = Field(gt=0)
     centre_base_mm: Vec3
     scan_poses: tuple[ScanPoseConfig, ...] = ()
@@ -214,7 +236,7 @@ class TargetConfig(_Model):
 class PanelConfig(_Model):
     """The part and its fixture: size, and where the fixture holds the work frame."""
 
-    name: str
+    name: Name
     size_mm: tuple[float, float]
     design_T_base_work_xyzabc: XyzAbc
 
@@ -222,11 +244,11 @@ class PanelConfig(_Model):
 class PointConfig(_Model):
     """One feature point: nominal in the work frame, tolerance, how it is measured."""
 
-    name: str
+    name: Name
     kind: Literal["hole", "slot", "edge", "flange", "plane"]
     nominal_work_mm: Vec3
     tolerance_mm: float = Field(gt=0)
-    sensor: str
+    sensor: Name
     taught_pose_xyzabc: XyzAbc | None = None
     rps: Literal["A", "B", "C"] | None = None
 
@@ -234,8 +256,8 @@ class PointConfig(_Model):
 class StationConfig(_Model):
     """A whole cell, as the station YAML describes it."""
 
-    name: str
-    description: str = ""
+    name: Name
+    description: Annotated[str, StringConstraints(max_length=2000)] = ""
     robot: RobotConfig
     sensors: tuple[SensorConfig, ...]
     spheres: tuple[SphereConfig, ...] = Field(min_length=1)
@@ -358,6 +380,60 @@ def station_from_dict(data: object) -> StationConfig:
         raise InputError(message, field) from exc
 
 
+def _check_shape(text: str, field: str) -> None:
+    """Refuse a text too large, too deep or too many values, from libyaml's events (no
+    document is built)."""
+    if len(text) > MAX_YAML_BYTES:
+        raise InputError(f"a station file is at most {MAX_YAML_BYTES} characters", field)
+    sizes: dict[str, int] = {}
+    # One open collection per level: its anchor and the values it holds so far.
+    open_: list[tuple[str | None, int]] = [(None, 0)]
+
+    def add(count: int) -> None:
+        anchor, held = open_[-1]
+        open_[-1] = (anchor, held + count)
+        if open_[0][1] + sum(h for _, h in open_[1:]) > MAX_YAML_NODES:
+            raise InputError(f"a station file holds at most {MAX_YAML_NODES} values", field)
+
+    try:
+        for event in yaml.parse(text, Loader=_LOADER):
+            if isinstance(event, yaml.CollectionStartEvent):
+                if len(open_) > MAX_YAML_DEPTH:
+                    raise InputError(
+                        f"a station file is nested at most {MAX_YAML_DEPTH} deep", field
+                    )
+                open_.append((event.anchor, 0))
+            elif isinstance(event, yaml.CollectionEndEvent):
+                anchor, held = open_.pop()
+                if anchor is not None:
+                    sizes[anchor] = held + 1
+                add(held + 1)
+            elif isinstance(event, yaml.ScalarEvent):
+                if event.anchor is not None:
+                    sizes[event.anchor] = 1
+                add(1)
+            elif isinstance(event, yaml.AliasEvent):
+                add(sizes.get(event.anchor or "", 1))
+    except yaml.YAMLError as exc:
+        raise InputError(f"not valid YAML: {exc}", field) from exc
+
+
+def parse_station_yaml(text: str, field: str = "body") -> object:
+    """The document of a station YAML ``text``, its shape checked first (size, depth,
+    values: :data:`MAX_YAML_BYTES` ...); refusals name ``field``.
+
+    Raises
+    ------
+    InputError
+        Not YAML, or over one of the limits.
+    """
+    _check_shape(text, field)
+    try:
+        return yaml.load(text, Loader=_LOADER)
+    except (yaml.YAMLError, RecursionError) as exc:
+        raise InputError(f"not valid YAML: {exc}", field) from exc
+
+
 def load_station(path: Path | str = PAPER_CELL_PATH) -> StationConfig:
     """Read and validate a station YAML (default: the paper's cell).
 
@@ -371,8 +447,4 @@ def load_station(path: Path | str = PAPER_CELL_PATH) -> StationConfig:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read station file {path}: {exc.strerror}", "path") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise InputError(f"station file {path} is not valid YAML: {exc}", "path") from exc
-    return station_from_dict(data)
+    return station_from_dict(parse_station_yaml(text, "path"))

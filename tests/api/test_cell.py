@@ -126,10 +126,10 @@ def test_move_reports_the_commanded_pose_and_refuses_bad_ones(
     state = client.get("/api/v1/cell/state").json()
     assert np.allclose(state["robot"]["T_base_links"][-1], T, atol=1e-6)
 
-    for x in (5000.0, 1.3e154):
+    for x, field in ((5000.0, "T_base_flange"), (1.3e154, "T_base_flange.xyzabc[0]")):
         far = {"T_base_flange": {"xyzabc": [x, 0.0, 0.0, 0.0, 0.0, 0.0]}}
         answer = client.post("/api/v1/cell/move", json=far, headers=tech)
-        assert answer.status_code == 422 and answer.json()["field"] == "T_base_flange"
+        assert answer.status_code == 422 and answer.json()["field"] == field
     skew = T.copy()
     skew[0, 0] = 2.0
     answer = client.post("/api/v1/cell/move", json={"T_base_flange": skew.tolist()}, headers=tech)
@@ -439,7 +439,7 @@ def test_target_drafts_preview_and_record_from_what_the_cell_holds(
             for view, name in (("flex", "flex"), ("stationary", "S01"))
         },
     }
-    stateless = client.post("/api/v1/solve/stationary", json=body).json()
+    stateless = client.post("/api/v1/solve/stationary", json=body, headers=tech).json()
     # (The store's station is the cell's through JSON: equal to the last digits.)
     assert np.allclose(preview["T_base_sensor"], stateless["T_base_sensor"], rtol=0, atol=1e-9)
     for view, rms in stateless["reprojection_rms_px"].items():

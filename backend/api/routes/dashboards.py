@@ -11,15 +11,14 @@ Queries and statistics are :mod:`backend.services.dashboards` and
 
 from __future__ import annotations
 
-from datetime import datetime
 from enum import Enum
 from typing import Literal
 
 from fastapi import APIRouter, Query
 
-from backend.api.deps import End, QualityCaller, RangeDep, ReaderCaller, SessionDep, Start
+from backend.api.deps import End, RangeDep, ReaderCaller, SessionDep, Start
 from backend.api.schemas.common import READ_ERRORS as ERRORS
-from backend.api.schemas.common import Message, Name
+from backend.api.schemas.common import Message, Name, QueryTime
 from backend.api.schemas.dashboards import (
     ContextPublic,
     CorrelationPublic,
@@ -84,8 +83,9 @@ def trend(
 
 
 @router.get("/me", response_model=SignedIn, responses={401: {"model": Message}}, tags=VIEWS)
-def me(caller: QualityCaller) -> SignedIn:
-    """Who the key belongs to: the dashboard signs in only quality (and admin) keys."""
+def me(caller: ReaderCaller) -> SignedIn:
+    """Who the key belongs to: the dashboard signs in the keys that may read dashboards
+    (admin, technician, quality)."""
     return SignedIn(name=caller.name, role=caller.role)
 
 
@@ -100,8 +100,8 @@ def window(
     station: Name,
     session: SessionDep,
     _caller: ReaderCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    start: QueryTime | None = Start,
+    end: QueryTime | None = End,
     first_serial: Name | None = FirstSerial,
     last_serial: Name | None = LastSerial,
     calibration: int | None = Query(
@@ -123,8 +123,8 @@ def products(
     station: Name,
     session: SessionDep,
     _caller: ReaderCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    start: QueryTime | None = Start,
+    end: QueryTime | None = End,
     limit: int = Query(default=50, ge=1, le=5000),
     cmm_only: bool = Query(default=False, description="Only products with a CMM result."),
 ) -> ProductsPublic:
@@ -139,8 +139,8 @@ def overview(
     station: Name,
     session: SessionDep,
     _caller: ReaderCaller,
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    start: QueryTime | None = Start,
+    end: QueryTime | None = End,
     max_calibration_age_days: float = Query(default=90.0, gt=0, le=36500),
     recent: int = Query(default=20, ge=2, le=10_000, description="Latest products for drift."),
     latest: int = Query(default=10, ge=1, le=200),
@@ -159,8 +159,8 @@ def individuals(
     session: SessionDep,
     _caller: ReaderCaller,
     axis: Axis = "z",
-    start: datetime | None = Start,
-    end: datetime | None = End,
+    start: QueryTime | None = Start,
+    end: QueryTime | None = End,
     limit: int = Query(default=2000, ge=2, le=50_000),
 ) -> IndividualsPublic:
     """One point's deviation per product, the latest ``limit`` of the window, with the

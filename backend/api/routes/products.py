@@ -11,7 +11,6 @@ from __future__ import annotations
 import email.message
 import functools
 import json
-from datetime import datetime
 from typing import Annotated, Any
 
 import anyio
@@ -27,8 +26,18 @@ from pydantic.json_schema import models_json_schema
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.api.deps import KeyCheck, PlcKey, ReaderCaller, SessionDep
-from backend.api.schemas.common import FiniteFloat, Message, Name, Pose, Strict, Vec3
+from backend.api.schemas.common import (
+    Cycle,
+    FiniteFloat,
+    MeasuredAt,
+    Message,
+    Name,
+    Pose,
+    Strict,
+    Vec3,
+)
 from backend.services import inspection
+from backend.services.errors import InvalidError
 
 router = APIRouter(prefix="/products", tags=["products"])
 
@@ -70,8 +79,12 @@ class MeasurementsCreate(Strict):
     """One product cycle's raw readings, every feature point of the station once."""
 
     station: Name
-    cycle: int = Field(ge=0, le=2**31 - 1)
-    measured_at: datetime | None = None
+    cycle: Cycle
+    measured_at: MeasuredAt | None = Field(
+        default=None,
+        description="When it was measured (ISO 8601, 2000-01-01 to a day after now; "
+        "default: when it is received).",
+    )
     readings: list[PointReadingCreate] = Field(min_length=1, max_length=10_000)
 
 
@@ -130,6 +143,8 @@ def parse_measurements(raw: bytes, content_type: str | None) -> MeasurementsCrea
         if exc.errors()[0]["type"] == "json_invalid":
             try:
                 json.loads(raw)
+            except RecursionError:  # some 1,000 deep: Python's parser gives up
+                raise InvalidError("the JSON body is nested too deeply", "body") from None
             except ValueError as bad:  # FastAPI's answer: the position of the fault
                 where = bad.pos if isinstance(bad, json.JSONDecodeError) else 0
                 raise RequestValidationError(

@@ -1,11 +1,31 @@
-"""Building blocks of the schemas: finite numbers only, clean text, poses."""
+"""Building blocks of the schemas: finite numbers only, clean text, poses, times.
+
+The plausible ranges (docs/api.md, "Plausible values"): a coordinate or a pose's number
+is a JSON number (not a string, not ``true``) within +/- :data:`MAX_COORDINATE_MM`; a
+cycle is a JSON integer; a product's time is an ISO 8601 string between
+:data:`~backend.services.times.EARLIEST` and a day after now; a query's bound an ISO 8601
+string within the years 1970-2099 (UTC).
+"""
 
 from __future__ import annotations
 
+import re
+from datetime import datetime
 from typing import Annotated, Any, TypeVar
 
 from fastapi import Path as PathParam
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    StringConstraints,
+    Tag,
+)
+
+from backend.services.times import measured_at_problem, query_bound_problem, utc
 
 
 class Strict(BaseModel):
@@ -31,21 +51,74 @@ def _text(text: str) -> str:
 
 #: Free text (reasons, notes): no control characters except newline and tab.
 Text = Annotated[str, StringConstraints(max_length=2000), AfterValidator(_text)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-Vec3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+#: A JSON number (not a string such as ``"7"``, not ``true``), finite.
+FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+#: The largest coordinate (mm) in a reading, a pose or a centre: a cell is some metres.
+MAX_COORDINATE_MM = 10_000.0
+#: A coordinate (mm), or any number of a pose: finite, within +/- 10,000.
+Coordinate = Annotated[
+    float,
+    Field(strict=True, allow_inf_nan=False, ge=-MAX_COORDINATE_MM, le=MAX_COORDINATE_MM),
+]
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
 Matrix4 = Annotated[
-    list[Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]],
+    list[Annotated[list[Coordinate], Field(min_length=4, max_length=4)]],
     Field(min_length=4, max_length=4),
 ]
+#: A count or a cycle: a JSON integer (``true``, ``7.0`` and ``"7"`` are refused).
+Cycle = Annotated[int, Field(strict=True, ge=0, le=2**31 - 1)]
 
 
 class XyzAbc(Strict):
     """KUKA pose ``[x, y, z, a, b, c]``: mm and degrees, ``R = Rz(a) Ry(b) Rx(c)``."""
 
-    xyzabc: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
+    xyzabc: tuple[Coordinate, Coordinate, Coordinate, Coordinate, Coordinate, Coordinate]
 
 
-Pose = Matrix4 | XyzAbc
+def _pose_form(value: Any) -> str:
+    return "<xyzabc>" if isinstance(value, dict | XyzAbc) else "<4x4>"
+
+
+#: A pose: a 4x4 matrix or ``{"xyzabc"}``, told apart by its JSON form, so that a refusal
+#: names the one form meant (``T_base_flange[0][3]``), not both. The tags, in ``<>``, are
+#: left out of a refusal's field (``backend.api.errors.field_path``).
+Pose = Annotated[
+    Annotated[Matrix4, Tag("<4x4>")] | Annotated[XyzAbc, Tag("<xyzabc>")],
+    Discriminator(_pose_form),
+]
+
+
+_NUMBER = re.compile(r"\s*[+-]?[0-9.eE+-]+\s*")
+
+
+def _iso_text(value: Any) -> Any:
+    """Times come as ISO 8601 text: a number, or a string of one (seconds since 1970?
+    milliseconds?), is refused rather than guessed."""
+    if isinstance(value, datetime) or (isinstance(value, str) and not _NUMBER.fullmatch(value)):
+        return value
+    raise ValueError("a time is an ISO 8601 string, e.g. 2026-03-01T08:00:00Z")
+
+
+def _checked(problem: Any) -> Any:
+    def check(moment: datetime) -> datetime:
+        found = problem(moment)
+        if found is not None:
+            raise ValueError(found)
+        return moment
+
+    return check
+
+
+#: When a product was measured: ISO 8601 text, from 2000-01-01 to a day after now (UTC).
+MeasuredAt = Annotated[
+    datetime, BeforeValidator(_iso_text), AfterValidator(_checked(measured_at_problem))
+]
+#: A query's time bound: ISO 8601 text within the years 1970-2099 (UTC when naive).
+QueryTime = Annotated[
+    datetime, BeforeValidator(_iso_text), AfterValidator(_checked(query_bound_problem))
+]
+#: A stored time in an answer: always with its UTC offset (SQLite gives them back naive).
+UtcTime = Annotated[datetime, AfterValidator(utc)]
 
 
 class Message(BaseModel):
