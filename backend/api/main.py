@@ -11,7 +11,7 @@ from typing import Any
 from fastapi import APIRouter, FastAPI
 
 from backend import __version__
-from backend.api.errors import BodyGuard, install_error_handlers
+from backend.api.errors import BodyGuard, document_error_answers, install_error_handlers
 from backend.api.routes import (
     calibration_sessions,
     calibrations,
@@ -85,7 +85,9 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
-    """FastAPI's document, with the schemas of the bodies routes read themselves."""
+    """FastAPI's document, with the schemas of the bodies routes read themselves and the
+    refusals every operation may answer (401, 403, 413, 422, 503)."""
     if app.openapi_schema is None:
-        app.openapi_schema = products.document_request_bodies(FastAPI.openapi(app))
+        document = products.document_request_bodies(FastAPI.openapi(app))
+        app.openapi_schema = document_error_answers(document)
     return app.openapi_schema

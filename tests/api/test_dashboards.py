@@ -271,7 +271,7 @@ def test_refusals_and_roles(store: Store) -> None:
     me = store.client.get("/api/v1/dashboards/me", headers={"X-API-Key": store.keys["quality"]})
     assert me.json() == {"name": "quality key", "role": "quality"}
     assert store.client.get("/api/v1/dashboards/me").status_code == 401
-    for role, status in (("admin", 200), ("technician", 403), ("plc", 403)):
+    for role, status in (("admin", 200), ("technician", 200), ("plc", 403)):
         response = store.client.get(
             "/api/v1/dashboards/me", headers={"X-API-Key": store.keys[role]}
         )

@@ -21,11 +21,11 @@ MODULES = {
     f"backend.api.routes.{name}"
     for name in (
         "stations", "products", "calibrations", "calibration_sessions", "cmm",
-        "dashboards", "exports", "offsets",
+        "dashboards", "exports", "offsets", "solve",
     )
 }  # fmt: skip
 #: Routes open to every caller, with or without a key.
-OPEN = {"backend.api.routes.health", "backend.api.routes.solve"}
+OPEN = {"backend.api.routes.health"}
 #: The cell's routes (``docs/wizard.md``): technicians drive it; its state is open.
 CELL = "backend.api.routes.cell"
 
@@ -37,7 +37,8 @@ CMM = {ADMIN, QUALITY}
 #: routes as docs/wizard.md gives them. ``set()``: no key needed.
 ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     ("GET", "/health"): set(),
-    ("POST", "/solve/{kind}"): set(),
+    # the contract's solve: stores nothing, but costs CPU (bounded per process)
+    ("POST", "/solve/{kind}"): {*READERS, PLC},
     # POST /stations (import the YAML); GET /stations, GET /stations/{s}
     ("POST", "/stations"): {ADMIN},
     ("GET", "/stations"): {*READERS, PLC},
@@ -65,7 +66,7 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     ("POST", "/offset-sets/{offset_set_id}/activate"): CMM,
     ("GET", "/exports/{station}/products.csv"): CMM,
     ("GET", "/exports/{station}/products.dfq"): CMM,
-    # dashboards, read offset sets (the dashboard signs in quality keys only: /me)
+    # dashboards, read offset sets (/me: who signs in to the dashboard, the same readers)
     **{
         ("GET", f"/dashboards/{{station}}/{view}"): READERS
         for view in (
@@ -80,7 +81,7 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
             "vector",
         )
     },
-    ("GET", "/dashboards/me"): CMM,
+    ("GET", "/dashboards/me"): READERS,
     ("GET", "/stations/{station}/offset-sets"): READERS,
     ("GET", "/offset-sets/{offset_set_id}"): READERS,
     # the cell

@@ -1,10 +1,13 @@
-"""``POST /api/v1/solve/{kind}``: the contract over REST, valid and invalid bodies."""
+"""``POST /api/v1/solve/{kind}``: the contract over REST, valid and invalid bodies; a key
+of any role, and the concurrent solves bounded (503 with ``Retry-After`` past them)."""
 
 from __future__ import annotations
 
 import base64
 import json
+import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -12,16 +15,23 @@ import pytest
 from fastapi.testclient import TestClient
 
 from backend.api.main import create_app
+from backend.api.routes import solve
+from backend.services.keys import create_key
 from backend.settings import Settings
+from db.migrate import upgrade
+from db.session import transaction
 from tests.utils.bodies import VALID_SOLVES, accuracy_body, stationary_body, valid_solve
 
 
 @pytest.fixture(scope="module")
 def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
-    """The API on an empty store: solving touches no table and needs no key."""
+    """The API on a store holding one key (a PLC's: any role may solve), sent by default."""
     url = f"sqlite:///{tmp_path_factory.mktemp('solve') / 'hvi.db'}"
+    upgrade(url)
     app = create_app(Settings(DATABASE_URL=url))  # type: ignore[call-arg]
-    with TestClient(app) as client:
+    with transaction(app.state.sessionmaker) as session:
+        _, key = create_key(session, "plc")
+    with TestClient(app, headers={"X-API-Key": key}) as client:
         yield client
     app.state.engine.dispose()
 
@@ -93,3 +103,51 @@ def test_answers_carry_no_nan(api: TestClient) -> None:
     per_vector = response.json()["per_vector"]
     assert len(per_vector) == 2 * 3  # two points, three axes
     assert all(v["lilliefors_p"] is None for v in per_vector)
+
+
+def test_a_key_is_needed(api: TestClient) -> None:
+    kind, body, _ = valid_solve(VALID_SOLVES[0])
+    for headers in ({"X-API-Key": ""}, {"X-API-Key": "hvi_0_unknown"}):
+        response = api.post(f"/api/v1/solve/{kind}", json=body, headers=headers)
+        assert response.status_code == 401
+        assert response.json()["field"] == "X-API-Key"
+
+
+def _borrowed(app: Any) -> float:
+    tokens: float = app.state.solve_limiter.borrowed_tokens
+    return tokens
+
+
+def test_solves_past_the_bound_answer_503(api: TestClient, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One solve at a time and one waiting: a third caller is told to retry, at once; the
+    two admitted are solved."""
+    gate = threading.Event()
+    real = solve.solve_contract
+
+    def held(*args: Any, **kwargs: Any) -> Any:
+        gate.wait(120)
+        return real(*args, **kwargs)
+
+    app: Any = api.app
+    monkeypatch.setattr(solve, "solve_contract", held)
+    monkeypatch.setattr(solve, "WAITING", 1)
+    monkeypatch.setattr(solve, "SOLVES", 1)
+    if hasattr(app.state, "solve_limiter"):  # made by the tests before, of every core
+        del app.state.solve_limiter
+    kind, body, check = valid_solve(VALID_SOLVES[0])
+    with ThreadPoolExecutor(2) as pool:
+        admitted = [pool.submit(post, api, kind, body)]
+        while not getattr(app.state, "solve_limiter", None) or not _borrowed(app):
+            threading.Event().wait(0.01)
+        admitted.append(pool.submit(post, api, kind, body))
+        while not app.state.solve_limiter.statistics().tasks_waiting:
+            threading.Event().wait(0.01)
+        response = api.post(f"/api/v1/solve/{kind}", json=body)
+        assert response.status_code == 503
+        assert response.headers["Retry-After"]
+        gate.set()
+        for future in admitted:
+            status, answer = future.result(timeout=120)
+            assert status == 200
+            check(answer)
+    del app.state.solve_limiter

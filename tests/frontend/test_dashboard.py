@@ -483,5 +483,5 @@ def test_page_files(seeded: Seeded) -> None:
         assert anonymous.get("/dashboard/js/missing.js").status_code == 404
         assert anonymous.get(f"/api/v1/dashboards/{STATION}/context").status_code == 401
     with seeded.server.client(seeded.keys["technician"]) as technician:
-        assert technician.get("/api/v1/dashboards/me").status_code == 403
+        assert technician.get("/api/v1/dashboards/me").status_code == 200
         assert technician.get(f"/api/v1/dashboards/{STATION}/context").status_code == 200

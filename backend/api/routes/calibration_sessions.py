@@ -8,7 +8,6 @@ spheres' certified centre distance.
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, status
@@ -23,6 +22,7 @@ from backend.api.schemas.common import (
     Pose,
     RowId,
     Strict,
+    UtcTime,
     Vec3,
     from_row,
 )
@@ -125,7 +125,7 @@ class InputPublic(BaseModel):
     id: int
     kind: str
     sensor_id: int | None
-    created_at: datetime
+    created_at: UtcTime
     body: dict[str, Any]
 
 
@@ -147,7 +147,7 @@ class SessionPublic(BaseModel):
     kind: str
     params: dict[str, Any]
     created_by: str
-    created_at: datetime
+    created_at: UtcTime
     inputs: list[InputPublic]
     calibrations: list[CalibrationPublic]
 

@@ -6,14 +6,13 @@ rollback need a reason and are audited with the caller's key name and the time.
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, Query
 from pydantic import BaseModel
 
 from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller, committed
-from backend.api.schemas.common import Message, Name, RowId, Strict, Text, from_row
+from backend.api.schemas.common import Message, Name, RowId, Strict, Text, UtcTime, from_row
 from backend.services import calibrations as service
 from backend.services.stations import get_sensor, get_station
 from db.models import ActivationEvent, Calibration
@@ -34,7 +33,7 @@ class CalibrationPublic(BaseModel):
     result: dict[str, Any]
     inputs: dict[str, Any]
     created_by: str
-    created_at: datetime
+    created_at: UtcTime
     active: bool
 
 
@@ -45,7 +44,7 @@ class EventPublic(BaseModel):
     previous_id: int | None
     who: str
     why: str
-    at: datetime
+    at: UtcTime
 
 
 class HistoryPublic(BaseModel):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any
 
 from fastapi import APIRouter, status
@@ -10,7 +9,7 @@ from pydantic import BaseModel, Field
 
 from backend.api.deps import QualityCaller, ReaderCaller, SessionDep, committed
 from backend.api.routes.calibrations import EventPublic, Reason, event_public
-from backend.api.schemas.common import Message, Name, RowId, Strict, Text, from_row
+from backend.api.schemas.common import Message, Name, RowId, Strict, Text, UtcTime, from_row
 from backend.services import offsets as service
 from db.models import OffsetSet
 
@@ -35,7 +34,7 @@ class OffsetSetPublic(BaseModel):
     product_ids: list[int]
     note: str
     created_by: str
-    created_at: datetime
+    created_at: UtcTime
     active: bool
     offsets_mm: dict[str, tuple[float, float, float]]
 

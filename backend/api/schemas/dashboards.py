@@ -4,11 +4,11 @@ filters, products, overview, individuals chart, one vector against the CMM)."""
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Literal
 
 from pydantic import BaseModel
 
+from backend.api.schemas.common import UtcTime
 from backend.services.dashboard_views import CPK_CAPABLE, CPK_MINIMUM
 
 # --- per point statistics, correlation and trend -----------------------------------------
@@ -94,13 +94,13 @@ class ContextPoint(BaseModel):
 class ContextCalibration(BaseModel):
     id: int
     sensor: str
-    created_at: datetime
+    created_at: UtcTime
     active: bool
 
 
 class ContextOffsetSet(BaseModel):
     id: int
-    created_at: datetime
+    created_at: UtcTime
     note: str
     products: int
     active: bool
@@ -118,8 +118,8 @@ class ContextPublic(BaseModel):
     calibrations: list[ContextCalibration]
     offset_sets: list[ContextOffsetSet]
     products: int
-    first_measured_at: datetime | None
-    last_measured_at: datetime | None
+    first_measured_at: UtcTime | None
+    last_measured_at: UtcTime | None
     panel: Panel
     #: Cpk bands the page colours by: at least ``cpk_capable`` is capable, below
     #: ``cpk_minimum`` is out of band, between is to watch.
@@ -131,8 +131,8 @@ class ContextPublic(BaseModel):
 
 
 class WindowPublic(BaseModel):
-    start: datetime | None
-    end: datetime | None
+    start: UtcTime | None
+    end: UtcTime | None
     #: Products in ``[start, end)``; 0 when the filters match none (``empty``).
     products: int
     #: Of those, products measured with another calibration or offset set than chosen.
@@ -144,7 +144,7 @@ class ProductRow(BaseModel):
     id: int
     serial: str
     cycle: int
-    measured_at: datetime
+    measured_at: UtcTime
     ok: bool
     nok_points: int
     offset_set_id: int | None
@@ -160,14 +160,14 @@ class ProductsPublic(BaseModel):
 class ActiveCalibration(BaseModel):
     sensor: str
     id: int | None
-    created_at: datetime | None
+    created_at: UtcTime | None
     age_days: float | None
     too_old: bool
 
 
 class ActiveOffset(BaseModel):
     id: int
-    created_at: datetime
+    created_at: UtcTime
     note: str
     products: int
 
@@ -209,7 +209,7 @@ class IndividualsPublic(BaseModel):
     lcl_mm: float | None
     #: The latest ``limit`` products of the window, oldest first, column by column.
     serials: list[str]
-    measured_at: list[datetime]
+    measured_at: list[UtcTime]
     deviation_mm: list[float]
     ok: list[bool]
     truncated: bool

@@ -248,7 +248,12 @@ def test_offline_mode_calibrates_from_a_recording(
             for scan in recorded
         ],
     }
-    expected = httpx.post(f"{station.url}/api/v1/solve/flexible", json=body, timeout=60).json()
+    expected = httpx.post(
+        f"{station.url}/api/v1/solve/flexible",
+        json=body,
+        headers={"X-API-Key": station.keys["technician"]},
+        timeout=60,
+    ).json()
     assert wizard.state.hand_eye is not None
     np.testing.assert_allclose(wizard.state.hand_eye["T"], expected["T_flange_sensor"], atol=1e-5)
     wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
