@@ -1,13 +1,25 @@
-"""``hvi keys create --role ROLE``: make an API key and print it (it is shown only once)."""
+"""``hvi keys``: create an API key (printed once), list the stored keys, revoke one.
+
+``hvi keys revoke KEY --why TEXT [--by WHO]`` sets the key's ``revoked_at`` (refused from
+the next request on) and appends who, why and when to the keys' audit file
+(``backend.services.keys.audit_path``: beside an SQLite store), which ``hvi keys list
+--audit`` prints.
+"""
 
 from __future__ import annotations
 
+import getpass
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from backend.services.keys import ROLES
 
+AuditFile = Annotated[
+    Path | None,
+    typer.Option(help="The audit file (default: beside an SQLite store, else data/)."),
+]
 keys_app = typer.Typer(name="keys", help="API keys per role (stored hashed).", no_args_is_help=True)
 
 
@@ -33,6 +45,65 @@ def create(
     finally:
         engine.dispose()
     typer.echo(key)
+
+
+@keys_app.command("list")
+def list_(
+    revoked: Annotated[bool, typer.Option("--revoked", help="Also the revoked keys.")] = False,
+    audit: Annotated[bool, typer.Option("--audit", help="Print the revocations' audit.")] = False,
+    audit_file: AuditFile = None,
+) -> None:
+    """The stored keys: id, prefix (the key's ``hvi_<prefix>_``), role, name, created,
+    revoked. The keys themselves are not stored and cannot be shown."""
+    from backend.services.keys import audit_path, list_keys, read_audit
+    from backend.settings import get_settings
+    from db.session import make_engine, make_sessionmaker
+
+    url = get_settings().database_url
+    engine = make_engine(url)
+    try:
+        with make_sessionmaker(engine)() as session:
+            keys = list_keys(session, include_revoked=revoked)
+    finally:
+        engine.dispose()
+    typer.echo(f"{'id':>4}  {'prefix':8}  {'role':10}  {'name':24}  {'created':25}  revoked")
+    for k in keys:
+        revoked_at = k.revoked_at.isoformat(timespec="seconds") if k.revoked_at else "-"
+        created = k.created_at.isoformat(timespec="seconds")
+        typer.echo(f"{k.id:>4}  {k.prefix:8}  {k.role:10}  {k.name:24}  {created:25}  {revoked_at}")
+    if audit:
+        for record in read_audit(audit_file or audit_path(url)):
+            typer.echo(
+                f"{record['at']}  {record['action']} key {record['key_id']} "
+                f"({record['role']} {record['name']}) by {record['who']}: {record['why']}"
+            )
+
+
+@keys_app.command("revoke")
+def revoke(
+    key: Annotated[str, typer.Argument(help="The key's id or prefix (hvi keys list), or the key.")],
+    why: Annotated[str, typer.Option(help="Why it is revoked (kept in the audit).")],
+    by: Annotated[str, typer.Option(help="Who revokes it (default: the login name).")] = "",
+    audit_file: AuditFile = None,
+) -> None:
+    """Revoke a key: refused from the next request on; who, why and when are audited."""
+    from backend.services.errors import ServiceError
+    from backend.services.keys import append_audit, audit_path, revoke_key
+    from backend.settings import get_settings
+    from db.session import make_engine, make_sessionmaker, transaction
+
+    url = get_settings().database_url
+    engine = make_engine(url)
+    try:
+        with transaction(make_sessionmaker(engine)) as session:
+            info, record = revoke_key(session, key, by or getpass.getuser(), why)
+        append_audit(audit_file or audit_path(url), record)
+    except ServiceError as exc:
+        typer.echo(f"error: {exc.message}", err=True)
+        raise typer.Exit(2) from exc
+    finally:
+        engine.dispose()
+    typer.echo(f"revoked key {info.id} ({info.role} {info.name}) at {record['at']}")
 
 
 def register(app: typer.Typer) -> None:
