@@ -26,6 +26,7 @@ from backend.api.routes import (
     solve,
     stations,
 )
+from backend.api.routes.docs_pages import install_docs
 from backend.services.cell import Simulator
 from backend.settings import Settings, get_settings
 from backend.sim.driver import SimDriver
@@ -62,7 +63,8 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
         "inspection cell (Liu et al., Sensors 2017). Every route but health needs an API "
         "key (`X-API-Key` or `Authorization: Bearer`) of one of the roles it names.",
         openapi_url=f"{API_PREFIX}/openapi.json",
-        docs_url=f"{API_PREFIX}/docs",
+        docs_url=None,  # served by routes/docs_pages.py, from the station's own files
+        redoc_url=None,
         lifespan=_lifespan,
     )
     app.state.settings = settings
@@ -80,6 +82,7 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
         api.include_router(routes.router)
     app.include_router(api)
     app.include_router(dashboard_page.router)
+    install_docs(app, API_PREFIX, app.openapi_url or "")
     app.openapi = functools.partial(_openapi, app)  # type: ignore[method-assign]
     return app
 
