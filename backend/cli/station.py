@@ -33,6 +33,12 @@ if TYPE_CHECKING:
 API_START_S = 60.0
 #: ``hvi serve``'s worker processes unless told: one per CPU (the ingest's rate scales so).
 DEFAULT_WORKERS = max(1, os.cpu_count() or 1)
+#: How long uvicorn's supervisor waits for a worker's answer to its health ping before it
+#: kills the worker and starts another. uvicorn's 5 s default is shorter than a worker's
+#: imports on a loaded machine (load 8: each worker was killed before it served, in a
+#: loop, "Child process ... died"); a live worker answers within milliseconds, so a long
+#: bound only delays the replacement of a hung one.
+WORKER_HEALTHCHECK_S = 120
 
 
 @dataclass(frozen=True)
@@ -74,6 +80,7 @@ def serve(
             port=port,
             workers=workers,
             log_level="info",
+            timeout_worker_healthcheck=WORKER_HEALTHCHECK_S,
         )
 
 

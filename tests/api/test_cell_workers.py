@@ -37,7 +37,7 @@ from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
 from tests.services.test_sessions_robot import plan
 from tests.utils.processes import children, cmdline, start_serve, uvicorn_workers
-from tests.utils.servers import free_port
+from tests.utils.servers import free_port, wait_healthy
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -94,17 +94,13 @@ def served(tmp_path: Path) -> Iterator[Served]:
     process = start_serve(url, port, workers=2)
     api = f"http://127.0.0.1:{port}/api/v1"
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(f"{api}/health", timeout=2).status_code == 200:
-                    workers = uvicorn_workers(process.pid)
-                    if len(workers) == 2:
-                        break
-            except httpx.HTTPError:
-                pass
-            assert process.poll() is None and time.monotonic() < deadline, "serve did not start"
-            time.sleep(0.2)
+
+        def both_workers() -> bool:
+            assert process.poll() is None, "serve exited"
+            return len(uvicorn_workers(process.pid)) == 2
+
+        wait_healthy(api, timeout_s=180, ready=both_workers)
+        workers = uvicorn_workers(process.pid)
         # The cell process is forked from serve: its command line is serve's own.
         (cell_pid,) = [c for c in children(process.pid) if cmdline(c) == cmdline(process.pid)]
         yield Served(api, {"X-API-Key": key}, process, workers, cell_pid)
