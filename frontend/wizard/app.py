@@ -103,6 +103,9 @@ class Wizard:
         ``notify(title, body, color)``: a notification in this client's browser.
     api_url : str
         The API's URL proposed in the start step.
+    clear_warnings : callable, optional
+        Removes the warnings and errors shown so far; called as each action starts, so a
+        warning does not outlive the action that answers it (:class:`Notifications`).
     """
 
     def __init__(
@@ -112,10 +115,12 @@ class Wizard:
         notify: Callable[[str, str, str], None],
         api_url: str,
         poll_s: float = 1.0,
+        clear_warnings: Callable[[], None] = lambda: None,
     ) -> None:
         self.gui = gui
         self.cell = CellScene(scene)
         self.notify = notify
+        self.clear_warnings = clear_warnings
         self.state = WizardState()
         self.api: StationApi | None = None
         self.cell_static: dict[str, Any] | None = None
@@ -148,6 +153,7 @@ class Wizard:
         if not self._busy.acquire(blocking=False):
             self.notify("Busy", f"wait for the current action to finish ({label})", "yellow")
             return
+        self.clear_warnings()
         self.shell.status.content = f"*{label}...*"
         self._render()
         try:
@@ -337,6 +343,30 @@ class Wizard:
         self.go(machine.back_of(self.state))
 
 
+#: The colours of notes that warn: the next action removes them.
+WARNING_COLOURS = frozenset({"red", "orange", "yellow"})
+
+
+class Notifications:
+    """A browser's notifications (``notify(title, body, color)``), with the warnings kept
+    so that :meth:`clear_warnings` can take them down once the next action starts."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+        self.warnings: list[Any] = []
+
+    def __call__(self, title: str, body: str, color: str) -> None:
+        tint: Any = color
+        handle = self.client.add_notification(title, body, color=tint, with_close_button=True)
+        if color in WARNING_COLOURS:
+            self.warnings.append(handle)
+
+    def clear_warnings(self) -> None:
+        for handle in self.warnings:
+            handle.remove()
+        self.warnings.clear()
+
+
 def serve(host: str, port: int, api_url: str) -> viser.ViserServer:
     """Start the wizard's viser server; each browser that connects gets its own wizard."""
     server = viser.ViserServer(host=host, port=port, label="HVI recalibration wizard")
@@ -348,11 +378,10 @@ def serve(host: str, port: int, api_url: str) -> viser.ViserServer:
 
     @server.on_client_connect
     def _(client: viser.ClientHandle) -> None:
-        def notify(title: str, body: str, color: str) -> None:
-            tint: Any = color
-            client.add_notification(title, body, color=tint, with_close_button=True)
-
-        wizards[client.client_id] = Wizard(client.gui, client.scene, notify, api_url)
+        notes = Notifications(client)
+        wizards[client.client_id] = Wizard(
+            client.gui, client.scene, notes, api_url, clear_warnings=notes.clear_warnings
+        )
 
     @server.on_client_disconnect
     def _(client: viser.ClientHandle) -> None:

@@ -15,6 +15,10 @@ if TYPE_CHECKING:
     from frontend.wizard.app import Wizard
 
 
+#: What the key field shows for each character of the key (viser has no password field).
+MASK = "\u2022"
+
+
 @dataclass
 class StartGui:
     url_in: viser.GuiTextHandle
@@ -27,7 +31,9 @@ class StartGui:
 def build(g: viser.GuiApi, api_url: str) -> StartGui:
     with g.add_folder("Station"):
         url_in = g.add_text("API URL", initial_value=api_url)
-        key_in = g.add_text("Technician key", initial_value="")
+        key_in = g.add_text(
+            "Technician key", initial_value="", hint="Paste the key: it is shown as dots."
+        )
         connect_btn = g.add_button("Connect")
     with g.add_folder("Offline mode", expand_by_default=False):
         g.add_markdown(
@@ -44,6 +50,8 @@ class Start:
 
     def __init__(self, wizard: Wizard, gui: StartGui) -> None:
         self.w, self.gui = wizard, gui
+        self.key = ""
+        gui.key_in.on_update(lambda _: self._take_key())
         gui.connect_btn.on_click(lambda _: wizard._action("Connecting", self.connect))
         gui.upload_btn.on_upload(
             lambda _: wizard._action(
@@ -52,6 +60,21 @@ class Start:
             )
         )
         gui.sim_btn.on_click(lambda _: wizard._action("Switching", self.use_simulated))
+
+    def _take_key(self) -> None:
+        """Keep what is pasted or typed into the key field and show it as dots: typing at
+        the end adds to the kept key, backspace takes from it, anything else replaces it."""
+        shown = str(self.gui.key_in.value)
+        mask = MASK * len(self.key)
+        if shown == mask:
+            return
+        if shown.startswith(mask):
+            self.key += shown[len(mask) :]
+        elif mask.startswith(shown):
+            self.key = self.key[: len(shown)]
+        else:
+            self.key = shown.replace(MASK, "")
+        self.gui.key_in.value = MASK * len(self.key)
 
     def buttons(self) -> list[viser.GuiButtonHandle | viser.GuiUploadButtonHandle]:
         return [self.gui.connect_btn, self.gui.upload_btn, self.gui.sim_btn]
@@ -64,7 +87,7 @@ class Start:
         """Check the key (the technician's ``/cell/connect``) and read the calibrations in
         force; the station is imported into the store if it is not there yet."""
         w = self.w
-        api = StationApi(str(self.gui.url_in.value), str(self.gui.key_in.value))
+        api = StationApi(str(self.gui.url_in.value), self.key)
         try:
             answer = api.connect()
         except ApiError:
@@ -103,6 +126,7 @@ class Start:
         w.cell.clear_new_frames()
         w.cell.clear_plan()
         w.robot.gui.plan_md.content = w.robot.gui.result_md.content = ""
+        w.review.gui.reason_in.value = ""  # a new round gives its own reason
         w.target.gui.mounted_in.value = False  # type: ignore[misc]
         w.target.mount_target(False)
         if w.api is not None:
