@@ -74,7 +74,7 @@ class Start:
             self.key = self.key[: len(shown)]
         else:
             self.key = shown.replace(MASK, "")
-        self.gui.key_in.value = MASK * len(self.key)
+        self.gui.key_in.value = MASK * len(self.key)  # type: ignore[misc]
 
     def buttons(self) -> list[viser.GuiButtonHandle | viser.GuiUploadButtonHandle]:
         return [self.gui.connect_btn, self.gui.upload_btn, self.gui.sim_btn]
@@ -126,7 +126,7 @@ class Start:
         w.cell.clear_new_frames()
         w.cell.clear_plan()
         w.robot.gui.plan_md.content = w.robot.gui.result_md.content = ""
-        w.review.gui.reason_in.value = ""  # a new round gives its own reason
+        w.review.gui.reason_in.value = ""  # type: ignore[misc]  (a new round, a new reason)
         w.target.gui.mounted_in.value = False  # type: ignore[misc]
         w.target.mount_target(False)
         if w.api is not None:
