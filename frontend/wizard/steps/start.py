@@ -126,7 +126,8 @@ class Start:
         w.cell.clear_new_frames()
         w.cell.clear_plan()
         w.robot.gui.plan_md.content = w.robot.gui.result_md.content = ""
-        w.review.gui.reason_in.value = ""  # type: ignore[misc]  (a new round, a new reason)
+        # A new round gives its own reason.
+        w.review.gui.reason_in.value = ""  # type: ignore[misc]
         w.target.gui.mounted_in.value = False  # type: ignore[misc]
         w.target.mount_target(False)
         if w.api is not None:
