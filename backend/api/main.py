@@ -11,7 +11,7 @@ from typing import Any
 from fastapi import APIRouter, FastAPI
 
 from backend import __version__
-from backend.api.errors import BodyGuard, install_error_handlers
+from backend.api.errors import BodyGuard, document_error_answers, install_error_handlers
 from backend.api.routes import (
     calibration_sessions,
     calibrations,
@@ -28,6 +28,7 @@ from backend.api.routes import (
     solve,
     stations,
 )
+from backend.api.routes.docs_pages import install_docs
 from backend.services.cell import Simulator
 from backend.settings import Settings, get_settings
 from backend.sim.driver import SimDriver
@@ -64,7 +65,8 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
         "inspection cell (Liu et al., Sensors 2017). Every route but health needs an API "
         "key (`X-API-Key` or `Authorization: Bearer`) of one of the roles it names.",
         openapi_url=f"{API_PREFIX}/openapi.json",
-        docs_url=f"{API_PREFIX}/docs",
+        docs_url=None,  # served by routes/docs_pages.py, from the station's own files
+        redoc_url=None,
         lifespan=_lifespan,
     )
     app.state.settings = settings
@@ -82,12 +84,15 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
         api.include_router(routes.router)
     app.include_router(api)
     app.include_router(dashboard_page.router)
+    install_docs(app, API_PREFIX, app.openapi_url or "")
     app.openapi = functools.partial(_openapi, app)  # type: ignore[method-assign]
     return app
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
-    """FastAPI's document, with the schemas of the bodies routes read themselves."""
+    """FastAPI's document, with the schemas of the bodies routes read themselves and the
+    refusals every operation may answer (401, 403, 413, 422, 503)."""
     if app.openapi_schema is None:
-        app.openapi_schema = products.document_request_bodies(FastAPI.openapi(app))
+        document = products.document_request_bodies(FastAPI.openapi(app))
+        app.openapi_schema = document_error_answers(document)
     return app.openapi_schema
