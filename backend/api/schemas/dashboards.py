@@ -239,7 +239,7 @@ class VectorPublic(BaseModel):
 class ProductRef(BaseModel):
     id: int
     serial: str
-    measured_at: datetime
+    measured_at: UtcTime
 
 
 class SensorChangePublic(BaseModel):
