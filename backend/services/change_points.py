@@ -13,9 +13,11 @@ is the deviation of the points from their baseline.
 
 Only the products judged under the sensor's calibration in force count, from the first
 product after the last change of its ``calibration_id`` (a recalibration, or a rollback,
-is a known change and restarts the baseline, never an alarm). The database averages the
-points per product (one row per product comes into Python), and the engine's closed-form
-CUSUM runs over them.
+is a known change and restarts the baseline, never an alarm), and of those the latest
+``window`` (:data:`WINDOW_PRODUCTS`): the reads are index ranges whose cost does not grow
+with the store; of a sensor with many points, :data:`POINTS_PER_SENSOR` of them. The
+points' positions are averaged per product and the engine's closed-form CUSUM runs over
+them.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from datetime import datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.engine.change_point import (
@@ -42,6 +44,15 @@ from backend.services.stations import get_station, sensors_of
 from backend.services.times import utc
 from db.models import FeaturePoint, PointMeasurement, Product
 
+#: By default, how many of the latest products of its calibration a sensor is tested on:
+#: 18 days of the simulated line's 100 a day past the reference window. A store's raw rows
+#: cost some 30 us each to read on these machines, so a year (5.8 million) is out of reach
+#: of a request; a change stays named while it is inside the window.
+WINDOW_PRODUCTS = 2_000
+#: A sensor is tested on at most this many of its points, evenly spaced in the station's
+#: order (the flexible sensor's 48 would cost 48 reads a product; a hand-eye or mount that
+#: moved moves them all).
+POINTS_PER_SENSOR = 8
 #: By default, the latest products of each sensor's CUSUM series the answer carries.
 SERIES_PRODUCTS = 300
 
@@ -67,7 +78,7 @@ class SensorChange:
     calibration_id : int or None
         The calibration its tested products were judged with (none: no products).
     products : int
-        How many products were tested (since that calibration came in).
+        How many products were tested: the latest ``window`` of that calibration's.
     first : ProductRef or None
         The first of them.
     changed_from : ProductRef or None
@@ -119,48 +130,55 @@ def limits(params: CusumParams = DEFAULT_PARAMS) -> dict[str, float | int]:
 
 
 def _sensor_rows(
-    session: Session, sensor_id: int, points: int
+    session: Session, point_ids: list[int], window: int
 ) -> tuple[list[int], int | None, np.ndarray]:
-    """Per product of the sensor's calibration in force (production order): product ids,
-    that calibration's id, and the mean base-frame position of the sensor's points (n, 3).
+    """Per product of the sensor's calibration in force, the latest ``window`` of them in
+    production order: product ids, that calibration's id, and the mean base-frame position
+    of the sensor's points ``point_ids`` (n, 3).
 
-    A product without every point of the sensor (none is stored so) is left out.
+    Every read is an index range of ``(point_id, measured_at)``, so the cost grows with
+    ``window`` and the sensor's points, not with the store. A product without every point
+    of the sensor (none is stored so) is left out.
     """
-    pm, fp = PointMeasurement, FeaturePoint
-    first_point = session.scalar(select(func.min(fp.id)).where(fp.sensor_id == sensor_id))
+    pm = PointMeasurement
+    # the latest products, newest first, by the sensor's first point: where its
+    # calibration last changed within them is where its test starts
     latest = session.execute(
-        select(pm.calibration_id, pm.measured_at)
-        .where(pm.point_id == first_point)
+        select(pm.calibration_id, pm.measured_at, pm.product_id)
+        .where(pm.point_id == point_ids[0])
         .order_by(pm.measured_at.desc(), pm.product_id.desc())
-        .limit(1)
-    ).first()
-    if latest is None:
-        return [], None, np.empty((0, 3))
-    calibration_id = int(latest[0])
-    changed_at = session.scalar(
-        select(func.max(pm.measured_at)).where(
-            pm.point_id == first_point, pm.calibration_id != calibration_id
-        )
-    )
-    conditions = [fp.sensor_id == sensor_id, pm.calibration_id == calibration_id]
-    if changed_at is not None:
-        conditions.append(pm.measured_at > changed_at)
-    rows = session.execute(
-        select(
-            pm.product_id,
-            func.avg(pm.base_x),
-            func.avg(pm.base_y),
-            func.avg(pm.base_z),
-        )
-        .join(fp, fp.id == pm.point_id)
-        .where(*conditions)
-        .group_by(pm.product_id)
-        .having(func.count() == points)
-        .order_by(func.min(pm.measured_at), pm.product_id)
+        .limit(window)
     ).all()
-    ids = [int(r[0]) for r in rows]
-    values = np.array([r[1:] for r in rows], dtype=float).reshape(-1, 3)
-    return ids, calibration_id, values
+    if not latest:
+        return [], None, np.empty((0, 3))
+    calibration_id = int(latest[0][0])
+    same = next((i for i, row in enumerate(latest) if row[0] != calibration_id), len(latest))
+    start = latest[same - 1][1]
+    order = np.array([int(r[2]) for r in reversed(latest[:same])], dtype=np.int64)
+    sorted_ids = np.argsort(order)
+    by_id = order[sorted_ids]
+    sums, counts = np.zeros((len(order), 3)), np.zeros(len(order), dtype=int)
+    connection = session.connection()
+    # one index range per point: with a long IN list SQLite's planner scans the table
+    for point_id in point_ids:
+        rows = connection.execute(
+            select(pm.product_id, pm.base_x, pm.base_y, pm.base_z).where(
+                pm.point_id == point_id,
+                pm.calibration_id == calibration_id,
+                pm.measured_at >= start,
+            )
+        ).all()
+        if not rows:
+            continue
+        values = np.array(rows, dtype=float)
+        product_ids = values[:, 0].astype(np.int64)
+        at = np.minimum(np.searchsorted(by_id, product_ids), len(order) - 1)
+        known = by_id[at] == product_ids
+        k = sorted_ids[at[known]]
+        sums[k] += values[known, 1:]
+        counts[k] += 1
+    complete = counts == len(point_ids)
+    return [int(v) for v in order[complete]], calibration_id, sums[complete] / len(point_ids)
 
 
 def _refs(session: Session, ids: set[int]) -> dict[int, ProductRef]:
@@ -184,9 +202,11 @@ def change_points(
     station_id: int,
     params: CusumParams = DEFAULT_PARAMS,
     series: int = SERIES_PRODUCTS,
+    window: int = WINDOW_PRODUCTS,
 ) -> list[SensorChange]:
-    """The change-point test of every sensor of the station, in the station's sensor order;
-    each with the latest ``series`` values of its sums.
+    """The change-point test of every sensor of the station, in the station's sensor order,
+    over the latest ``window`` products of its calibration in force; each with the latest
+    ``series`` values of its sums.
 
     Raises
     ------
@@ -195,12 +215,17 @@ def change_points(
     """
     answers = []
     for sensor in sensors_of(session, station_id):
-        points = session.scalar(
-            select(func.count(FeaturePoint.id)).where(FeaturePoint.sensor_id == sensor.id)
+        point_ids = list(
+            session.scalars(
+                select(FeaturePoint.id)
+                .where(FeaturePoint.sensor_id == sensor.id)
+                .order_by(FeaturePoint.id)
+            )
         )
-        if not points:
+        if not point_ids:
             continue
-        ids, calibration_id, values = _sensor_rows(session, sensor.id, int(points))
+        point_ids = point_ids[:: -(-len(point_ids) // POINTS_PER_SENSOR)]
+        ids, calibration_id, values = _sensor_rows(session, point_ids, window)
         try:
             result = sensor_cusum(values.reshape(-1, 1, 3), params)
         except ValueError as exc:
@@ -242,11 +267,12 @@ def station_change_points(
     station_name: str,
     params: CusumParams = DEFAULT_PARAMS,
     series: int = SERIES_PRODUCTS,
+    window: int = WINDOW_PRODUCTS,
 ) -> dict[str, Any]:
     """:func:`change_points` of the station named ``station_name`` (not found: 404), as the
     REST answer: the sensors, how many have changed, and the test's limits."""
     station = get_station(session, station_name)
-    sensors = change_points(session, station.id, params, series)
+    sensors = change_points(session, station.id, params, series, window)
     return {
         "station": station.name,
         "sensors": [s.as_json() for s in sensors],

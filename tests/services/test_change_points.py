@@ -119,6 +119,14 @@ def test_the_knocked_sensor_is_named_from_the_product_it_moved(session: Session)
     for s in found.values():
         assert len(s.upper) == len(s.lower) == PRODUCTS - DEFAULT_PARAMS.reference_products
         assert s.series_start == DEFAULT_PARAMS.reference_products
+    # a window of the latest 300 products: the reference is products 50-249, the same knock
+    windowed = {s.sensor: s for s in change_points(session, station_id, series=7, window=300)}
+    assert windowed[KNOCKED].products == 300 and windowed[KNOCKED].first is not None
+    assert windowed[KNOCKED].first.serial == "L0050"
+    assert windowed[KNOCKED].changed_from is not None
+    assert abs(int(windowed[KNOCKED].changed_from.serial[1:]) - P) <= 5
+    assert len(windowed[KNOCKED].upper) == 7 and windowed[KNOCKED].series_start == 293
+    assert [s.sensor for s in windowed.values() if s.status == "changed"] == [KNOCKED]
 
 
 def test_a_recalibration_restarts_the_baseline(session: Session) -> None:

@@ -103,10 +103,18 @@ def change_points(
         le=50_000,
         description="How many of the latest CUSUM values per sensor to give (a chart's).",
     ),
+    window: int = Query(
+        default=change_point_service.WINDOW_PRODUCTS,
+        ge=1,
+        le=100_000,
+        description="Test each sensor on the latest products of its calibration, this many.",
+    ),
 ) -> ChangePointsPublic:
     """Per sensor, a CUSUM change-point test on its points' deviations across the products
     of its calibration in force: in control, or the product from which it moved."""
-    found = change_point_service.station_change_points(session, station, series=series)
+    found = change_point_service.station_change_points(
+        session, station, series=series, window=window
+    )
     return ChangePointsPublic.model_validate(found)
 
 
