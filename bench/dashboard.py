@@ -17,7 +17,9 @@ For each view of the dashboard, over the whole year:
   and sign-in`` runs from opening ``/dashboard`` to the first overview drawn, once
   (plotly.js then loads in the background).
 
-Medians of 5. Target (issue 8): each view under 1 s.
+Medians of 5. Target (issue 8): each view under 1 s. ``change points``: the API call
+of the overview's change-point section (issue 15), which the page makes after drawing
+the overview's figures.
 """
 
 from __future__ import annotations
@@ -240,6 +242,8 @@ def _view_calls(station: str) -> dict[str, list[tuple[str, dict[str, Any]]]]:
         ],
         "correlation": [(f"{base}/vector", {"point": TREND_POINT, "axis": "z"})],
         "map": [(f"{base}/points", {})],
+        # the overview's "has a sensor moved?" section, loaded after the overview's figures
+        "change points": [(f"{base}/change-points", {})],
     }
 
 
@@ -324,6 +328,8 @@ def main() -> None:
             print(f"{view:<26} {api_ms:9.1f} {page_ms:9.1f} {first_ms:9.1f}", flush=True)
             page.screenshot(path=str(SCREENSHOTS / f"year_{view}.png"), full_page=True)
         browser.close()
+        name = "change points"
+        print(f"{name:<26} {_time_api(client, calls[name]):9.1f}", flush=True)
     print(
         "(page load and sign-in: from opening /dashboard to the first overview drawn, once; "
         "1st page: the first of the repeats)"

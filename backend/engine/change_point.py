@@ -18,7 +18,7 @@ test):
    ``M`` products that end ``L`` products before ``t`` (the first ``M`` while
    ``t < M + L``). A window that follows the line by ``L + M/2`` products absorbs a drift
    (0.1-0.4 mm a month on the simulated cell, a few hundredths of a sigma over a window)
-   and not a step, which the CUSUM sees in its first ``L`` products.
+   and not a step, which the CUSUM sees at full size in its first ``L`` products.
 4. **Two-sided tabular CUSUM** per axis (Page 1954, *Biometrika* 41; Montgomery, ch. 9.1):
    ``C+_t = max(0, C+_t-1 + z_t - k)``, ``C-_t = max(0, C-_t-1 - z_t - k)``, started at 0
    after the reference window. The sensor has **changed** at the first product where one
@@ -34,14 +34,17 @@ test):
 in-control average run length ``ARL0 >= 500,000`` products per sensor (its six one-sided
 sums together). Siegmund's approximation (Montgomery eq. 9.22),
 ``ARL = (exp(-2 D b) + 2 D b - 1) / (2 D^2)``, ``D = delta - k``, ``b = h + 1.166``, gives
-``h = 13.05`` for a reference known exactly (:func:`decision_interval`); the moving
-reference of ``M = 200`` products is estimated, which shortens the run lengths, so ``h`` is
-set by simulating this very test on independent normal deviations: ``h = 16`` gives 6
-alarms in 4.86 million in-control products (ARL0 ~ 800,000; ``h = 14``: 123,000). A month
-of 3,000 products on the paper's 11 sensors then expects 0.04 false alarms, a year of
-100,000 products 1.4. A step of one sigma of ``z`` is signalled after 29 products
-(median; 45 at the 90th percentile), of two sigmas after about 10. The figures on the
-simulated cell are in ``docs/dashboard.md``.
+``h = 13.05`` for a reference known exactly (:func:`decision_interval`). The moving
+reference (``M = 200``, ``L = 25``) is estimated, which shortens the run lengths, so ``h``
+is set by simulating this very test on independent normal deviations: ``h = 18`` gives 3
+alarms in 4.88 million in-control products (ARL0 ~ 1.6 million; ``h = 16`` with
+``L = 50``: ~ 800,000, ``h = 14``: 123,000). A month of 3,000 products on the paper's 11
+sensors then expects 0.02-0.07 false alarms. A step of one sigma of ``z`` is signalled
+after 33 products (median; 57 at the 90th percentile), of three sigmas after a few. A
+linear drift moves the lagging reference ``(L + M/2) x rate`` behind the product: a drift
+of 1.5 sigma a month raised no alarm in 300 simulated months (the simulated cell's
+drifts reach 1.3 sigma a month), 3 sigma a month 2. The figures on the simulated cell are
+in ``docs/dashboard.md``.
 """
 
 from __future__ import annotations
