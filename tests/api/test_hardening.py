@@ -207,7 +207,8 @@ CMM_CASES = {
     "bare CR in a field": ("csv", _csv(GOOD_ROW, "SN00000,P0\r2,650.0,420.0,35.0,"), 422, "line"),
     "a field over 128 KiB": ("csv", _csv(GOOD_ROW, f"SN00000,{'P' * 140_000},1,2,3,"), 422, "line"),
     "cycle of a superscript two": ("csv", _csv(f"{GOOD_ROW}\u00b2"), 422, "line 2.cycle"),
-    "a million lines": ("csv", _csv(*[GOOD_ROW] * 1_000_000), 413, "body"),
+    "a million lines (30 MB: over 8 MiB)": ("csv", _csv(*[GOOD_ROW] * 1_000_000), 413, "body"),
+    "100,001 short lines": ("csv", _csv(*["a,b"] * 100_001), 413, "body"),
     "DFQ value 1e308": (
         "dfq",
         "K0100 1\nK2002/1 P01.x\nK2002/2 P01.y\nK2002/3 P01.z\n"
