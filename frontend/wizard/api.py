@@ -136,6 +136,21 @@ class StationApi:
         """A robot scan run's progress and its scans from index ``since`` on."""
         return self._dict("GET", f"/cell/robot-scans/{run}", params={"since": since})
 
+    # --- drift checks ------------------------------------------------------------------
+    def drift_plan(self, station: str) -> dict[str, Any]:
+        """The drift check's scans for the robot model in force."""
+        return self._dict("GET", f"/stations/{station}/drift-checks/plan")
+
+    def drift_check(self, station: str, scans: list[dict[str, Any]]) -> dict[str, Any]:
+        """Check the robot model in force from ``scans`` (stored, answered whole)."""
+        return self._dict("POST", f"/stations/{station}/drift-checks", json={"scans": scans})
+
+    def apply_drift(self, station: str, check_id: int, why: str) -> dict[str, Any]:
+        """Put a drift check's update in force (audited)."""
+        return self._dict(
+            "POST", f"/stations/{station}/drift-checks/{check_id}/apply", json={"why": why}
+        )
+
     def use_recording(self, zipped: bytes) -> dict[str, Any]:
         return self._dict(
             "POST", "/cell/offline", content=zipped, headers={"Content-Type": "application/zip"}

@@ -58,7 +58,7 @@ from frontend.wizard.api import ApiError, StationApi
 from frontend.wizard.machine import ROBOT_STEP
 from frontend.wizard.scene import CellScene
 from frontend.wizard.state import WizardState
-from frontend.wizard.steps import hand_eye, review, robot, sphere_scans, start, target
+from frontend.wizard.steps import drift, hand_eye, review, robot, sphere_scans, start, target
 
 __all__ = ["ROBOT_STEP", "Wizard", "serve"]
 
@@ -236,6 +236,8 @@ class Wizard:
         target_gui = target.build(g)
         review_gui, done_gui = review.build(g)
         robot_gui = robot.build(g)
+        with robot_gui.folder:
+            drift_gui = drift.build(g)
         back_btn = g.add_button("Back")
         next_btn = g.add_button("Next")
         self.shell = ShellGui(
@@ -247,6 +249,7 @@ class Wizard:
         self.target = target.Target(self, target_gui)
         self.review = review.Review(self, review_gui, done_gui)
         self.robot = robot.Robot(self, robot_gui)
+        self.drift = drift.Drift(self, drift_gui)
         self.folders = {
             1: scans_gui.folder,
             2: hand_eye_gui.folder,
@@ -296,6 +299,7 @@ class Wizard:
         self.target.render()
         self.review.render()
         self.robot.render(connected)
+        self.drift.render(connected)
         if self._busy.locked():
             # One action at a time per browser: everything waits for the running one.
             for button in self._buttons():
@@ -309,6 +313,7 @@ class Wizard:
             *self.target.buttons(),
             *self.review.buttons(),
             *self.robot.buttons(),
+            *self.drift.buttons(),
             self.shell.back_btn,
             self.shell.next_btn,
         ]

@@ -5,6 +5,7 @@ sees it."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -12,7 +13,7 @@ from backend.engine.drift_check import DriftPlan, drifted_chain
 from backend.engine.frames import FloatArray, invert
 from backend.engine.kinematics import chain_from_config
 from backend.engine.robot_calibration import RobotCalibration, RobotScan
-from backend.station.config import load_station
+from backend.station.config import load_station, station_from_dict
 
 STATION = load_station()
 NOMINAL = chain_from_config(STATION.robot)
@@ -92,3 +93,57 @@ def scans_of(
 ) -> list[RobotScan]:
     """:func:`scans_at` the plan's joints."""
     return scans_at(truth, plan.joints_deg, plan.spheres, centres)
+
+
+def truth_robot(cell: Any) -> RobotCalibration:
+    """A simulated cell's true arm, hand-eye and spheres as a robot model (day 0)."""
+    from backend.engine.robot_calibration import MASS_POINTS
+
+    t = cell.truth
+    mask = np.zeros((6, 3), dtype=bool)
+    for k, (_, carried_by) in enumerate(MASS_POINTS):
+        mask[:carried_by, k] = True
+    compliance = np.outer(t.robot.compliance_rad_per_nm, t.robot.masses_kg) * 1e6 * mask
+    nominal = chain_from_config(cell.station.robot)
+    return RobotCalibration(
+        nominal=nominal,
+        chain=t.robot.rigid(),
+        T_flange_sensor=t.T_flange_flex,
+        sphere_centres_base_mm=dict(t.sphere_centres_base_mm),
+        kept=[],
+        dropped=[],
+        singular_values=np.ones(1),
+        condition_number=1.0,
+        residuals_mm=np.zeros(1),
+        residual_rms_mm=0.0,
+        expected_flange_error_mm=0.0,
+        compliance=compliance,
+    )
+
+
+def commission_robot(session: Any, station: str, robot: RobotCalibration) -> int:
+    """``robot`` in force as a robot session's solve leaves it (a ``kind="robot"``
+    calibration of the flexible sensor and its identified robot model); the model's id."""
+    from backend.services import calibrations
+    from backend.services import robot_models as rm
+    from backend.services.stations import get_sensor, get_station
+
+    row = get_station(session, station)
+    config = station_from_dict(row.config)
+    made = calibrations.record_calibration(
+        session,
+        get_sensor(session, row.id, config.flexible_sensor.name),
+        robot.T_flange_sensor.tolist(),
+        inputs={},
+        result={"robot": robot.as_json()},
+        residuals=[],
+        residual_rms=None,
+        warnings=[],
+        who="commissioning",
+        kind="robot",
+    )
+    model = rm.record_robot_model(
+        session, row.id, robot, source="identified", who="commissioning", calibration_id=made.id
+    )
+    calibrations.activate(session, made.id, "commissioning", "day 0")
+    return model.id
