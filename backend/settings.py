@@ -34,6 +34,12 @@ class Settings(BaseSettings):
         description="Seconds between the simulated line's products under ``hvi run`` (a real"
         " line makes one a minute; the demo shows the dashboard filling faster).",
     )
+    drift_every: int = Field(
+        default=50,
+        ge=0,
+        description="Products between the simulated line's drift checks under ``hvi run``"
+        " (0: none; a check is 10 sphere scans, about 16 s of robot time).",
+    )
     max_body_bytes: int = Field(
         default=32 * 1024 * 1024, gt=0, description="Requests larger than this get 413."
     )

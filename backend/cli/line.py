@@ -5,7 +5,12 @@ and posts its raw readings to ``POST /api/v1/products/{serial}/measurements`` wi
 ``Idempotency-Key``, retrying the same key while the station is unreachable or answers 503,
 as a real bridge must. One product in ``--cmm-every`` (default 20, as a plant samples) is
 also measured by the simulated CMM and its result imported as CSV, with ``--cmm-key`` (a
-quality key; the PLC's key may not import CMM results).
+quality key; the PLC's key may not import CMM results). After every ``--drift-every``
+products (default: the station YAML's ``drift_check.every_n_products``; 0: never) the
+bridge runs a drift check between products: it reads the plan
+(``GET /stations/{s}/drift-checks/plan``), scans both spheres at the plan's joints on the
+cell as warm as that product's day, and posts the stripes (``POST .../drift-checks``); the
+station answers the verdict and, configured so, puts the update in force.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ def run_line(
     cmm_every: int = 20,
     station_path: Path | None = None,
     sleep: Callable[[float], None] = time.sleep,
+    drift_every: int | None = None,
 ) -> list[dict[str, Any]]:
     """Post ``count`` products from index ``first`` (forever when ``None``); their answers."""
     from backend.sim.cell import SimulatedCell
@@ -105,9 +111,73 @@ def run_line(
             else:
                 typer.echo(f"{serial}: CMM result imported")
         i += 1
+        n_drift = station.drift_check.every_n_products if drift_every is None else drift_every
+        if n_drift > 0 and i % n_drift == 0:
+            drift_check(client, key, cell, (i - 1) * every_s / 86400.0, sleep)
         if end is None or i < end:
             sleep(every_s)
     return answers
+
+
+def drift_check(
+    client: httpx.Client,
+    key: str,
+    cell: Any,
+    day: float,
+    sleep: Callable[[float], None] = time.sleep,
+) -> dict[str, Any] | None:
+    """One drift check between products: the station's plan scanned on ``cell`` (a
+    :class:`~backend.sim.cell.SimulatedCell`) on shop ``day``, the stripes the sphere fit
+    takes posted; the station's answer (``None`` when it refuses)."""
+    from backend.engine.errors import InputError
+    from backend.engine.sphere_fit import sphere_centre_from_profile
+    from backend.services.cell import profile_json
+
+    station = cell.station
+    headers = {"X-API-Key": key}
+    plan = client.get(f"/api/v1/stations/{station.name}/drift-checks/plan", headers=headers)
+    if plan.status_code != 200:
+        typer.echo(f"drift check: no plan ({plan.status_code} {plan.text})", err=True)
+        return None
+    body = plan.json()
+    cell.set_day(day)
+    flexible = station.flexible_sensor
+    radius = {s.name: s.radius_mm for s in station.spheres}
+    scans = []
+    for joints, sphere in zip(body["joints_deg"], body["spheres"], strict=True):
+        cell.move_joints(joints)
+        profile = cell.capture_profile(flexible.name)
+        try:
+            sphere_centre_from_profile(
+                profile, radius[sphere], laser_plane=flexible.laser_plane.as_tuple()
+            )
+        except InputError:
+            continue
+        scans.append(
+            {
+                "sphere": sphere,
+                "joints_deg": [float(v) for v in cell.robot.joints_deg],
+                "profile_mm": profile_json(profile),
+            }
+        )
+    response = _post(
+        client,
+        f"/api/v1/stations/{station.name}/drift-checks",
+        {**headers, "Content-Type": "application/json"},
+        sleep,
+        json={"scans": scans},
+    )
+    if response.status_code != 201:
+        typer.echo(f"drift check refused {response.status_code} {response.text}", err=True)
+        return None
+    check: dict[str, Any] = response.json()
+    typer.echo(
+        f"drift check {check['id']}: {check['verdict']} {check['residual_rms_mm']:.3f} mm RMS"
+        f" (limit {check['limit_mm']:g} mm)"
+        + (", update in force" if check["applied"] else "")
+        + (f", ALARM: {check['alarm']}" if check["alarm"] else "")
+    )
+    return check
 
 
 def line(
@@ -126,12 +196,20 @@ def line(
     station: Annotated[
         Path | None, typer.Option(help="Station YAML of the cell (default: the paper's cell).")
     ] = None,
+    drift_every: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="Products between drift checks (default: the station YAML's"
+            " drift_check.every_n_products; 0: never).",
+        ),
+    ] = None,
 ) -> None:
     """Post the simulated cell's products to a station, as the line's PLC bridge does."""
     with httpx.Client(base_url=url.rstrip("/"), timeout=30) as client:
         run_line(
             client, key, seed=seed, count=count, first=first, every_s=every, cmm_key=cmm_key,
-            cmm_every=cmm_every, station_path=station,
+            cmm_every=cmm_every, station_path=station, drift_every=drift_every,
         )  # fmt: skip
 
 

@@ -129,6 +129,7 @@ def _line_process(store: DemoStore) -> Process:
             *(sys.executable, "-m", "backend", "sim", "line", "--url", _api_url()),
             *("--key", store.keys["plc"], "--cmm-key", store.keys["quality"]),
             *("--every", str(every), "--seed", str(LINE_SEED), "--first", str(store.line_products)),
+            *("--drift-every", str(get_settings().drift_every)),
         ],
     )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from backend.cli.line import run_line
@@ -11,6 +12,7 @@ from backend.sim.cell import SimulatedCell
 from backend.station.config import PAPER_CELL_PATH, load_station
 from db.session import transaction
 from tests.api.conftest import auth, factory_of
+from tests.utils.drift import commission_robot, truth_robot
 from tests.utils.seed import put_all_in_force
 
 
@@ -47,3 +49,36 @@ def test_line_posts_products_and_cmm_samples(client: TestClient) -> None:
         "/api/v1/dashboards/paper_cell/correlation", headers=auth(keys["quality"])
     ).json()
     assert correlation["products"] == 2  # products 0 and 2 were CMM-sampled
+
+
+def test_line_checks_the_drift_between_products(client: TestClient) -> None:
+    with transaction(factory_of(client)) as session:
+        keys = {role: create_key(session, role)[1] for role in ROLES}
+    response = client.post(
+        "/api/v1/stations",
+        content=PAPER_CELL_PATH.read_text(),
+        headers={**auth(keys["admin"]), "Content-Type": "application/yaml"},
+    )
+    assert response.status_code == 201, response.text
+    cell = SimulatedCell(load_station(), seed=3)
+    with transaction(factory_of(client)) as session:
+        station = get_station(session, "paper_cell")
+        station.config = {**station.config, "drift_check": {"auto_apply": True}}
+        poses = {"flex": cell.truth.T_flange_flex, **cell.truth.T_base_sensor}
+        put_all_in_force(session, station.id, poses.__getitem__, who="t", reason="truth")
+        commission_robot(session, "paper_cell", truth_robot(cell))
+    # Twenty days between products: the check after the second sees a shop 5 K warmer.
+    answers = run_line(
+        client, keys["plc"], seed=3, count=2, every_s=20 * 86400.0, sleep=lambda _: None,
+        drift_every=1,
+    )  # fmt: skip
+    assert len(answers) == 2
+    trend = client.get(
+        "/api/v1/stations/paper_cell/drift-checks", headers=auth(keys["quality"])
+    ).json()
+    cold, warm = trend["data"]
+    assert cold["verdict"] == "ok" and not cold["applied"]
+    assert warm["verdict"] == "out" and warm["applied"] and warm["created_by"].startswith("plc")
+    assert warm["residual_rms_after_mm"] < warm["limit_mm"] < warm["residual_rms_mm"]
+    growth = cell.shop_delta_k_of_day(20.0) * cell.params.robot_expansion_per_k * 1e6
+    assert warm["estimate"]["growth"] == pytest.approx(growth, abs=15.0)
