@@ -39,6 +39,7 @@ from sqlalchemy.orm import Session
 
 from backend.engine.correlation import vector_agreement
 from backend.services import calibrations as calibration_service
+from backend.services import drift_checks
 from backend.services import offsets as offset_service
 from backend.services.dashboards import point_of, point_statistics
 from backend.services.errors import InvalidError
@@ -434,6 +435,7 @@ def overview(
         )
         assert recent_start is not None
         warnings += _drift_warnings(session, st, start, end, utc(recent_start), recent)
+    warnings += drift_checks.drift_check_warnings(session, st.id)
 
     return {
         "products": total,

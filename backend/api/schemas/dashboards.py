@@ -173,8 +173,9 @@ class ActiveOffset(BaseModel):
 
 
 class Warning(BaseModel):
-    kind: Literal["calibration_missing", "calibration_age", "drift"]
+    kind: Literal["calibration_missing", "calibration_age", "drift", "drift_check", "drift_alarm"]
     message: str
+    drift_check_id: int | None = None
     sensor: str | None = None
     point: str | None = None
     axis: str | None = None

@@ -2,6 +2,7 @@
 // force, and warnings (old calibrations, points drifting out of their band).
 
 import { el, fmt, note, pct, table, when } from "../format.js";
+import * as drift from "./drift.js";
 
 export async function render(root, ctx) {
   const age = el("input", { id: "max-age", type: "number", min: "1", step: "1", value: "90", size: "5" });
@@ -13,7 +14,9 @@ export async function render(root, ctx) {
       max_calibration_age_days: age.value,
       recent: recent.value,
     });
-    body.replaceChildren(...content(o, ctx));
+    const checks = el("div", { id: "drift-checks" });
+    body.replaceChildren(...content(o, ctx), checks);
+    await drift.render(checks, ctx);
     body.dataset.loaded = `${age.value}/${recent.value}`;
   };
   root.append(
