@@ -187,3 +187,19 @@ class StationApi:
         return self._dict(
             "POST", f"/stations/{station}/sensors/{sensor}/rollback", json={"why": why}
         )
+
+    # --- the robot layer -------------------------------------------------------------
+    def robot_models(self, station: str) -> dict[str, Any]:
+        """The station's robot models, the one in force, its events and warnings."""
+        return self._dict("GET", f"/stations/{station}/robot-models")
+
+    def nominal_preview(self, station: str) -> dict[str, Any]:
+        """The predicted loss of going back to the nominal robot."""
+        return self._dict("GET", f"/stations/{station}/robot-models/nominal-preview")
+
+    def back_to_nominal(self, station: str, why: str, confirm_loss_mm: float) -> dict[str, Any]:
+        return self._dict(
+            "POST",
+            f"/stations/{station}/robot-models/nominal",
+            json={"why": why, "confirm_loss_mm": confirm_loss_mm},
+        )

@@ -181,7 +181,8 @@ class Wizard:
         )
 
     def read_active(self, sensors: list[str]) -> None:
-        """The calibrations in force of ``sensors`` (from each one's history)."""
+        """The calibrations in force of ``sensors`` (from each one's history) and the
+        station's robot layer."""
         api, s = self._api(), self.state
         s.active = {}
         for sensor in sensors:
@@ -190,6 +191,7 @@ class Wizard:
             for calibration in history["calibrations"]:
                 if calibration["id"] == active_id:
                     s.active[sensor] = calibration
+        s.robot_layer = api.robot_models(s.station)
 
     def design_pose(self, sensor: str) -> FloatArray:
         """The station YAML's design pose of ``sensor`` (where the 3D view puts it uncalibrated)."""

@@ -65,3 +65,5 @@ class WizardState:
     started_at: float | None = None
     elapsed_s: float | None = None
     robot: RobotStep = field(default_factory=RobotStep)
+    #: The station's robot layer as ``GET /stations/{s}/robot-models`` answers it.
+    robot_layer: dict[str, Any] | None = None

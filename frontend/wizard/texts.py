@@ -40,7 +40,8 @@ INSTRUCTIONS = {
     "and check the expected accuracy, then **Run robot scans**. Enter the **certified "
     "distance** of the two sphere centres from their certificate and press **Solve robot "
     "calibration**. Then activate it, or take it on to the target step to recalibrate "
-    "the stationary sensors with the corrected robot.",
+    "the stationary sensors with the corrected robot. **Back to nominal robot** takes the "
+    "robot model out of force after showing the loss it predicts (give a reason first).",
 }
 
 
@@ -84,6 +85,93 @@ def scans_table(s: WizardState) -> str:
     return "\n".join(rows)
 
 
+NOMINAL_ROBOT = "the nominal robot (the controller's own kinematics)"
+
+
+def robot_model_label(layer: Mapping[str, Any] | None, robot_model_id: int | None) -> str:
+    """``robot model #N (identified <date>, flange ±x mm)``, or the nominal robot."""
+    if robot_model_id is None:
+        return NOMINAL_ROBOT
+    models = {m["id"]: m for m in (layer or {}).get("data", [])}
+    model = models.get(robot_model_id)
+    if model is None:
+        return f"robot model #{robot_model_id}"
+    return (
+        f"robot model #{robot_model_id} ({model['source']} {str(model['created_at'])[:10]}, "
+        f"flange ±{model['expected_flange_error_mm']:.3f} mm)"
+    )
+
+
+def solved_through(s: WizardState, calibration: Mapping[str, Any]) -> int | None:
+    """The robot model a hand-eye calibration goes with: a robot calibration's own (the
+    one identified with it, in force with it once activated), else the one it was solved
+    through (``None``: the nominal robot)."""
+    if calibration["kind"] == "robot":
+        own = [
+            m["id"]
+            for m in (s.robot_layer or {}).get("data", [])
+            if m["calibration_id"] == calibration["id"] and m["source"] == "identified"
+        ]
+        return own[0] if own else None
+    value = calibration["result"].get("robot_model_id")
+    return None if value is None else int(value)
+
+
+def robot_layer_text(s: WizardState, calibration: Mapping[str, Any] | None) -> str:
+    """Which robot model the new hand-eye ``calibration`` uses, what is in force, and the
+    warning when they differ (two gauges mixed); without a calibration, the station's own
+    warning about the hand-eye in force."""
+    layer = s.robot_layer or {}
+    in_force = layer.get("in_force_id")
+    rows = [f"Robot model in force: **{robot_model_label(layer, in_force)}**", ""]
+    if calibration is not None:
+        through = solved_through(s, calibration)
+        if calibration["kind"] == "robot":
+            rows += [
+                f"Identified with it: **{robot_model_label(layer, through)}**, put in force "
+                "together with this hand-eye",
+                "",
+            ]
+        else:
+            rows += [f"Hand-eye solved through **{robot_model_label(layer, through)}**", ""]
+            if through != in_force:
+                rows += [
+                    f"Warning: this hand-eye was solved through "
+                    f"{robot_model_label(layer, through)}, but "
+                    f"{robot_model_label(layer, in_force)} is in force: solve it again",
+                    "",
+                ]
+    else:
+        # The station as it is (the robot step): its hand-eye in force against the model.
+        rows += [f"Warning: {warning}" for warning in layer.get("warnings", [])]
+    return "\n".join(rows).strip()
+
+
+def nominal_confirm_text(preview: Mapping[str, Any], why: str) -> str:
+    """The back-to-nominal dialog's body: the predicted loss, stated."""
+    f = preview["flange_difference_mm"]
+    e = preview["flange_error_mm"]
+    rows = [
+        f"Robot model #{preview['robot_model_id']} goes out of force; the controller's own "
+        "kinematics take its place, audited with the reason "
+        f"*{why}*.",
+        "",
+        f"Predicted loss: the flange moves by **{f['median']:.3f} mm** (median; rms "
+        f"{f['rms']:.3f}, max {f['max']:.3f} mm) over {preview['poses']} "
+        f"{preview['poses_from']}; flange error {e['before']:.3f} mm before, about "
+        f"{e['after']:.3f} mm after.",
+    ]
+    p = preview.get("point_difference_mm")
+    if p is not None:
+        rows += [
+            "",
+            f"With the hand-eye in force, the flexible sensor's points move by "
+            f"**{p['median']:.3f} mm** (median, max {p['max']:.3f} mm) until it is solved "
+            "again through the nominal robot.",
+        ]
+    return "\n".join(rows)
+
+
 def hand_eye_text(s: WizardState) -> str:
     he = s.hand_eye
     assert he is not None
@@ -92,6 +180,8 @@ def hand_eye_text(s: WizardState) -> str:
         f"**Calibration {he['id']}** (session {he['session_id']}, not active yet)",
         "",
         f"T_flange_sensor x y z / a b c: `{fmt_pose(he['T'])}`",
+        "",
+        robot_layer_text(s, he),
         "",
         f"Residual RMS **{result['residual_rms_mm']:.4f} mm**",
         "",

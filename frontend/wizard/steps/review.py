@@ -66,7 +66,10 @@ class Review:
 
     def show(self) -> None:
         """Entering the review: the table, and the new frames in 3D."""
-        self.gui.review_md.content = texts.review_table(self.w.state, self.new_poses())
+        s = self.w.state
+        self.gui.review_md.content = "\n\n".join(
+            [texts.review_table(s, self.new_poses()), texts.robot_layer_text(s, s.hand_eye)]
+        )
         self.w.cell.draw_new_frames(self.new_poses(), self.w.state.flexible)
 
     def new_poses(self) -> dict[str, FloatArray]:

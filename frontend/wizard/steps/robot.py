@@ -40,6 +40,8 @@ class RobotGui:
     reason_in: viser.GuiTextHandle
     activate_btn: viser.GuiButtonHandle
     target_btn: viser.GuiButtonHandle
+    layer_md: viser.GuiMarkdownHandle
+    nominal_btn: viser.GuiButtonHandle
 
 
 def build(g: viser.GuiApi) -> RobotGui:
@@ -59,6 +61,8 @@ def build(g: viser.GuiApi) -> RobotGui:
             reason_in=g.add_text("Reason for the robot calibration", initial_value=""),
             activate_btn=g.add_button("Activate robot calibration"),
             target_btn=g.add_button("Recalibrate the stationary sensors with it"),
+            layer_md=g.add_markdown(""),
+            nominal_btn=g.add_button("Back to nominal robot"),
         )
 
 
@@ -73,10 +77,11 @@ class Robot:
         gui.solve_btn.on_click(lambda _: act("Solving", self.solve_robot))
         gui.activate_btn.on_click(lambda _: self.ask_robot_activation())
         gui.target_btn.on_click(lambda _: self.robot_to_targets())
+        gui.nominal_btn.on_click(lambda _: act("Predicting", self.ask_back_to_nominal))
 
     def buttons(self) -> list[viser.GuiButtonHandle]:
         g = self.gui
-        return [g.plan_btn, g.run_btn, g.solve_btn, g.activate_btn, g.target_btn]
+        return [g.plan_btn, g.run_btn, g.solve_btn, g.activate_btn, g.target_btn, g.nominal_btn]
 
     def render(self, connected: bool) -> None:
         g, s = self.gui, self.w.state
@@ -88,6 +93,9 @@ class Robot:
         g.activate_btn.disabled = r.calibration is None or bool(s.activated)
         g.target_btn.disabled = r.calibration is None or bool(s.activated)
         g.scans_md.content = texts.robot_scans_text(r)
+        layer = s.robot_layer or {}
+        g.layer_md.content = texts.robot_layer_text(s, None)
+        g.nominal_btn.disabled = not connected or layer.get("in_force_id") is None
 
     def plan_robot(self) -> None:
         """A new ``robot`` session and its scan plan (from the new hand-eye of step 2 if
@@ -176,6 +184,7 @@ class Robot:
             scan["stored"] = True
         made = api.solve_session(r.session_id, distance)
         r.calibration = made[0]
+        s.robot_layer = api.robot_models(s.station)  # with the robot model just identified
         active = s.active.get(s.flexible)
         r.diff = api.difference(active["id"], made[0]["id"]) if active else None
         self.gui.result_md.content = texts.robot_text(r.calibration, r.diff)
@@ -216,6 +225,35 @@ class Robot:
             list(s.active) or [s.flexible],
             w.cell.clear_plan,
         )
+
+    def ask_back_to_nominal(self) -> None:
+        """Predict the loss of going back to the nominal robot (the station's preview),
+        then confirm with that loss stated before acting."""
+        why = str(self.gui.reason_in.value).strip()
+        if not why:
+            self.w.notify(
+                "A reason is needed", "say why the nominal robot goes back in force", "red"
+            )
+            return
+        w = self.w
+        preview = w._api().nominal_preview(w.state.station)
+        loss = round(float(preview["flange_difference_mm"]["median"]), 3)
+        confirm(
+            w.gui,
+            "Back to the nominal robot?",
+            texts.nominal_confirm_text(preview, why),
+            lambda: w._action("Going back", lambda: self.back_to_nominal(why, loss)),
+            f"Accept the loss of {loss:.3f} mm",
+        )
+
+    def back_to_nominal(self, why: str, loss_mm: float) -> None:
+        """Put the nominal robot in force, the predicted loss confirmed (audited)."""
+        w = self.w
+        api, s = w._api(), w.state
+        api.back_to_nominal(s.station, why, loss_mm)
+        s.robot_layer = api.robot_models(s.station)
+        w.notify("Nominal robot in force", f"flange moved by {loss_mm:.3f} mm (median)", "orange")
+        w._render()
 
     def robot_to_targets(self) -> None:
         """Take the robot calibration on as the new hand-eye: the target step solves the

@@ -97,8 +97,14 @@ class Start:
     def restart(self) -> None:
         """Forget this browser's captures and start again from the scans."""
         w = self.w
-        station, flexible, active = w.state.station, w.state.flexible, w.state.active
-        w.state = WizardState(step=1, station=station, flexible=flexible, active=active)
+        old = w.state
+        w.state = WizardState(
+            step=1,
+            station=old.station,
+            flexible=old.flexible,
+            active=old.active,
+            robot_layer=old.robot_layer,
+        )
         w.cell.clear_stripes()
         w.cell.clear_new_frames()
         w.cell.clear_plan()

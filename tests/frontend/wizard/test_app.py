@@ -23,6 +23,7 @@ import viser
 from backend.sim.driver import SimDriver
 from backend.station.captures import capture_sphere_scans, capture_stationary
 from backend.station.file_driver import FileRecorder
+from frontend.wizard import texts
 from frontend.wizard.app import Wizard
 from frontend.wizard.thumbnails import holes_overlay
 from tests.frontend.wizard.conftest import (
@@ -117,6 +118,9 @@ def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
     assert f"{diff['translation_norm_mm']:.3f} mm, {diff['rotation_deg']:.4f} deg" in text
     assert f"Residual RMS **{he['result']['residual_rms_mm']:.4f} mm**" in text
     assert text.count("| translation |") == 6 and text.count("| rotation |") == 6
+    # No robot model in force: the hand-eye says it went through the nominal robot.
+    assert f"Hand-eye solved through **{texts.NOMINAL_ROBOT}**" in text
+    assert "Warning:" not in text
     # Solved, stored, not in force.
     assert calibration_history(station, "flex")["active_id"] == flex_before["active_id"]
     wizard.go(1)

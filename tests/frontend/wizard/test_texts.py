@@ -59,3 +59,56 @@ def test_the_plan_text_counts_the_scans_per_sphere() -> None:
     assert "**Plan: 3 scans** (2 x sphere1, 1 x sphere2), starting from the design pose" in text
     assert "Condition number **12.3**" in text and "**0.032 mm**" in text
     assert "hand-eye calibration 7" in texts.plan_text({**plan, "hand_eye_calibration_id": 7})
+
+
+LAYER = {
+    "in_force_id": 7,
+    "data": [
+        {"id": 5, "source": "identified", "calibration_id": 40, "created_at": "2026-12-01T08:00",
+         "expected_flange_error_mm": 0.0314},
+        {"id": 7, "source": "drift", "calibration_id": 40, "created_at": "2026-12-09T06:00",
+         "expected_flange_error_mm": 0.0271},
+    ],
+    "warnings": ["the flexible sensor's hand-eye (calibration 40) was solved through ..."],
+}  # fmt: skip
+
+
+def test_robot_models_are_named_with_their_source_date_and_flange_error() -> None:
+    assert texts.robot_model_label(LAYER, 5) == (
+        "robot model #5 (identified 2026-12-01, flange ±0.031 mm)"
+    )
+    assert texts.robot_model_label(LAYER, None) == texts.NOMINAL_ROBOT
+    assert texts.robot_model_label(LAYER, 9) == "robot model #9"  # not listed (yet)
+
+
+def test_a_hand_eye_solved_through_another_robot_model_is_warned_of() -> None:
+    state = WizardState(robot_layer=LAYER)
+    old = {"id": 41, "kind": "flexible", "result": {"robot_model_id": 5}}
+    text = texts.robot_layer_text(state, old)
+    assert "Robot model in force: **robot model #7 (drift 2026-12-09" in text
+    assert "Hand-eye solved through **robot model #5 (identified" in text
+    assert "Warning: this hand-eye was solved through robot model #5" in text
+    same = texts.robot_layer_text(state, {**old, "result": {"robot_model_id": 7}})
+    assert "Warning" not in same
+    # A robot calibration goes in force with its own model.
+    own = texts.robot_layer_text(state, {"id": 40, "kind": "robot", "result": {}})
+    assert "Identified with it: **robot model #5" in own and "Warning" not in own
+    # The robot step shows the station's own warning.
+    assert texts.robot_layer_text(state, None).endswith(f"Warning: {LAYER['warnings'][0]}")
+
+
+def test_the_back_to_nominal_dialog_states_the_predicted_loss() -> None:
+    preview = {
+        "robot_model_id": 7, "poses": 58, "poses_from": "robot scans",
+        "flange_difference_mm": {"median": 0.4123, "rms": 0.45, "max": 0.9},
+        "flange_error_mm": {"before": 0.027, "after": 0.4123},
+        "point_difference_mm": {"median": 0.51, "rms": 0.55, "max": 1.2},
+    }  # fmt: skip
+    body = texts.nominal_confirm_text(preview, "robot repaired")
+    assert "the flange moves by **0.412 mm** (median; rms 0.450, max 0.900 mm) over 58 " in body
+    assert "flange error 0.027 mm before, about 0.412 mm after" in body
+    assert "points move by **0.510 mm** (median, max 1.200 mm)" in body
+    assert "*robot repaired*" in body
+    assert "points move" not in texts.nominal_confirm_text(
+        {**preview, "point_difference_mm": None}, "x"
+    )
