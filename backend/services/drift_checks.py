@@ -398,9 +398,11 @@ def public(row: DriftCheckRow, *, full: bool = True) -> dict[str, Any]:
 
 
 def drift_check_warnings(session: Session, station_id: int) -> list[dict[str, Any]]:
-    """What the dashboard warns of: the last check out of its limit and not applied, and
-    every alarm of the last checks (an implausible update)."""
-    rows = drift_checks_of(session, station_id, 50)
+    """What the dashboard warns of, about the robot model in force (a recalibration of the
+    robot clears the warnings of the model before): its last check out of its limit and
+    not applied, and every alarm of its checks (an implausible update)."""
+    in_force = robot_models.robot_model_id_in_force(session, station_id)
+    rows = [r for r in drift_checks_of(session, station_id, 50) if r.robot_model_id == in_force]
     warnings: list[dict[str, Any]] = []
     if rows and rows[-1].verdict == "out" and rows[-1].applied_robot_model_id is None:
         last = rows[-1]

@@ -201,6 +201,8 @@ def test_an_implausible_update_raises_an_alarm_and_is_never_applied(session: Ses
     assert err.value.field == "drift_check" and "not plausible" in err.value.message
     kinds = [w["kind"] for w in dc.drift_check_warnings(session, station_id)]
     assert kinds == ["drift_check", "drift_alarm"]
+    _commission(session)  # the robot recalibrated: the old model's warnings go
+    assert dc.drift_check_warnings(session, station_id) == []
 
 
 def test_the_cumulative_drift_since_the_identified_model_is_bounded(session: Session) -> None:
