@@ -599,11 +599,13 @@ def preview_stationary(
 ) -> list[dict[str, Any]]:
     """Eq. 23 for target captures not stored, with hand-eye calibration ``calibration_id``
     (one of the flexible sensor's, in force or not): each solved as a stationary session
-    solves it, corrected flange pose included. Stores nothing.
+    will solve it once that hand-eye is in force, corrected flange pose included (the
+    robot model a robot calibration puts in force with it, else the one in force). Stores
+    nothing.
 
     Each capture is a target capture's body with its ``sensor`` (a stationary sensor of
     the station). Each answer is the contract's, with the flange pose it took
-    (``T_base_flange``) and, with a robot calibration, ``T_base_flange_reported`` and
+    (``T_base_flange``) and, with a robot model, ``T_base_flange_reported`` and
     ``flange_correction``. Errors name ``{field}[k]``.
     """
     station = get_station(session, station_name)

@@ -197,6 +197,9 @@ class StationApi:
         """The predicted loss of going back to the nominal robot."""
         return self._dict("GET", f"/stations/{station}/robot-models/nominal-preview")
 
+    def rollback_robot_model(self, station: str, why: str) -> dict[str, Any]:
+        return self._dict("POST", f"/stations/{station}/robot-models/rollback", json={"why": why})
+
     def back_to_nominal(self, station: str, why: str, confirm_loss_mm: float) -> dict[str, Any]:
         return self._dict(
             "POST",

@@ -105,6 +105,7 @@ class Review:
         api, s = w._api(), w.state
         assert s.hand_eye is not None
         done: list[str] = []
+        model_before = api.robot_models(s.station)["in_force_id"]
         try:
             api.activate(s.hand_eye["id"], why)
             done.append(s.flexible)
@@ -117,7 +118,7 @@ class Review:
                 done.append(sensor)
                 s.activated[sensor] = calibration["id"]
         except ApiError:
-            self._undo(done, why)
+            self._undo(done, why, model_before)
             s.activated = {}
             raise
         w.finish(
@@ -139,8 +140,14 @@ class Review:
             raise ApiError("the solve answered calibrations of sensors not captured")
         return found
 
-    def _undo(self, sensors: list[str], why: str) -> None:
+    def _undo(self, sensors: list[str], why: str, model_before: int | None) -> None:
         api, s = self.w._api(), self.w.state
+        if s.flexible in sensors and api.robot_models(s.station)["in_force_id"] != model_before:
+            # A robot calibration's activation put its robot model in force too: back too.
+            try:
+                api.rollback_robot_model(s.station, f"wizard: activation failed ({why})")
+            except ApiError as exc:
+                self.w._error(exc)
         for sensor in reversed(sensors):
             if sensor not in s.active:
                 self.w.notify(

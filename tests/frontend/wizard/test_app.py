@@ -184,7 +184,10 @@ def test_activation_asks_a_reason_and_rolls_back_when_a_call_fails(
     wizard.go(4)
     assert wizard.state.step == 4
     review = wizard.review.gui.review_md.content
-    assert len(review.splitlines()) == 4 and "| flex |" in review and "| S04 |" in review
+    table, layer = review.split("\n\n", 1)
+    assert len(table.splitlines()) == 4 and "| flex |" in table and "| S04 |" in table
+    assert f"Robot model in force: **{texts.NOMINAL_ROBOT}**" in layer
+    assert f"Hand-eye solved through **{texts.NOMINAL_ROBOT}**" in layer
     assert "/base/new/S04" in wizard.cell.scene._handle_from_node_name
 
     wizard.review.gui.reason_in.value = "  "  # type: ignore[misc]
