@@ -16,7 +16,7 @@ from db.session import make_engine, make_sessionmaker, transaction
 
 def test_migration_creates_every_table(migrated_url: str) -> None:
     engine = make_engine(migrated_url)
-    assert current_revision(engine) == head_revision() == "0004_point_daily_shards"
+    assert current_revision(engine) == head_revision() == "0005_robot_layer"
     tables = set(inspect(engine).get_table_names())
     assert {
         "stations",
@@ -37,6 +37,8 @@ def test_migration_creates_every_table(migrated_url: str) -> None:
         "api_keys",
         "point_daily",
         "cmm_daily",
+        "robot_models",
+        "active_robot_models",
     } <= tables
     engine.dispose()
 
