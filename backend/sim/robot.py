@@ -70,12 +70,14 @@ class KinematicModel(SerialChain):
         origins, axes, T = self.frames(q_rad)
         # Mass points and the first joint not carrying each (A3 origin, wrist centre, flange).
         points = ((origins[:, 2], 2), (origins[:, 3], 3), (T[:, :3, 3], 6))
-        weight = np.array([0.0, 0.0, -9.81])
         torques = np.zeros((len(q_rad), 6))
         for (p, carried_by), m in zip(points, self.masses_kg, strict=True):
+            # The moment r x W of the weight W = (0, 0, -9.81 m) N written out (np.cross of
+            # one vector is most of a product's simulation time): (r_y W_z, -r_x W_z, 0).
+            w_z = m * -9.81
             for j in range(carried_by):
-                moment = np.cross((p - origins[:, j]) / 1000.0, m * weight)
-                torques[:, j] += np.einsum("nk,nk->n", axes[:, j], moment)
+                r = (p - origins[:, j]) / 1000.0
+                torques[:, j] += axes[:, j, 0] * (r[:, 1] * w_z) + axes[:, j, 1] * -(r[:, 0] * w_z)
         return torques
 
     def gravity_torques_nm(self, q_rad: FloatArray) -> FloatArray:
