@@ -205,6 +205,18 @@ def _small_motion(rng: np.random.Generator, sigma_mm: float, sigma_deg: float) -
     )
 
 
+def _motion_of(translation_mm: FloatArray, rotation_deg: FloatArray) -> FloatArray:
+    """The rigid motion (4, 4) of a translation (3,) mm and a rotation vector (3,) deg;
+    :class:`InputError` naming the one that is not three finite numbers."""
+    parts = []
+    for field_name, value in (("translation_mm", translation_mm), ("rotation_deg", rotation_deg)):
+        v = np.asarray(value, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise InputError(f"{field_name} must be three finite numbers", field_name)
+        parts.append(v)
+    return transform_from_rt(rotation_from_rotvec(np.radians(parts[1])), parts[0])
+
+
 class SimulatedCell:
     """A virtual hybrid inspection cell with ground truth, deterministic for ``seed``.
 
@@ -391,6 +403,41 @@ class SimulatedCell:
         rng = np.random.default_rng([self.seed, _STREAM_CERTIFICATE])
         distance = float(np.linalg.norm(centres[first] - centres[second]))
         return distance + float(rng.normal(0.0, CERTIFICATE_SIGMA_MM))
+
+    # --- maintenance -----------------------------------------------------------------
+    def replace_flexible_sensor(
+        self, translation_mm: FloatArray, rotation_deg: FloatArray
+    ) -> FloatArray:
+        """Replace the robot-carried sensor: the new one sits on its mount a little off
+        the old one's place, its true hand-eye ``T_flange_sensor @ T_delta`` (a motion in
+        the old sensor's own frame). The target's rod is held by the sensor, so it moves
+        with it (``truth.T_flex_front`` is kept in the sensor's frame).
+
+        Parameters
+        ----------
+        translation_mm : ndarray, shape (3,)
+            How far the new sensor sits from the old one, mm, along the old one's axes.
+        rotation_deg : ndarray, shape (3,)
+            Its turn from the old one, a rotation vector in degrees, the old one's axes.
+
+        Returns
+        -------
+        T_flange_sensor : ndarray, shape (4, 4)
+            The new true hand-eye (also in ``truth.T_flange_flex``); readings taken from now
+            on see it, the calibration in force does not know it.
+
+        Raises
+        ------
+        InputError
+            A motion not three finite numbers (``translation_mm`` / ``rotation_deg``).
+        """
+        T_delta = _motion_of(translation_mm, rotation_deg)
+        name = self.station.flexible_sensor.name
+        sensor = self.sensors[name]
+        T_flange_sensor = sensor.T_mount_sensor @ T_delta
+        self.sensors[name] = replace(sensor, T_mount_sensor=T_flange_sensor)
+        self.truth = replace(self.truth, T_flange_flex=T_flange_sensor)
+        return T_flange_sensor
 
     # --- products --------------------------------------------------------------------
     def shop_delta_k(self, day: float, rng: np.random.Generator) -> float:
