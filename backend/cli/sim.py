@@ -1,4 +1,5 @@
-"""``hvi sim export`` and ``hvi sim study``: the simulated cell from the command line."""
+"""``hvi sim export``, ``hvi sim study`` and ``hvi sim month``: the simulated cell from the
+command line."""
 
 from __future__ import annotations
 
@@ -91,6 +92,41 @@ def study(
         typer.echo(json.dumps(exc.as_json()), err=True)
         raise typer.Exit(2) from exc
     typer.echo(json.dumps(report) if as_json else format_report(report))
+
+
+@sim_app.command("month")
+def month(
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated cell.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
+    days: Annotated[int, typer.Option(min=1, help="Production days (7 a week).")] = 28,
+    per_day: Annotated[int, typer.Option(min=1, help="Products a day.")] = 30,
+    swap_day: Annotated[
+        int, typer.Option(min=1, help="Day the flexible sensor is replaced and recalibrated.")
+    ] = 10,
+    knock_day: Annotated[
+        int, typer.Option(min=1, help="Day a stationary sensor is knocked (mid-day).")
+    ] = 20,
+    knock_sensor: Annotated[str, typer.Option(help="The stationary sensor knocked.")] = "S07",
+    station: StationOption = None,
+    image_scale: ScaleOption = 0.5,
+) -> None:
+    """A simulated month through the real services and store: commissioning, products,
+    a sensor swap recalibrated by the wizard's flow, a knocked sensor; each week graded by
+    the CMM, the watched station beside the same month without the watch. The store is a
+    temporary SQLite unless DATABASE_URL is set; progress goes to stderr."""
+    from backend.cli.month import MonthPlan, format_month, run_month
+
+    plan = MonthPlan(
+        seed, days, per_day, swap_day=swap_day, knock_day=knock_day, knock_sensor=knock_sensor
+    )
+    try:
+        report = run_month(
+            plan, _station(station, image_scale), lambda line: typer.echo(line, err=True)
+        )
+    except InputError as exc:
+        typer.echo(json.dumps(exc.as_json()), err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(json.dumps(report) if as_json else format_month(report))
 
 
 def register(app: typer.Typer) -> None:

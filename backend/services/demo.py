@@ -361,3 +361,16 @@ def prepare(
         .where(Product.station_id == station.id, Product.serial.startswith(LINE_SERIAL_PREFIX))
     )
     return DemoStore(config.name, imported, calibrated, keys, created, int(posted or 0))
+
+
+def commission(
+    session: Session, driver: CommissioningDriver, progress: Progress | None = None
+) -> tuple[str, ...]:
+    """Commission each sensor of the driver's station (the store's station of that name)
+    without a calibration in force on the driver's cell, as :func:`prepare` does (the
+    module's steps 1-3); the sensors commissioned. ``hvi sim month`` commissions its
+    stations with it."""
+    station = stations.get_station(session, driver.station.name)
+    sensors = stations.sensors_of(session, station.id)
+    missing = [s for s in sensors if calibrations.active_calibration_id(session, s.id) is None]
+    return _commission(session, missing, driver, progress or _say) if missing else ()

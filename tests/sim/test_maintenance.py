@@ -26,12 +26,8 @@ def test_a_replaced_flexible_sensor_reads_through_its_new_hand_eye() -> None:
     reading = cell.measure_product("N-1", 1)
     clamped = cell.load_product("N-1", 1)
     for r, p_base in zip(reading.readings, clamped.points_base_mm, strict=True):
-        if r.T_base_flange is None:
-            T_base_sensor = stationary[r.sensor]
-        else:
-            T_base_sensor = r.T_base_flange @ new
-        np.testing.assert_allclose(T_base_sensor[:3, :3] @ r.p_sensor_mm + T_base_sensor[:3, 3],
-                                   p_base, atol=1e-8)  # fmt: skip
+        T = stationary[r.sensor] if r.T_base_flange is None else r.T_base_flange @ new
+        np.testing.assert_allclose(T[:3, :3] @ r.p_sensor_mm + T[:3, 3], p_base, atol=1e-8)
     for name, T in stationary.items():
         np.testing.assert_array_equal(cell.truth.T_base_sensor[name], T)
 
