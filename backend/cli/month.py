@@ -32,6 +32,7 @@ fractions of vectors within 0.3 mm and 0.5 mm.
 
 from __future__ import annotations
 
+import functools
 import os
 import tempfile
 import time
@@ -436,7 +437,7 @@ def _run(
                 np.asarray(plan.swap_translation_mm), np.asarray(plan.swap_rotation_deg)
             )
             why = f"flexible sensor replaced on day {day}"
-            made = _both(month, lambda s, why=why: wizard_recalibration(s, why))
+            made = _both(month, functools.partial(wizard_recalibration, why=why))
             for station, calibrations_made in zip(month, made, strict=True):
                 station.events.append(
                     {"day": day, "event": "flexible sensor replaced, wizard recalibration",
