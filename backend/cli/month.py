@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -354,7 +355,11 @@ def _both(stations_: Sequence[MonthStation], flow: Callable[[MonthStation], Any]
 def _store_url() -> tuple[str, tempfile.TemporaryDirectory[str] | None]:
     """``DATABASE_URL`` if given, else a temporary SQLite file (removed afterwards)."""
     if os.environ.get("DATABASE_URL"):
-        return Settings().database_url, None
+        try:
+            return Settings().database_url, None
+        except ValidationError as exc:
+            message = exc.errors()[0]["msg"]
+            raise InputError(message, "DATABASE_URL") from exc
     folder = tempfile.TemporaryDirectory(prefix="hvi-month-")
     return f"sqlite:///{folder.name}/month.db", folder
 

@@ -101,10 +101,11 @@ def month(
     days: Annotated[int, typer.Option(min=1, help="Production days (7 a week).")] = 28,
     per_day: Annotated[int, typer.Option(min=1, help="Products a day.")] = 30,
     swap_day: Annotated[
-        int, typer.Option(min=1, help="Day the flexible sensor is replaced and recalibrated.")
+        int,
+        typer.Option(min=0, help="Day the flexible sensor is replaced, recalibrated (0: never)."),
     ] = 10,
     knock_day: Annotated[
-        int, typer.Option(min=1, help="Day a stationary sensor is knocked (mid-day).")
+        int, typer.Option(min=0, help="Day a stationary sensor is knocked, mid-day (0: never).")
     ] = 20,
     knock_sensor: Annotated[str, typer.Option(help="The stationary sensor knocked.")] = "S07",
     station: StationOption = None,
@@ -117,7 +118,12 @@ def month(
     from backend.cli.month import MonthPlan, format_month, run_month
 
     plan = MonthPlan(
-        seed, days, per_day, swap_day=swap_day, knock_day=knock_day, knock_sensor=knock_sensor
+        seed,
+        days,
+        per_day,
+        swap_day=swap_day or None,
+        knock_day=knock_day or None,
+        knock_sensor=knock_sensor,
     )
     try:
         report = run_month(
