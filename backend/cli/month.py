@@ -38,7 +38,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime, timedelta
 from typing import Any
 
@@ -48,10 +48,19 @@ from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.engine.change_point import CHANGED, DEFAULT_PARAMS, CusumParams
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray
-from backend.services import calibrations, demo, inspection, sessions, stations
+from backend.services import (
+    calibrations,
+    change_points,
+    demo,
+    inspection,
+    sessions,
+    stations,
+)
 from backend.services.cell import CellService
+from backend.services.times import utc
 from backend.settings import Settings
 from backend.sim.cell import ProductReading
 from backend.sim.driver import SimDriver
@@ -101,6 +110,14 @@ class MonthPlan:
     knock_sensor: str = "S07"
     knock_translation_mm: tuple[float, float, float] = (0.3, 0.4, 0.0)
     knock_rotation_deg: tuple[float, float, float] = (0.0, 0.1, 0.0)
+    reference_products: int = DEFAULT_PARAMS.reference_products
+
+    @property
+    def cusum(self) -> CusumParams:
+        """The change-point test's settings: the station's, with this reference window
+        (the moving reference's lag at most half of it)."""
+        lag = min(DEFAULT_PARAMS.lag_products, self.reference_products // 2)
+        return replace(DEFAULT_PARAMS, reference_products=self.reference_products, lag_products=lag)
 
     def check(self, station: StationConfig) -> None:
         """:class:`InputError` naming the option that cannot make a month of ``station``."""
@@ -110,6 +127,9 @@ class MonthPlan:
             raise InputError("a month has at least one day", "days")
         if self.per_day < 1:
             raise InputError("a day has at least one product", "per_day")
+        if self.reference_products < 10:
+            raise InputError("the reference window needs at least 10 products",
+                             "reference_products")  # fmt: skip
         for name, day in (("swap_day", self.swap_day), ("knock_day", self.knock_day)):
             if day is not None and not 1 <= day < self.days:
                 raise InputError(f"{name} must be a day of the month after day 0 (1 to "
@@ -259,6 +279,7 @@ class MonthStation:
         self.cell = CellService(self.tape, "simulated")
         self.grades = Grades(len(config.points))
         self.events: list[dict[str, Any]] = []
+        self.station_id = 0  # set when the station is imported
 
     def record(self, reading: ProductReading, day: float) -> dict[str, Any]:
         """Post one product's raw readings (as the PLC bridge's body); the answer."""
@@ -340,6 +361,43 @@ def wizard_recalibration(station: MonthStation, why: str) -> list[dict[str, Any]
     return _calibration_summary([hand_eye, *made])
 
 
+def stationary_recalibration(station: MonthStation, sensor: str, why: str) -> list[dict[str, Any]]:
+    """The technician's answer to a moved stationary sensor: the wizard's target step for
+    it alone against the hand-eye in force (target mounted, the robot to the sensor's
+    calibration pose, a target draft, the preview), then a ``stationary`` session solved
+    and activated with ``why``."""
+    cell = station.cell
+    (target,) = [t for t in cell.target_plan()["sensors"] if t["sensor"] == sensor]
+    cell.move(np.asarray(target["T_base_flange"], dtype=float))
+    (draft,) = cell.target_drafts([cell.capture_target(sensor)["draft"]])
+    with transaction(station.factory) as session:
+        flexible = stations.get_sensor(
+            session, station.station_id, station.config.flexible_sensor.name
+        )
+        hand_eye_id = calibrations.active_calibration_id(session, flexible.id)
+        assert hand_eye_id is not None  # commissioned on day 0
+        preview = [draft.capture(images=False)]
+        sessions.preview_stationary(session, station.name, hand_eye_id, preview, "drafts")
+        run = sessions.create_session(session, station.name, "stationary", {}, WHO)
+        sessions.add_target_captures(session, run.id, [draft.capture(images=True)])
+        made = sessions.solve_session(session, run.id, WHO)
+        for calibration in made:
+            calibrations.activate(session, calibration.id, WHO, why)
+    return _calibration_summary(made)
+
+
+def changed_sensors(station: MonthStation, params: CusumParams) -> list[change_points.SensorChange]:
+    """The sensors the change-point test says have moved
+    (:func:`backend.services.change_points.change_points` on the stored products)."""
+    with station.factory() as session:
+        tested = change_points.change_points(session, station.station_id, params, series=0)
+    return [c for c in tested if c.status == CHANGED]
+
+
+def _day_of(moment: datetime) -> float:
+    return round((utc(moment) - START).total_seconds() / 86400.0, 4)
+
+
 def _both(stations_: Sequence[MonthStation], flow: Callable[[MonthStation], Any]) -> list[Any]:
     """Run ``flow`` for the first station on the cell (recorded) and for the others on the
     same answers (replayed)."""
@@ -386,8 +444,9 @@ def run_month(
         engine = make_engine(url)
         factory = make_sessionmaker(engine)
         driver = SimDriver(station, plan.seed)
+        watched = _named(station, f"month-{plan.seed}-watch")
         month = [
-            MonthStation(factory, _named(station, f"month-{plan.seed}-watch"), driver, True),
+            MonthStation(factory, watched, driver, True),
             MonthStation(factory, _named(station, f"month-{plan.seed}-baseline"), driver, False),
         ]
         _import(factory, month)
@@ -412,12 +471,105 @@ def _import(factory: sessionmaker[Session], month: Sequence[MonthStation]) -> No
                     "(no DATABASE_URL: a temporary one) or another seed",
                     "DATABASE_URL",
                 )
-            stations.import_station(session, stations.spec_from_config(station.config))
+            row = stations.import_station(session, stations.spec_from_config(station.config))
+            station.station_id = row.id
 
 
 def _commission(station: MonthStation, say: Progress) -> list[str]:
     with transaction(station.factory) as session:
         return list(demo.commission(session, station.tape, say))
+
+
+#: The watched station runs the change-point test after every this many products.
+CHANGE_POINT_EVERY = 5
+
+
+@dataclass
+class Watch:
+    """What the watched station's watch raised, and what each alarm is put down to.
+
+    An alarm is *explained* by a disturbance behind it: a change point of the knocked
+    sensor from the knock on; a drift-check alarm (an implausible update, or a check out
+    of its limit and not put right) measured with the hand-eye of the swap's
+    recalibration. Any other is a false alarm.
+    """
+
+    plan: MonthPlan
+    checks: list[dict[str, Any]] = field(default_factory=list)
+    alarms: list[dict[str, Any]] = field(default_factory=list)
+    seen: set[tuple[str, int | None]] = field(default_factory=set)
+    knocked_at: float | None = None
+    swap_hand_eye_id: int | None = None
+
+    def check_drift(self, check: dict[str, Any], hand_eye_id: int) -> None:
+        self.checks.append(check)
+        if check["plausible"] and (check["verdict"] == "ok" or check["applied"]):
+            return
+        explained = "swap" if hand_eye_id == self.swap_hand_eye_id else None
+        reason = check["alarm"] or f"out of its {check['limit_mm']} mm limit, not applied"
+        self.alarms.append({"kind": "drift check", "day": check["day"], "check": check["id"],
+                            "reason": reason, "explained_by": explained})  # fmt: skip
+
+    def change_point(self, change: change_points.SensorChange) -> dict[str, Any] | None:
+        """A new change point as an alarm (``None``: one already raised)."""
+        key = (change.sensor, change.calibration_id)
+        if key in self.seen:
+            return None
+        self.seen.add(key)
+        assert change.alarm_at is not None and change.changed_from is not None
+        day = _day_of(change.alarm_at.measured_at)
+        knocked = self.knocked_at is not None and day >= self.knocked_at
+        alarm = {
+            "kind": "change point",
+            "sensor": change.sensor,
+            "day": day,
+            "from_day": _day_of(change.changed_from.measured_at),
+            "axis": change.axis,
+            "shift_mm": change.shift_mm,
+            "explained_by": "knock"
+            if knocked and change.sensor == self.plan.knock_sensor
+            else None,
+        }
+        self.alarms.append(alarm)
+        return alarm
+
+    def knocked(self) -> dict[str, Any]:
+        flagged = [
+            a for a in self.alarms
+            if a["kind"] == "change point" and self.knocked_at is not None
+            and a["day"] >= self.knocked_at
+        ]  # fmt: skip
+        return {
+            "sensor": self.plan.knock_sensor if self.plan.knock_day is not None else None,
+            "day": self.knocked_at,
+            "flagged_sensor": flagged[0]["sensor"] if flagged else None,
+            "flagged_day": flagged[0]["day"] if flagged else None,
+        }
+
+
+def _watch_sensors(watched: MonthStation, watch: Watch, moment: float, say: Progress) -> None:
+    """The change-point test on the watched station; a moved stationary sensor is
+    recalibrated at once (its target step), which restarts its test."""
+    for change in changed_sensors(watched, watch.plan.cusum):
+        alarm = watch.change_point(change)
+        if alarm is None:
+            continue
+        say(f"day {moment:.2f}: change point on {change.sensor} (from day {alarm['from_day']})")
+        if change.kind == "stationary":
+            why = f"change point on {change.sensor} at day {alarm['day']}"
+            made = stationary_recalibration(watched, change.sensor, why)
+            event = f"{change.sensor} recalibrated after its change point"
+            watched.events.append({"day": round(moment, 4), "event": event, "calibrations": made})
+
+
+def _hand_eye_in_force(station: MonthStation) -> int:
+    with station.factory() as session:
+        flexible = stations.get_sensor(
+            session, station.station_id, station.config.flexible_sensor.name
+        )
+        found = calibrations.active_calibration_id(session, flexible.id)
+    assert found is not None  # commissioned on day 0
+    return found
 
 
 def _run(
@@ -431,12 +583,14 @@ def _run(
     cell = driver.cell
     names = [p.name for p in driver.station.points]
     watched, baseline = month
+    watch = Watch(plan)
     say(f"month of seed {plan.seed}: {plan.days} days x {plan.per_day} products")
     _both(month, lambda s: _commission(s, say))
     for station in month:
         station.events.append({"day": 0, "event": "commissioned"})
     say(f"day 0: both stations commissioned ({time.perf_counter() - started:.0f} s)")
     for day in range(plan.days):
+        cell.set_day(day)
         if day == plan.swap_day:
             cell.replace_flexible_sensor(
                 np.asarray(plan.swap_translation_mm), np.asarray(plan.swap_rotation_deg)
@@ -448,32 +602,32 @@ def _run(
                     {"day": day, "event": "flexible sensor replaced, wizard recalibration",
                      "calibrations": calibrations_made}
                 )  # fmt: skip
+            watch.swap_hand_eye_id = made[0][0]["id"]
             say(f"day {day}: flexible sensor replaced and recalibrated by the wizard's flow")
         for k in range(plan.per_day):
+            moment = day + k / plan.per_day
             if day == plan.knock_day and k == plan.per_day // 2:
                 cell.knock_sensor(
                     plan.knock_sensor,
                     np.asarray(plan.knock_translation_mm),
                     np.asarray(plan.knock_rotation_deg),
                 )
-                say(f"day {day}: sensor {plan.knock_sensor} knocked after product {k}")
-            moment = day + k / plan.per_day
+                watch.knocked_at = round(moment, 4)
+                say(f"day {moment:.2f}: sensor {plan.knock_sensor} knocked")
             serial = f"M{plan.seed:03d}-{day:02d}-{k:03d}"
             product_seed = 1000 * day + k
-            reading = cell.measure_product(serial, product_seed, moment)
+            cell.set_day(moment)
+            reading = cell.measure_product(serial, product_seed)
             cmm = cell.cmm_measure(serial, product_seed)
             truth = np.array([cmm[n] for n in names])
             for station in month:
                 answer = station.record(reading, moment)
                 work = np.array([p["work_mm"] for p in answer["points"]])
                 station.grades.add(day // 7 + 1, work - truth)
+            if (k + 1) % CHANGE_POINT_EVERY == 0 or k == plan.per_day - 1:
+                _watch_sensors(watched, watch, moment, say)
         say(f"day {day}: {plan.per_day} products ({time.perf_counter() - started:.0f} s)")
-    knocked = {
-        "sensor": plan.knock_sensor if plan.knock_day is not None else None,
-        "day": plan.knock_day,
-        "flagged_sensor": None,
-        "flagged_day": None,
-    }
+    robot_s = [c["robot_s"] for c in watch.checks]
     return {
         "seed": plan.seed,
         "days": plan.days,
@@ -485,10 +639,13 @@ def _run(
             "translation_mm": list(plan.swap_translation_mm),
             "rotation_deg": list(plan.swap_rotation_deg),
         },
-        "knocked": knocked,
+        "knocked": watch.knocked(),
         "weeks": watched.grades.weeks(names),
+        "false_alarms": [a for a in watch.alarms if a["explained_by"] is None],
+        "alarms": watch.alarms,
+        "drift_checks": watch.checks,
+        "drift_check_robot_s_max": max(robot_s) if robot_s else None,
         "events": watched.events,
-        "false_alarms": [],
         "baseline_no_watch": {
             "weeks": baseline.grades.weeks(names),
             "events": baseline.events,

@@ -108,6 +108,10 @@ def month(
         int, typer.Option(min=0, help="Day a stationary sensor is knocked, mid-day (0: never).")
     ] = 20,
     knock_sensor: Annotated[str, typer.Option(help="The stationary sensor knocked.")] = "S07",
+    reference_products: Annotated[
+        int,
+        typer.Option(min=10, help="The change-point test's reference window, products."),
+    ] = 200,
     station: StationOption = None,
     image_scale: ScaleOption = 0.5,
 ) -> None:
@@ -124,6 +128,7 @@ def month(
         swap_day=swap_day or None,
         knock_day=knock_day or None,
         knock_sensor=knock_sensor,
+        reference_products=reference_products,
     )
     try:
         report = run_month(

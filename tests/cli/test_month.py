@@ -1,5 +1,6 @@
 """``hvi sim month`` (issue 15, part 3) on a reduced cell (the RPS sensors and the knocked
-one, fifth-resolution cameras) and a short month, through the real command line."""
+one, six flexible points, fifth-resolution cameras) and a short month, through the real
+command line."""
 
 from __future__ import annotations
 
@@ -20,14 +21,23 @@ from backend.station.config import StationConfig, load_station
 FULL = load_station()
 KNOCKED = "S07"
 KEPT = {FULL.rps_point(role).sensor for role in "ABC"} | {KNOCKED}
-SHORT = ["--days", "3", "--per-day", "4", "--swap-day", "1", "--knock-day", "2"]
+#: Three days of 40 products, the swap on day 1, the knock half-way through day 2; the
+#: change-point test's reference window 20 products (the station's 200 would need a
+#: longer month).
+SHORT = ["--days", "3", "--per-day", "40", "--swap-day", "1", "--knock-day", "2",
+         "--reference-products", "20"]  # fmt: skip
+
+
+#: Flexible points kept (each is a robot move of every product's simulation).
+FLEXIBLE_POINTS = 6
 
 
 def reduced() -> StationConfig:
+    flexible = [p for p in FULL.points if p.sensor == "flex"][:FLEXIBLE_POINTS]
     return FULL.model_copy(
         update={
             "sensors": tuple(s for s in FULL.sensors if s.kind == "flexible" or s.name in KEPT),
-            "points": tuple(p for p in FULL.points if p.sensor == "flex" or p.sensor in KEPT),
+            "points": tuple(p for p in FULL.points if p in flexible or p.sensor in KEPT),
         }
     )
 
@@ -61,14 +71,23 @@ def test_a_short_month_reports_every_field(
     report = json.loads(result.stdout)
     assert report["vectors"] == 3 * len(reduced().points)
     assert report["store"] == "sqlite"
-    _check_weeks(report["weeks"], 3, 4)
-    _check_weeks(report["baseline_no_watch"]["weeks"], 3, 4)
-    assert report["knocked"]["sensor"] == KNOCKED and report["knocked"]["day"] == 2
-    assert set(report["knocked"]) == {"sensor", "day", "flagged_sensor", "flagged_day"}
-    assert isinstance(report["false_alarms"], list)
+    _check_weeks(report["weeks"], 3, 40)
+    _check_weeks(report["baseline_no_watch"]["weeks"], 3, 40)
+    knocked = report["knocked"]
+    assert set(knocked) == {"sensor", "day", "flagged_sensor", "flagged_day"}
+    assert knocked["sensor"] == knocked["flagged_sensor"] == KNOCKED
+    assert knocked["day"] == 2.5 and 2.5 <= knocked["flagged_day"] <= 3.5
+    assert report["false_alarms"] == []
+    (alarm,) = report["alarms"]
+    assert alarm["explained_by"] == "knock" and alarm["sensor"] == KNOCKED
     swap = [e for e in report["events"] if e["day"] == 1]
-    assert swap and {c["kind"] for c in swap[0]["calibrations"]} >= {"stationary"}
-    assert len(swap[0]["calibrations"]) == 1 + len(KEPT)
+    assert len(swap) == 1 and len(swap[0]["calibrations"]) == 1 + len(KEPT)
+    assert {c["kind"] for c in swap[0]["calibrations"][1:]} == {"stationary"}
+    # The watched station recalibrated the knocked sensor after its alarm; the baseline
+    # did not, so its S07 point stays off for the rest of the day.
+    answers = [e for e in report["events"] if "after its change point" in e["event"]]
+    assert [e["event"].split()[0] for e in answers] == [KNOCKED]
+    assert not any("change point" in e["event"] for e in report["baseline_no_watch"]["events"])
 
 
 def test_bad_options_are_refused_with_their_field(station_yaml: Path) -> None:
@@ -77,6 +96,7 @@ def test_bad_options_are_refused_with_their_field(station_yaml: Path) -> None:
         (["sim", "month", "--seed", "-1"], "--seed"),
         (["sim", "month", "--days", "0"], "--days"),
         (["sim", "month", "--per-day", "0"], "--per-day"),
+        (["sim", "month", "--reference-products", "5"], "--reference-products"),
     ):
         result = runner.invoke(app, argv)
         assert result.exit_code == 2 and needle in result.output, result.output
