@@ -55,14 +55,15 @@ from backend.services import (
     calibrations,
     change_points,
     demo,
+    drift_checks,
     inspection,
     sessions,
     stations,
 )
-from backend.services.cell import CellService
+from backend.services.cell import CellService, profile_json
 from backend.services.times import utc
 from backend.settings import Settings
-from backend.sim.cell import ProductReading
+from backend.sim.cell import ProductReading, SimulatedCell
 from backend.sim.driver import SimDriver
 from backend.station.config import StationConfig
 from backend.station.driver import DriverProxy, StationDriver
@@ -102,7 +103,7 @@ class MonthPlan:
 
     seed: int
     days: int = 28
-    per_day: int = 30
+    per_day: int = 24
     swap_day: int | None = 10
     swap_translation_mm: tuple[float, float, float] = (2.0, -1.5, 1.0)
     swap_rotation_deg: tuple[float, float, float] = (1.0, -0.5, 0.8)
@@ -386,6 +387,50 @@ def stationary_recalibration(station: MonthStation, sensor: str, why: str) -> li
     return _calibration_summary(made)
 
 
+def drift_check(station: MonthStation, cell: SimulatedCell, day: float) -> dict[str, Any]:
+    """A drift check between products, as the line's PLC bridge runs one: the station's
+    fixed plan for the robot model in force (:func:`backend.services.drift_checks.plan`),
+    the robot to each planned joint set and a stripe of the sphere, the scans to
+    :func:`~backend.services.drift_checks.run_drift_check` (which fits them, stores the
+    check and, the watched station being configured so, puts a plausible update of a
+    check that is out in force). Its summary, with the robot's time for the scans."""
+    with station.factory() as session:
+        planned = drift_checks.plan(session, station.station_id)
+    flexible = station.config.flexible_sensor.name
+    robot_started = cell.robot_time_s
+    scans = []
+    for q, sphere in zip(planned["joints_deg"], planned["spheres"], strict=True):
+        station.tape.move_to_joints(np.asarray(q, dtype=float))
+        joints = station.tape.read_joints()
+        profile = station.tape.capture_profile(flexible)
+        scans.append(
+            {
+                "sphere": sphere,
+                "joints_deg": [float(v) for v in joints],
+                "profile_mm": profile_json(profile),
+            }
+        )
+    robot_s = cell.robot_time_s - robot_started
+    solve_started = time.perf_counter()
+    with transaction(station.factory) as session:
+        row = drift_checks.run_drift_check(session, station.station_id, scans, WHO)
+        summary = {
+            "day": round(day, 4),
+            "id": row.id,
+            "scans": len(scans),
+            "verdict": row.verdict,
+            "residual_rms_mm": round(row.residual_rms_mm, 4),
+            "residual_rms_after_mm": round(row.residual_rms_after_mm, 4),
+            "limit_mm": row.limit_mm,
+            "plausible": row.plausible,
+            "alarm": row.alarm,
+            "applied": row.applied_robot_model_id is not None,
+            "robot_s": round(robot_s, 1),
+        }
+    summary["solve_s"] = round(time.perf_counter() - solve_started, 2)
+    return summary
+
+
 def changed_sensors(station: MonthStation, params: CusumParams) -> list[change_points.SensorChange]:
     """The sensors the change-point test says have moved
     (:func:`backend.services.change_points.change_points` on the stored products)."""
@@ -444,7 +489,11 @@ def run_month(
         engine = make_engine(url)
         factory = make_sessionmaker(engine)
         driver = SimDriver(station, plan.seed)
-        watched = _named(station, f"month-{plan.seed}-watch")
+        # The watched station puts a plausible drift update in force by itself.
+        auto = station.drift_check.model_copy(update={"auto_apply": True})
+        watched = _named(station, f"month-{plan.seed}-watch").model_copy(
+            update={"drift_check": auto}
+        )
         month = [
             MonthStation(factory, watched, driver, True),
             MonthStation(factory, _named(station, f"month-{plan.seed}-baseline"), driver, False),
@@ -604,6 +653,13 @@ def _run(
                 )  # fmt: skip
             watch.swap_hand_eye_id = made[0][0]["id"]
             say(f"day {day}: flexible sensor replaced and recalibrated by the wizard's flow")
+        if day >= 1:
+            hand_eye_id = _hand_eye_in_force(watched)
+            check = drift_check(watched, cell, float(day))
+            watch.check_drift(check, hand_eye_id)
+            say(f"day {day}: drift check {check['verdict']}, {check['residual_rms_mm']} mm RMS "
+                f"-> {check['residual_rms_after_mm']} mm, applied {check['applied']}"
+                f"{', alarm: ' + check['alarm'] if check['alarm'] else ''}")  # fmt: skip
         for k in range(plan.per_day):
             moment = day + k / plan.per_day
             if day == plan.knock_day and k == plan.per_day // 2:

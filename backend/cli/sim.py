@@ -99,7 +99,7 @@ def month(
     seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated cell.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
     days: Annotated[int, typer.Option(min=1, help="Production days (7 a week).")] = 28,
-    per_day: Annotated[int, typer.Option(min=1, help="Products a day.")] = 30,
+    per_day: Annotated[int, typer.Option(min=1, help="Products a day.")] = 24,
     swap_day: Annotated[
         int,
         typer.Option(min=0, help="Day the flexible sensor is replaced, recalibrated (0: never)."),
