@@ -24,6 +24,14 @@ station runs, never the simulator's truth:
 4. on ``knock_day``, half-way through its products, one stationary sensor knocked (about
    0.5 mm and 0.1 deg, :meth:`SimulatedCell.knock_sensor`).
 
+Only the watched station runs the watch: a drift check at the start of every day from
+day 1 (:func:`drift_check`, put in force by itself when it is out and plausible: the
+station's ``drift_check.auto_apply``), the change-point test every
+:data:`CHANGE_POINT_EVERY` products (:func:`changed_sensors`), and a technician's answer
+to a stationary sensor's change point (:func:`stationary_recalibration`). :class:`Watch`
+keeps its alarms and what each is put down to (the knock, the swap, or nothing: a false
+alarm).
+
 Each week's grade: for each of the 3 P vectors (point and axis; the paper's 174 for its
 58 points) the mean over the week's products of |hybrid - CMM|, with the hybrid the
 product's work-frame point as the station judged it (no CMM offsets in force), and the
