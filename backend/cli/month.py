@@ -746,5 +746,13 @@ def format_month(report: dict[str, Any]) -> str:
             f"knocked: {k['sensor']} on day {k['day']}; flagged: {k['flagged_sensor']} on day "
             f"{k['flagged_day']}"
         )
+    checks = report["drift_checks"]
+    if checks:
+        out = sum(c["verdict"] == "out" for c in checks)
+        applied = sum(c["applied"] for c in checks)
+        lines.append(
+            f"drift checks: {len(checks)}, {out} out of their limit, {applied} put in force; "
+            f"robot time at most {report['drift_check_robot_s_max']:.1f} s"
+        )
     lines.append(f"false alarms: {len(report['false_alarms'])}")
     return "\n".join(lines)

@@ -14,7 +14,7 @@ from sqlalchemy import create_engine, text
 from typer.testing import CliRunner
 
 from backend.cli import app
-from backend.cli.month import Tape
+from backend.cli.month import Tape, format_month
 from backend.sim.driver import SimDriver
 from backend.station.config import StationConfig, load_station
 
@@ -88,6 +88,12 @@ def test_a_short_month_reports_every_field(
     answers = [e for e in report["events"] if "after its change point" in e["event"]]
     assert [e["event"].split()[0] for e in answers] == [KNOCKED]
     assert not any("change point" in e["event"] for e in report["baseline_no_watch"]["events"])
+    assert [c["day"] for c in report["drift_checks"]] == [1.0, 2.0]
+    assert all(c["scans"] == 10 and 0 < c["robot_s"] < 60 for c in report["drift_checks"])
+    text = format_month(report)
+    assert f"knocked: {KNOCKED} on day 2.5; flagged: {KNOCKED}" in text
+    assert "drift checks: 2," in text and "false alarms: 0" in text
+    assert len([line for line in text.splitlines() if line.startswith("   1 ")]) == 1
 
 
 def test_bad_options_are_refused_with_their_field(station_yaml: Path) -> None:
