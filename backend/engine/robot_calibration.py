@@ -324,18 +324,23 @@ def point_jacobian(
         p = np.einsum("nij,nj->ni", Ts[:, :3, :3], c_sensor) + Ts[:, :3, 3]
     D = np.zeros((n, 3, model.size))
 
+    def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+        """Row-wise ``a x b`` of (N, 3) arrays (numpy's ``cross`` costs more than it does)."""
+        out = np.empty_like(b)
+        out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+        out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+        out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        return out
+
     def turn(R: FloatArray, origin: FloatArray) -> FloatArray:
         lever = p - origin
-        return np.stack([np.cross(R[:, :, k], lever) for k in range(3)], axis=-1)
+        return np.stack([cross(R[:, :, k], lever) for k in range(3)], axis=-1)
 
     for i in range(6):
         D[:, :, 6 * i : 6 * i + 3] = before[i][:, :3, :3]
         D[:, :, 6 * i + 3 : 6 * i + 6] = turn(at[i][:, :3, :3], at[i][:, :3, 3])
     dq = np.stack(
-        [
-            np.cross(np.einsum("nij,j->ni", at[j][:, :3, :3], chain.axes[j]), p - at[j][:, :3, 3])
-            for j in range(6)
-        ],
+        [cross(at[j][:, :3, :3] @ chain.axes[j], p - at[j][:, :3, 3]) for j in range(6)],
         axis=-1,
     )  # (N, 3, 6): the points' motion per radian of each joint
     D[:, :, 36:42] = dq
@@ -499,15 +504,24 @@ def _name_subspaces(V: FloatArray, rank: int, names: Sequence[str]) -> tuple[lis
 
 def identifiable_subspace(J: FloatArray, rcond: float) -> tuple[FloatArray, FloatArray, int]:
     """Singular values (P,), right singular vectors (P, P) and the number kept: those above
-    ``rcond`` times the largest (the identifiable combinations of the parameters)."""
+    ``rcond`` times the largest (the identifiable combinations of the parameters).
+
+    From the eigen-decomposition of the Gram matrix ``J^T J`` (P x P) when ``J`` has at
+    least as many rows as columns: the same singular values and vectors to ``eps`` of the
+    largest squared (far below ``rcond``), at a fraction of an SVD of the tall ``J``.
+    """
     if J.shape[0] >= J.shape[1]:
-        _, s, Vt = np.linalg.svd(J, full_matrices=False)
+        lam, W = np.linalg.eigh(J.T @ J)
+        order = np.argsort(lam)[::-1]
+        s_full = np.sqrt(np.clip(lam[order], 0.0, None))
+        V = W[:, order]
     else:
         _, s, Vt = np.linalg.svd(J, full_matrices=True)
-    s_full = np.zeros(J.shape[1])
-    s_full[: len(s)] = s
+        s_full = np.zeros(J.shape[1])
+        s_full[: len(s)] = s
+        V = Vt.T
     rank = int(np.sum(s_full > rcond * s_full[0]))
-    return s_full, Vt.T, rank
+    return s_full, V, rank
 
 
 def random_work_joints(chain: SerialChain, n: int, seed: int = 0) -> FloatArray:
@@ -931,7 +945,7 @@ def _solve(
         return problem.jacobian(u0 + basis @ z, basis, central=False)
 
     z0 = np.zeros(basis.shape[1]) if z0 is None else z0
-    result = least_squares(fun, z0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    result = least_squares(fun, z0, jac=jac, method="lm", xtol=1e-12, ftol=1e-15, gtol=1e-15)
     return np.asarray(u0 + basis @ result.x)
 
 
