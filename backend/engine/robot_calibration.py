@@ -26,6 +26,14 @@ Parameters (scaled: 1 unit = 1 mm, 1 mrad, or about 1 mm of flange motion):
   ``g_jk`` the gravity torque about joint ``j`` of 1 kg at mass point ``k``. No mass needs
   to be known: only products enter.
 
+- the non-geometric terms the data support (issue 20): per joint the periodic transmission
+  error ``dq_j = a1 sin q_j + b1 cos q_j + a2 sin 2q_j + b2 cos 2q_j`` (families
+  ``transmission.1`` and ``transmission.2``, parameters ``t<h>.A<j>.sin .cos``), each taken
+  only when it adds identifiable combinations and lowers the 5-fold cross-validated RMS of
+  the scan residuals (never by its fit alone); the answer states which and why
+  (``model_selection``), the held-out RMS, and a model-mismatch verdict when that stays
+  above :data:`MISMATCH_FACTOR` times what a correct model would leave.
+
 Identifiability: the scaled identification Jacobian at the nominal is decomposed by SVD and
 only the combinations whose singular value exceeds ``rcond`` times the largest are kept;
 the others (base-frame motions absorbed by the sphere centres, flange against hand-eye,

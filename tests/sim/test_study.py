@@ -143,7 +143,11 @@ def test_study_with_the_robot_calibration_needs_no_cmm_offsets() -> None:
     robot, default = report["methods"]["robot"], report["methods"]["default"]
     info = robot["robot"]
     assert info["scans_used"] >= 22 and info["residual_rms_mm"] < 0.05
-    assert info["point_error_mm"]["identified"]["median"] < 0.1
+    # The arm's periodic transmission error (issue 20, 2-6 mdeg per joint) is more than 24
+    # scans determine: 0.103 mm median on this seed, against 0.1 before the arm had it.
+    assert info["point_error_mm"]["identified"]["median"] < 0.15
+    assert info["held_out_rms_mm"] is not None and info["terms"][0] == "geometry"
+    assert "held-out RMS" in format_report(report)
     assert info["point_error_mm"]["nominal"]["median"] > 0.7
     before = np.abs([v["mean_deviation_mm"] for v in robot["before"]["per_vector"]])
     paper_flow = np.abs([v["mean_deviation_mm"] for v in default["before"]["per_vector"]])
