@@ -1158,7 +1158,7 @@ def identify_robot(
     names = [n for n, a in zip(model.names, active, strict=True) if a]
     kept, dropped = _name_subspaces(best.V, rank, names)
     s0 = best.singular_values
-    info_inv = np.linalg.inv(best.J.T @ best.J)
+    info_inv: FloatArray = np.asarray(np.linalg.inv(best.J.T @ best.J), dtype=float)
     r = problem.residual(u)
     n_obs = len(r)
     ssr = float(r @ r)
