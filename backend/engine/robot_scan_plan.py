@@ -173,32 +173,6 @@ def scan_candidates(
     return Q[exact][:n], C[exact][:n]
 
 
-def _greedy(
-    blocks: FloatArray,
-    info: FloatArray,
-    chosen: list[int],
-    available: FloatArray,
-    steps: int,
-    rng: np.random.Generator,
-) -> None:
-    """``steps`` greedy choices among the ``available`` candidates (appended to
-    ``chosen``): D-optimal until ``info`` has full rank, then the lowest condition number."""
-    rank = blocks.shape[2]
-    ridge = 1e-9 * float(np.trace(np.einsum("nir,nis->rs", blocks, blocks))) / len(blocks)
-    for _ in range(steps):
-        pool = np.flatnonzero(available)
-        if len(pool) > POOL:
-            pool = rng.choice(pool, POOL, replace=False)
-        trial = info[None] + np.einsum("nir,nis->nrs", blocks[pool], blocks[pool])
-        lam = np.linalg.eigvalsh(trial + ridge * np.eye(rank))
-        full = np.linalg.eigvalsh(info + ridge * np.eye(rank))[0] > 1e3 * ridge
-        score = -lam[:, -1] / lam[:, 0] if full else np.sum(np.log(lam), axis=1)
-        best = int(pool[int(np.argmax(score))])
-        chosen.append(best)
-        available[best] = False
-        info = info + blocks[best].T @ blocks[best]
-
-
 def plan_scans(
     nominal: SerialChain,
     T_flange_sensor: FloatArray,
@@ -282,25 +256,26 @@ def plan_scans(
     basis = V[:, :rank]
     Jr = J @ basis
     blocks = Jr[:-1].reshape(len(Q_all), 3, rank)
+    info = np.outer(Jr[-1], Jr[-1])
+    chosen: list[int] = []
     available = np.ones(len(Q_all), dtype=bool)
+    ridge = 1e-9 * float(np.trace(np.einsum("nir,nis->rs", blocks, blocks))) / len(Q_all)
     if greedy:
-        # With the transmission terms, the first half of the scans is chosen for geometry
-        # and compliance alone (today's plan), the rest for the whole model: the periodic
-        # terms spread the joints without starving the geometric directions.
-        stages = [(J[:, : model.n_rigid], n_scans // 2)] if transmission else []
-        chosen: list[int] = []
-        for J_stage, steps in [*stages, (J, n_scans - (n_scans // 2 if transmission else 0))]:
-            _, V_s, rank_s = identifiable_subspace(J_stage, rcond)
-            Jr_s = J_stage @ V_s[:, :rank_s]
-            blocks_s = Jr_s[:-1].reshape(len(Q_all), 3, rank_s)
-            info_s = np.outer(Jr_s[-1], Jr_s[-1]) + np.einsum(
-                "nir,nis->rs", blocks_s[chosen], blocks_s[chosen]
-            )
-            _greedy(blocks_s, info_s, chosen, available, steps, rng)
-        info = np.outer(Jr[-1], Jr[-1]) + np.einsum("nir,nis->rs", blocks[chosen], blocks[chosen])
+        for _ in range(n_scans):
+            pool = np.flatnonzero(available)
+            if len(pool) > POOL:
+                pool = rng.choice(pool, POOL, replace=False)
+            trial = info[None] + np.einsum("nir,nis->nrs", blocks[pool], blocks[pool])
+            lam = np.linalg.eigvalsh(trial + ridge * np.eye(rank))
+            full = np.linalg.eigvalsh(info + ridge * np.eye(rank))[0] > 1e3 * ridge
+            score = -lam[:, -1] / lam[:, 0] if full else np.sum(np.log(lam), axis=1)
+            best = int(pool[int(np.argmax(score))])
+            chosen.append(best)
+            available[best] = False
+            info = info + blocks[best].T @ blocks[best]
     else:
         chosen = [int(v) for v in rng.choice(len(Q_all), n_scans, replace=False)]
-        info = np.outer(Jr[-1], Jr[-1]) + np.einsum("nir,nis->rs", blocks[chosen], blocks[chosen])
+        info = info + np.einsum("nir,nis->rs", blocks[chosen], blocks[chosen])
     sel = np.array(chosen)
     lam = np.linalg.eigvalsh(info)
     sv = np.sqrt(np.clip(lam, 0.0, None))
