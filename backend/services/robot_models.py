@@ -60,13 +60,19 @@ def record_robot_model(
     drift_check_id: int | None = None,
     note: str = "",
 ) -> RobotModel:
-    """Store a robot model of station ``station_id`` (not in force until activated)."""
+    """Store a robot model of station ``station_id`` (not in force until activated).
+
+    A ``drift`` update of ``parent_id`` without ``calibration_id`` takes its parent's (the
+    robot calibration whose scans the nominal preview is evaluated over).
+    """
     if source not in SOURCES:
         raise InvalidError(f"source is one of {SOURCES}", "source")
     if parent_id is not None:
         parent = get_robot_model(session, parent_id, "parent_id")
         if parent.station_id != station_id:
             raise InvalidError(f"robot model {parent_id} is of another station", "parent_id")
+        if source == "drift" and calibration_id is None:
+            calibration_id = parent.calibration_id
     row = RobotModel(
         station_id=station_id,
         source=source,

@@ -97,6 +97,7 @@ def test_activation_is_audited_and_rollback_stacks_on_the_robot_layer(session: S
     assert refused.value.field == "robot_model_id"
     row, robot = rm.robot_model_in_force(session, station_id)
     assert row is not None and row.id == drift and row.parent_id == b and row.source == "drift"
+    assert row.calibration_id == rm.get_robot_model(session, b).calibration_id  # its parent's
     assert robot is not None and robot.chain.T_parent_joint[0][0, 3] == pytest.approx(
         shifted_robot(2.5).chain.T_parent_joint[0][0, 3]
     )
