@@ -57,7 +57,12 @@ import numpy as np
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray
 from backend.engine.kinematics import SerialChain
-from backend.engine.robot_calibration import RobotCalibration, RobotScan, gravity_terms
+from backend.engine.robot_calibration import (
+    RobotCalibration,
+    RobotScan,
+    gravity_terms,
+    transmission_error_rad,
+)
 from backend.engine.robot_scan_plan import scan_candidates
 
 #: Scans in a drift check's plan, by default; and the range a plan may take.
@@ -122,12 +127,16 @@ class _Problem:
         self, robot: RobotCalibration, Q: FloatArray, C: FloatArray, c: FloatArray
     ) -> None:
         self.robot, self.Q, self.C, self.c = robot, Q, C, c
-        # The gravity deflection of the model in force, once (the robot model's rule,
+        # The joint corrections of the model in force, once: its periodic transmission
+        # error and its gravity deflection (the robot model's rule,
         # RobotCalibration.flange_poses_from_joints, with the chain drifted).
         dq = np.zeros_like(Q)
+        transmission = np.radians(np.asarray(robot.transmission_deg, dtype=float))
+        if np.any(transmission):
+            dq = dq + transmission_error_rad(Q, transmission)
         if np.any(robot.compliance):
             G = gravity_terms(robot.nominal, np.radians(Q + robot.nominal.zero_offsets_deg))
-            dq = 1e-6 * np.einsum("njk,jk->nj", G, robot.compliance)
+            dq = dq + 1e-6 * np.einsum("njk,jk->nj", G, robot.compliance)
         self.dq = dq
 
     def points(self, u: FloatArray) -> FloatArray:

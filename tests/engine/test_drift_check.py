@@ -124,6 +124,29 @@ def test_the_model_in_force_itself_checks_ok(plan: DriftPlan) -> None:
     assert all(abs(v) < 1e-6 for v in check.estimate.values())
 
 
+def test_a_model_with_transmission_terms_is_checked_with_them(plan: DriftPlan) -> None:
+    """The drift check evaluates the model in force by its own rule, periodic transmission
+    terms included (issue 20): without them, its own scans would read as drift."""
+    k = np.zeros((6, 4))
+    k[1] = [0.004, -0.002, 0.003, 0.001]
+    k[2] = [-0.003, 0.005, 0.0, -0.002]
+    k[4] = [0.0, 0.005, -0.002, 0.0]
+    geared = replace(IN_FORCE, transmission_deg=k)
+    own = solve_drift_check(geared, scans_of(geared, plan), 0.05)
+    assert own.verdict == "ok" and own.residual_max_mm < 1e-9
+    assert all(abs(v) < 1e-6 for v in own.estimate.values())
+    truth = warmed(geared)
+    check = solve_drift_check(geared, scans_of(truth, plan), 0.05)
+    for j in range(6):
+        assert check.estimate[f"A{j + 1}.zero"] == pytest.approx(ZEROS[j], abs=1e-7)
+    assert check.residual_max_after_mm < 1e-6
+    np.testing.assert_array_equal(check.updated.transmission_deg, k)
+    Q = random_work_joints(NOMINAL, 50, 3)
+    np.testing.assert_allclose(
+        check.updated.flange_poses_from_joints(Q), truth.flange_poses_from_joints(Q), atol=1e-6
+    )
+
+
 def test_verdict_fires_above_the_limit(plan: DriftPlan) -> None:
     scans = scans_of(warmed(IN_FORCE, ZEROS / 10, GROWTH / 10, OFFSET / 10), plan)
     rms = solve_drift_check(IN_FORCE, scans, 1.0).residual_rms_mm
