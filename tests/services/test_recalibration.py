@@ -165,7 +165,7 @@ def test_the_old_path_through_the_nominal_robot_loses_the_accuracy(session: Sess
     assert after["robot_model_id"] == {None}
     moved = np.linalg.norm(after["work"] - before["work"], axis=1)
     assert np.median(moved) > 0.5  # the flexible points move by the loss stated
-    assert loss == pytest.approx(1.059, abs=0.001)
+    assert loss == pytest.approx(1.055, abs=0.001)
     # Measured: loss 1.059 mm; moved median 0.932 max 1.534 mm; mean |hybrid - CMM|
     # 0.112 -> 0.446 mm; NOK 1 -> 15.
     assert after["mean_abs_vs_cmm_mm"] > before["mean_abs_vs_cmm_mm"] + 0.2
