@@ -9,10 +9,12 @@ as ``image_base64`` instead.
 
 Raw inputs go to the sensing steps: a scan's ``profile_mm`` to
 :func:`backend.engine.sphere_fit.sphere_centre_from_profile`, a camera's image to
-:func:`backend.engine.holes.hole_centres_from_image`. When a stripe cannot tell which side
-of the laser plane the sphere centre is on (the plane passes through the sensor origin)
-and the body gives no ``centre_side``, both sides are solved and the one whose scans agree
-better (lower residual RMS) is kept and reported.
+:func:`backend.engine.holes.hole_centres_from_image`, with the camera's
+``face_toward_camera`` (which side of its face it sees: the one match of a pattern
+symmetric about its marker; given with hole centres, their pose must agree). When a stripe
+cannot tell which side of the laser plane the sphere centre is on (the plane passes
+through the sensor origin) and the body gives no ``centre_side``, both sides are solved
+and the one whose scans agree better (lower residual RMS) is kept and reported.
 """
 
 from __future__ import annotations
@@ -322,10 +324,23 @@ def _read_image(
     return np.ascontiguousarray(image), field
 
 
+def _face_toward_camera(camera: Mapping[str, Any], name: str) -> bool | None:
+    """The camera's ``face_toward_camera``: ``None`` when not given."""
+    value = camera.get("face_toward_camera")
+    if value is not None and not isinstance(value, bool):
+        raise InputError(
+            "expected true or false: whether the +z axis of the face this camera sees "
+            "points towards it",
+            f"{name}.face_toward_camera",
+        )
+    return value
+
+
 def _camera(body: Mapping[str, Any], name: str, holes: FloatArray, base_dir: Path | None):
     camera = _object(_get(body, name, name), name)
     K = _array(_get(camera, "K", f"{name}.K"), f"{name}.K", (3, 3))
     dist = None if camera.get("dist") is None else _array(camera["dist"], f"{name}.dist", (None,))
+    facing = _face_toward_camera(camera, name)
     sources = [k for k in ("image", "image_base64", "hole_centres_px") if camera.get(k) is not None]
     if len(sources) != 1:
         raise InputError(
@@ -333,12 +348,37 @@ def _camera(body: Mapping[str, Any], name: str, holes: FloatArray, base_dir: Pat
         )
     if sources[0] == "hole_centres_px":
         px = _array(camera["hole_centres_px"], f"{name}.hole_centres_px", (len(holes), 2))
-        return K, dist, px, []
+        return K, dist, px, facing, []
     image, field = _read_image(camera, name, base_dir)
-    from backend.engine.holes import hole_centres_from_image
+    from backend.engine.holes import HoleOptions, hole_centres_from_image
 
-    detection = hole_centres_from_image(image, K, dist, holes, field=field)
-    return K, dist, np.asarray(detection.centres_px, dtype=float), list(detection.warnings)
+    detection = hole_centres_from_image(
+        image,
+        K,
+        dist,
+        holes,
+        field=field,
+        options=HoleOptions(face_toward_camera=facing),
+        side_field=f"{name}.face_toward_camera",
+    )
+    centres = np.asarray(detection.centres_px, dtype=float)
+    return K, dist, centres, facing, list(detection.warnings)
+
+
+def _check_face_side(T_cam_face: FloatArray, facing: bool | None, name: str, face: str) -> None:
+    """Refuse hole centres whose pose turns the face the other way than the camera says."""
+    if facing is None:
+        return
+    # The face's +z axis points towards the camera when the camera centre is on its side.
+    toward = bool(T_cam_face[:3, 2] @ T_cam_face[:3, 3] < 0)
+    if toward != facing:
+        said, seen = ("towards", "away from") if facing else ("away from", "towards")
+        raise InputError(
+            f"the hole centres put the {face} face's +z axis pointing {seen} the camera, but "
+            f"face_toward_camera says {said} it: the centres are in mirrored order or the "
+            "camera sees the other face",
+            f"{name}.face_toward_camera",
+        )
 
 
 def _stationary(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
@@ -359,8 +399,8 @@ def _stationary(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any
     T_front_back = parse_pose(
         _get(target, "T_front_back", "target.T_front_back"), "target.T_front_back"
     )
-    K_flex, dist_flex, px_flex, w_flex = _camera(body, "flex", front, base_dir)
-    K_stat, dist_stat, px_stat, w_stat = _camera(body, "stationary", back, base_dir)
+    K_flex, dist_flex, px_flex, facing_flex, w_flex = _camera(body, "flex", front, base_dir)
+    K_stat, dist_stat, px_stat, facing_stat, w_stat = _camera(body, "stationary", back, base_dir)
     result = solve_stationary(
         T_base_flange,
         T_flange_flex,
@@ -375,6 +415,8 @@ def _stationary(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any
         px_stat,
         method,
     )
+    _check_face_side(result.T_flex_front, facing_flex, "flex", "front")
+    _check_face_side(result.T_sensor_back, facing_stat, "stationary", "back")
     return {
         "T_base_sensor": as_nested_list(result.T_base_sensor),
         "T_flex_front": as_nested_list(result.T_flex_front),

@@ -22,7 +22,11 @@ methods [20, 21]" before the homographies of Eq. 20. Here, step by step:
    candidates; hypotheses pairing its two nearest list neighbours with image neighbours
    are grown outwards ring by ring under an affine, then projective, model. Both
    handednesses are tried, so a front face and a mirrored back face both match. Every
-   hole must be found; two different complete matches mean the marker is ambiguous.
+   hole must be found; two different complete matches mean the marker is ambiguous. A
+   pattern symmetric about its marker (a square grid with the marker at a corner) fits
+   its mirror image too, the face seen from its other side: ``face_toward_camera``
+   (whether the face's +z axis points towards the camera, :func:`faces_camera`) keeps
+   only the matches of that side.
 6. **Eccentricity correction** (ref. [20]): the centre of the image of a circle is not
    the image of its centre. With the homography ``H`` (face mm -> undistorted pixels)
    from the matched centres, each hole's offset ``centre(H^-T C H^-1) - H c`` is removed
@@ -567,12 +571,27 @@ def _grow(
     return _Match(assignment=assignment, H=H, rms_px=rms)
 
 
-def _faces_camera(H: FloatArray, K: FloatArray) -> bool:
-    """Whether the face's +z axis points towards the camera under ``H`` (mm -> px)."""
-    G = np.linalg.inv(K) @ H
-    G = G * np.sign(G[2, 2])  # the face origin lies in front of the camera
+def faces_camera(H_px_face: FloatArray, K: FloatArray) -> bool:
+    """Whether the face's +z axis points towards the camera under ``H_px_face``.
+
+    Parameters
+    ----------
+    H_px_face : ndarray, shape (3, 3)
+        Homography from the face plane (mm) to undistorted pixels.
+    K : ndarray, shape (3, 3)
+        Camera matrix, pixels.
+
+    Returns
+    -------
+    bool
+        ``K^-1 H ~ [r1 r2 t]`` (Eq. 19, signed so that the face origin lies in front of
+        the camera); the face's +z axis ``r3 = r1 x r2`` points towards the camera when
+        the camera centre is on its side of the plane: ``r3 . (0 - t) > 0``.
+    """
+    G = np.linalg.inv(K) @ H_px_face
+    G = G * np.sign(G[2, 2])
     r3 = np.cross(G[:, 0], G[:, 1])
-    return bool(r3[2] < 0)
+    return bool(r3 @ G[:, 2] < 0)
 
 
 def _match(
@@ -582,6 +601,7 @@ def _match(
     K: FloatArray,
     options: HoleOptions,
     field: str,
+    side_field: str | None,
 ) -> _Match:
     centres = np.array([b.centre for b in blobs])
     radii = np.array([b.radius for b in blobs])
@@ -653,6 +673,7 @@ def _match(
     complete: list[_Match] = []
     grown: list[_Match] = []
     best: _Match | None = None
+    other_side = False  # a complete match with the face the other way round was left out
     for landed, seeds in hypotheses:
         if landed < top - 1.0 / len(near_face) - 1e-9:
             break
@@ -660,8 +681,9 @@ def _match(
             continue  # the same correspondence, already grown
         match = _grow(holes, pitch, centres, radii, tree, seeds, options)
         grown.append(match)
-        wrong_side = options.face_toward_camera is not None and match.n_found >= 5
-        if wrong_side and _faces_camera(match.H, K) != options.face_toward_camera:
+        side_known = options.face_toward_camera is not None and match.n_found >= 5
+        if side_known and faces_camera(match.H, K) != options.face_toward_camera:
+            other_side |= match.n_found == len(holes)
             continue
         if best is None or (match.n_found, -match.rms_px) > (best.n_found, -best.rms_px):
             best = match
@@ -670,15 +692,34 @@ def _match(
         ):
             complete.append(match)
     if len(complete) > 1:
+        mirrored = len(complete) == 2 and faces_camera(complete[0].H, K) != faces_camera(
+            complete[1].H, K
+        )
+        hint = (
+            "give face_toward_camera (whether the +z axis of the face points towards the "
+            "camera): the pattern is symmetric about its marker, so the image fits it "
+            "mirrored too"
+            if mirrored and options.face_toward_camera is None
+            else f"place {_hole_name(holes, marker)} off the pattern's symmetry axes, or "
+            "check for clutter"
+        )
         raise InputError(
             f"the marker is ambiguous: {len(complete)} different matches of the hole list "
-            f"fit the image ({len(marker_blobs)} marker-sized holes); place "
-            f"{_hole_name(holes, marker)} off the pattern's symmetry axes, or check for "
-            "clutter",
+            f"fit the image ({len(marker_blobs)} marker-sized holes); {hint}",
             field,
         )
     if complete:
         return complete[0]
+    if other_side:
+        said, seen = (
+            ("towards", "away from") if options.face_toward_camera else ("away from", "towards")
+        )
+        raise InputError(
+            f"the hole list fits the image only with the face's +z axis pointing {seen} the "
+            f"camera, but face_toward_camera says {said} it: check which face this camera "
+            "sees and the hole list's handedness",
+            side_field or field,
+        )
     if best is None:
         raise InputError(
             f"the hole pattern around {_hole_name(holes, marker)}, the marker, is not found "
@@ -707,6 +748,7 @@ def hole_centres_from_image(
     holes_mm: FloatArray | Sequence[Sequence[float]],
     field: str = "image",
     options: HoleOptions | None = None,
+    side_field: str | None = None,
 ) -> HoleDetection:
     """Find, measure and order the target's holes in one image.
 
@@ -724,6 +766,10 @@ def hole_centres_from_image(
     field : str
         Contract field named by errors (e.g. ``"flex.image"``).
     options : HoleOptions, optional
+    side_field : str, optional
+        Contract field of ``options.face_toward_camera`` (e.g.
+        ``"flex.face_toward_camera"``), named when the holes fit only the other side;
+        default ``field``.
 
     Returns
     -------
@@ -733,14 +779,16 @@ def hole_centres_from_image(
     ------
     InputError
         Bad image, camera or hole list; a hole (named) missing, blurred or not elliptic;
-        the marker not found or ambiguous.
+        the marker not found or ambiguous (a pattern symmetric about its marker, with
+        ``face_toward_camera`` not given); the holes fit only with the face the other way
+        round than ``face_toward_camera`` says (``side_field``).
     """
     opts = options or HoleOptions()
     grey = _grey(image, field)
     Km, d = _camera(K, dist, field)
     holes, marker = _hole_list(holes_mm, field)
     blobs = _detect_blobs(grey, Km, d, opts)
-    match = _match(holes, marker, blobs, Km, opts, field)
+    match = _match(holes, marker, blobs, Km, opts, field, side_field)
     chosen = [blobs[j] for j in match.assignment]
 
     typical_width = float(np.median([b.edge_width for b in chosen]))

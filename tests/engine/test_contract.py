@@ -184,12 +184,42 @@ def test_stationary_paper_method_ignores_distortion() -> None:
             "shape",
         ),
         (lambda b: b.update(method="magic"), "method", "unknown method"),
+        (lambda b: b["flex"].update(face_toward_camera="yes"), "flex.face_toward_camera", "true"),
+        (lambda b: b["flex"].update(face_toward_camera=1), "flex.face_toward_camera", "true"),
+        (
+            lambda b: b["stationary"].update(face_toward_camera=0),
+            "stationary.face_toward_camera",
+            "true or false",
+        ),
+        (
+            lambda b: b["stationary"].update(face_toward_camera=[True]),
+            "stationary.face_toward_camera",
+            "true or false",
+        ),
     ],
 )
 def test_stationary_bad_bodies_name_the_field(edit, field, message) -> None:
     body, _ = stationary_body(seed=1)
     edit(body)
     refused("stationary", body, field, message)
+
+
+def test_stationary_hole_centres_must_agree_with_the_face_side() -> None:
+    # Both cameras of the synthetic capture see their face from its +z side.
+    body, c = stationary_body(seed=1)
+    assert c.T_flex_front[2, 2] < 0 and c.T_sensor_back[2, 2] < 0
+    body["flex"]["face_toward_camera"] = body["stationary"]["face_toward_camera"] = True
+    assert np.allclose(answer("stationary", body)["T_base_sensor"], c.T_base_sensor, atol=1e-6)
+    for name, face in (("flex", "front"), ("stationary", "back")):
+        wrong = copy.deepcopy(body)
+        wrong[name]["face_toward_camera"] = False
+        refused(
+            "stationary",
+            wrong,
+            f"{name}.face_toward_camera",
+            f"put the {face} face's \\+z axis pointing towards the camera, but "
+            "face_toward_camera says away from it",
+        )
 
 
 def test_stationary_image_inputs_are_read_or_refused(tmp_path: Path) -> None:

@@ -223,3 +223,105 @@ def test_stationary_missing_hole_is_named(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"hole 20 \(x=-60, y=20 mm\) not found") as err:
         contract.solve("stationary", body, tmp_path)
     assert err.value.field == "stationary.image"
+
+
+# ------------------------------------------------ a pattern symmetric about its marker
+
+# A square 6 x 6 grid with its big hole at a corner: mirrored about the grid's diagonal it
+# is itself, so each image fits it two ways, one per side of the face.
+SQUARE = np.array([[x * 10.0, y * 10.0, 4.0] for y in range(6) for x in range(6)])
+SQUARE[0, 2] = 8.0
+SQUARE_OUTLINE = np.array([[-9.0, -9.0], [59.0, -9.0], [59.0, 59.0], [-9.0, 59.0]])
+#: The back face's frame is the front's, 5 mm behind it: its +z axis points into the plate,
+#: away from the stationary camera that looks at the back face.
+T_FRONT_BACK_SAME_WAY = transform_from_rt(np.eye(3), [0.0, 0.0, -5.0])
+#: Index of each hole's mirror about the grid's diagonal (x <-> y).
+TRANSPOSED = np.array([(k % 6) * 6 + k // 6 for k in range(36)])
+
+
+@functools.cache
+def _square_scene():
+    T_base_flange = transform_from_rt(rot_z(-20.0) @ rot_x(178.0), [850.0, 150.0, 720.0])
+    T_flex_front = _facing((25.0, 25.0), 7.0, -5.0, 250.0) @ transform_from_rt(
+        rot_z(15.0), [0.0, 0.0, 0.0]
+    )
+    # Seen from behind: the face's +z axis runs along the line of sight.
+    R_back = rot_x(-6.0) @ rot_y(8.0) @ rot_z(-25.0)
+    T_sensor_back = transform_from_rt(R_back, -R_back @ [25.0, 25.0, 0.0] + [0.0, 0.0, 265.0])
+    T_base_sensor = (
+        T_base_flange
+        @ T_FLANGE_SENSOR
+        @ T_flex_front
+        @ T_FRONT_BACK_SAME_WAY
+        @ invert(T_sensor_back)
+    )
+    images = {
+        "flex": render_target_image(
+            K_CAM, None, T_flex_front, SQUARE, SIZE, SQUARE_OUTLINE, 3, blur_px=0.7, noise_sigma=1.0
+        ),
+        "stationary": render_target_image(
+            K_CAM, DIST_STAT, T_sensor_back, SQUARE, SIZE, SQUARE_OUTLINE, 4, noise_sigma=1.0
+        ),
+    }
+    truth_px = {
+        "flex": true_hole_centres_px(K_CAM, None, T_flex_front, SQUARE),
+        "stationary": true_hole_centres_px(K_CAM, DIST_STAT, T_sensor_back, SQUARE),
+    }
+    body = {
+        "T_base_flange": as_nested_list(T_base_flange),
+        "T_flange_flex": as_nested_list(T_FLANGE_SENSOR),
+        "target": {
+            "holes_front_mm": SQUARE.tolist(),
+            "holes_back_mm": SQUARE.tolist(),
+            "T_front_back": as_nested_list(T_FRONT_BACK_SAME_WAY),
+        },
+        "flex": {"K": K_CAM.tolist(), "dist": [0.0] * 5},
+        "stationary": {"K": K_CAM.tolist(), "dist": DIST_STAT.tolist()},
+    }
+    for name, image in images.items():
+        ok, png = cv2.imencode(".png", image)
+        assert ok
+        body[name]["image_base64"] = base64.b64encode(png.tobytes()).decode()
+    return body, T_base_sensor, truth_px
+
+
+def test_symmetric_pattern_is_ambiguous_without_the_face_side() -> None:
+    body, _, _ = copy.deepcopy(_square_scene())
+    with pytest.raises(InputError, match=r"ambiguous.*give face_toward_camera") as err:
+        contract.solve("stationary", body)
+    assert err.value.field == "flex.image_base64"
+    body["flex"]["face_toward_camera"] = True
+    with pytest.raises(InputError, match=r"ambiguous.*give face_toward_camera") as err:
+        contract.solve("stationary", body)
+    assert err.value.field == "stationary.image_base64"
+
+
+def test_symmetric_pattern_is_solved_with_the_face_side_of_each_camera() -> None:
+    body, T_base_sensor, truth_px = copy.deepcopy(_square_scene())
+    body["flex"]["face_toward_camera"] = True
+    body["stationary"]["face_toward_camera"] = False
+    _check_stationary(contract.solve("stationary", body), T_base_sensor, truth_px)
+
+
+def test_the_face_side_decides_which_mirror_image_is_taken() -> None:
+    # Told the wrong side, the finder takes the other fit: every hole named as its mirror
+    # about the diagonal (the image cannot tell; the field decides).
+    body, _, truth_px = copy.deepcopy(_square_scene())
+    body["flex"]["face_toward_camera"] = False
+    body["stationary"]["face_toward_camera"] = True
+    answer = contract.solve("stationary", body)
+    for name in ("flex", "stationary"):
+        found = np.array(answer["hole_centres_px"][name])
+        assert np.linalg.norm(found - truth_px[name][TRANSPOSED], axis=1).max() < 0.05, name
+
+
+def test_an_asymmetric_pattern_seen_from_the_other_side_than_said_is_refused() -> None:
+    body, flex, _, _, truth_px = _stationary_scene()
+    ok, png = cv2.imencode(".png", flex)
+    assert ok
+    body["flex"]["image_base64"] = base64.b64encode(png.tobytes()).decode()
+    body["flex"]["face_toward_camera"] = False
+    body["stationary"]["hole_centres_px"] = truth_px["stationary"].tolist()
+    with pytest.raises(InputError, match="only with the face's \\+z axis pointing towards") as err:
+        contract.solve("stationary", body)
+    assert err.value.field == "flex.face_toward_camera"
