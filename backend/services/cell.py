@@ -66,13 +66,13 @@ from backend.engine.frames import (
     transform_from_xyzabc,
     xyzabc_from_transform,
 )
-from backend.engine.holes import hole_centres_from_image
+from backend.engine.holes import HoleOptions, hole_centres_from_image
 from backend.engine.kinematics import chain_from_config
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.engine.stationary import target_pose_from_image_points
 from backend.services import stations
 from backend.services.errors import ConflictError, NotFoundError
-from backend.station.config import StationConfig, load_station
+from backend.station.config import FACE_TOWARD_CAMERA, StationConfig, load_station
 from backend.station.driver import StationDriver
 from backend.station.file_driver import FileDriver
 from db.models import Station
@@ -190,7 +190,7 @@ class TargetDraft:
                 raise InputError(
                     f"no holes found in {found['sensor']}'s image: capture it again", view
                 )
-            body[view] = {key: found[key]}
+            body[view] = {key: found[key], "face_toward_camera": FACE_TOWARD_CAMERA}
         return body
 
 
@@ -580,7 +580,13 @@ class CellService:
             "problem": None,
         }
         try:
-            found = hole_centres_from_image(image, config.K_array(), config.dist_array(), holes)
+            found = hole_centres_from_image(
+                image,
+                config.K_array(),
+                config.dist_array(),
+                holes,
+                options=HoleOptions(face_toward_camera=FACE_TOWARD_CAMERA),
+            )
             _, rms = target_pose_from_image_points(
                 holes, found.centres_px, config.K_array(), config.dist_array()
             )

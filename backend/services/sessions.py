@@ -47,7 +47,7 @@ from backend.services.errors import ConflictError, InvalidError
 from backend.services.rows import get_row
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.station.captures import ROBOT_SCANS
-from backend.station.config import StationConfig, station_from_dict
+from backend.station.config import FACE_TOWARD_CAMERA, StationConfig, station_from_dict
 from db.models import (
     Calibration,
     CalibrationSession,
@@ -212,8 +212,11 @@ def _scan_flange_poses(
 
 
 def _camera(params: Mapping[str, Any], view: Mapping[str, Any]) -> dict[str, Any]:
-    """A contract camera: the sensor's configured ``K``/``dist`` unless the capture gives them."""
+    """A contract camera: the sensor's configured ``K``/``dist`` unless the capture gives
+    them, and the side of the face it sees (the station's target geometry,
+    :data:`~backend.station.config.FACE_TOWARD_CAMERA`) unless the capture says."""
     camera = {"K": params.get("K"), "dist": params.get("dist")}
+    camera["face_toward_camera"] = FACE_TOWARD_CAMERA
     camera.update({k: v for k, v in view.items() if v is not None})
     return camera
 

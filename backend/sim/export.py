@@ -38,7 +38,7 @@ from backend.station.captures import (
     capture_sphere_scans,
     capture_stationary,
 )
-from backend.station.config import StationConfig, load_station
+from backend.station.config import FACE_TOWARD_CAMERA, StationConfig, load_station
 from backend.station.file_driver import FileRecorder
 
 
@@ -123,11 +123,13 @@ def export_calibration_set(
                 "K": as_nested_list(flex.K_array()),
                 "dist": list(flex.dist),
                 "image": f"{sensor.name}_flex.png",
+                "face_toward_camera": FACE_TOWARD_CAMERA,
             },
             "stationary": {
                 "K": as_nested_list(sensor.K_array()),
                 "dist": list(sensor.dist),
                 "image": f"{sensor.name}.png",
+                "face_toward_camera": FACE_TOWARD_CAMERA,
             },
         }
         _write_json(folder / f"{sensor.name}.json", body)

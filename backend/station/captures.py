@@ -7,7 +7,8 @@
 - :func:`capture_stationary`: one stationary sensor's data (section 3.2): the robot holds
   the target at the sensor's calibration pose; the flexible sensor images the front face,
   the stationary sensor the back face. :func:`find_target_holes` finds the holes in both
-  images (:func:`backend.engine.holes.hole_centres_from_image`).
+  images (:func:`backend.engine.holes.hole_centres_from_image`), each face seen from its
+  +z side (:data:`~backend.station.config.FACE_TOWARD_CAMERA`).
 - :func:`capture_product`: one product's raw readings: every stationary point, and every
   flexible point from its taught pose with the reported flange pose.
 - :func:`capture_robot_scans`: the robot calibration's data: the robot visits the joints
@@ -29,11 +30,11 @@ from numpy.typing import NDArray
 from backend.engine.drift_check import DriftPlan
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, transform_from_xyzabc
-from backend.engine.holes import hole_centres_from_image
+from backend.engine.holes import HoleOptions, hole_centres_from_image
 from backend.engine.robot_calibration import RobotScan
 from backend.engine.robot_scan_plan import ScanPlan
 from backend.engine.sphere_fit import sphere_centre_from_profile
-from backend.station.config import StationConfig
+from backend.station.config import FACE_TOWARD_CAMERA, StationConfig
 from backend.station.driver import StationDriver
 
 #: Scans in a robot calibration's plan, by default.
@@ -125,6 +126,7 @@ def find_target_holes(
     """The hole centres of every stationary capture (front face by flex, back by sensor)."""
     target = station.target
     flex = station.flexible_sensor
+    options = HoleOptions(face_toward_camera=FACE_TOWARD_CAMERA)
     out = {}
     for capture in captures:
         sensor = station.sensor(capture.sensor)
@@ -134,6 +136,7 @@ def find_target_holes(
             flex.dist_array(),
             target.holes_front_mm,
             "flex.image",
+            options,
         ).centres_px
         px_stat = hole_centres_from_image(
             capture.stationary_image,
@@ -141,6 +144,7 @@ def find_target_holes(
             sensor.dist_array(),
             target.holes_back_mm,
             "stationary.image",
+            options,
         ).centres_px
         out[capture.sensor] = TargetHoles(px_flex, px_stat)
     return out

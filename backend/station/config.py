@@ -196,11 +196,18 @@ class SphereConfig(_Model):
     scan_poses: tuple[ScanPoseConfig, ...] = ()
 
 
+#: Each target face's frame has ``+z`` out of that face, and a camera sees its face from
+#: outside: the contract's ``face_toward_camera`` of both views of a target capture (the
+#: one that tells a pattern symmetric about its marker from its mirror image).
+FACE_TOWARD_CAMERA = True
+
+
 class TargetConfig(_Model):
     """The two-sided planar hole target of section 3.2, carried on the connecting rod.
 
-    Each face has its own frame, ``+z`` out of that face; ``holes_*_mm`` rows are
-    ``[x, y, diameter]`` of the same through-holes in that face's frame, in the same order.
+    Each face has its own frame, ``+z`` out of that face (:data:`FACE_TOWARD_CAMERA`);
+    ``holes_*_mm`` rows are ``[x, y, diameter]`` of the same through-holes in that face's
+    frame, in the same order.
     ``T_front_back`` (pre-measured on a CMM) maps back-face coordinates into the front
     face's frame. ``design_T_flex_front_xyzabc`` is where the rod holds the front face
     relative to the flexible sensor (planning only).

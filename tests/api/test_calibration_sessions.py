@@ -115,6 +115,23 @@ def test_hand_eye_then_stationary_then_activate(
     (s2,) = solved.json()
     assert np.array(s2["T"]) == pytest.approx(T_base_sensor, abs=1e-5)
     assert s2["inputs"]["hand_eye_calibration_id"] == hand_eye["id"]
+    # Each camera sees its face from outside (+z towards it): the session says so.
+    assert s2["inputs"]["flex"]["face_toward_camera"] is True
+    assert s2["inputs"]["stationary"]["face_toward_camera"] is True
+
+    # A capture that says otherwise is checked against the centres' pose, and refused.
+    run = client.post(
+        f"/api/v1/stations/{station}/calibration-sessions",
+        json={"kind": "stationary"},
+        headers=tech,
+    ).json()
+    url = f"/api/v1/calibration-sessions/{run['id']}"
+    capture["stationary"] = {**capture["stationary"], "face_toward_camera": False}
+    assert client.post(f"{url}/target-captures", json=capture, headers=tech).status_code == 201
+    refused = client.post(f"{url}/solve", headers=tech)
+    assert refused.status_code == 422
+    assert refused.json()["field"] == "captures[0].stationary.face_toward_camera"
+    assert "away from it" in refused.json()["error"]
 
 
 def test_session_refusals(client: TestClient, keys: dict[str, str], station: str) -> None:
@@ -147,6 +164,13 @@ def test_session_refusals(client: TestClient, keys: dict[str, str], station: str
     }
     response = client.post(f"{url}/target-captures", json=capture, headers=tech)
     assert response.status_code == 409  # a flexible session takes sphere scans
+    for side in ("yes", 1, 0):
+        bad = {**capture, "flex": {**capture["flex"], "face_toward_camera": side}}
+        response = client.post(f"{url}/target-captures", json=bad, headers=tech)
+        assert (response.status_code, response.json()["field"]) == (
+            422,
+            "flex.face_toward_camera",
+        )
     for _ in range(3):  # three identical scans: the engine refuses, naming the scan
         client.post(f"{url}/sphere-scans", json={**scan, "centre_mm": [1, 2, 3]}, headers=tech)
     response = client.post(f"{url}/solve", headers=tech)

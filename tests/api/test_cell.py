@@ -468,6 +468,10 @@ def test_target_drafts_preview_and_record_from_what_the_cell_holds(
         inputs["inputs"][0]["body"]["stationary"]["image_base64"]
         == (draft["stationary"]["image_base64"])
     )
+    # The cell knows the geometry: each camera sees its face from the face's +z side.
+    for view in ("flex", "stationary"):
+        assert inputs["inputs"][0]["body"][view]["face_toward_camera"] is True
+        assert solved[0]["inputs"][view]["face_toward_camera"] is True
 
 
 @pytest.mark.parametrize(

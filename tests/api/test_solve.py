@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -93,6 +94,18 @@ def test_files_come_as_base64_over_rest(api: TestClient, tmp_path: Path) -> None
     body["flex"]["image_base64"] = base64.b64encode(b"no image").decode()
     status, answer = post(api, "stationary", body)
     assert (status, answer["field"]) == (422, "flex.image_base64")
+
+
+@pytest.mark.parametrize("side", ["true", 1, [True], {}])
+def test_face_side_is_a_boolean(api: TestClient, side: Any) -> None:
+    body, c = stationary_body(seed=1)
+    body["stationary"]["face_toward_camera"] = side
+    status, answer = post(api, "stationary", body)
+    assert (status, answer["field"]) == (422, "stationary.face_toward_camera")
+    body["flex"]["face_toward_camera"] = body["stationary"]["face_toward_camera"] = True
+    status, answer = post(api, "stationary", body)
+    assert status == 200
+    assert np.allclose(answer["T_base_sensor"], c.T_base_sensor, atol=1e-6)
 
 
 def test_answers_carry_no_nan(api: TestClient) -> None:

@@ -8,10 +8,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from backend.cli import app
+from backend.engine.holes import dot_grid_holes_mm
 from tests.utils.bodies import VALID_SOLVES, stationary_body, valid_solve
 
 runner = CliRunner()
@@ -86,3 +89,53 @@ def test_the_installed_command_answers_without_a_traceback(tmp_path: Path) -> No
         "field": "measured_base_mm",
     }
     assert "Traceback" not in done.stderr
+
+
+REALDATA = Path(__file__).resolve().parents[2].parent / "shared" / "realdata" / "circlegrid-10x10"
+
+
+@pytest.mark.skipif(
+    not (REALDATA / "images").is_dir(), reason=f"real photographs not found at {REALDATA}"
+)
+def test_a_real_photograph_of_a_square_dot_grid_needs_the_face_side(tmp_path: Path) -> None:
+    # 10 x 10 dots at 25.4 mm, the big one at the origin (REALDATA/SOURCE.md); both cameras
+    # given the same photograph of the print, seen from its printed (+z) side.
+    holes = dot_grid_holes_mm(10, 10, 25.4, 12.7, 25.4)
+    K = [[542.324, 0.0, 320.474], [0.0, 543.515, 226.039], [0.0, 0.0, 1.0]]
+    image = str(REALDATA / "images" / "5.png")
+    eye = np.eye(4).tolist()
+    body: dict[str, Any] = {
+        "T_base_flange": eye,
+        "T_flange_flex": eye,
+        "target": {
+            "holes_front_mm": holes.tolist(),
+            "holes_back_mm": holes.tolist(),
+            "T_front_back": eye,
+        },
+        "flex": {"K": K, "image": image},
+        "stationary": {"K": K, "image": image},
+    }
+    code, answer = run(tmp_path, "stationary", body)
+    assert code == 2 and answer["field"] == "flex.image"
+    assert "ambiguous" in answer["error"] and "face_toward_camera" in answer["error"]
+    body["flex"]["face_toward_camera"] = body["stationary"]["face_toward_camera"] = True
+    code, answer = run(tmp_path, "stationary", body)
+    assert code == 0, answer
+    found = np.array(answer["hole_centres_px"]["flex"])
+    assert found == pytest.approx(np.array(answer["hole_centres_px"]["stationary"]))
+    np.testing.assert_allclose(answer["T_base_sensor"], eye, atol=1e-9)
+    grey = cv2.cvtColor(cv2.imread(image), cv2.COLOR_BGR2GRAY)
+    ok, theirs = cv2.findCirclesGrid(grey, (10, 10), flags=cv2.CALIB_CB_SYMMETRIC_GRID)
+    assert ok
+    theirs = theirs.reshape(-1, 2)
+    theirs = theirs[np.linalg.norm(found[:, None] - theirs[None], axis=2).argmin(axis=1)]
+
+    def homography_rms(uv: np.ndarray) -> float:
+        H, _ = cv2.findHomography(holes[:, :2], uv, 0)
+        q = np.column_stack([holes[:, :2], np.ones(len(holes))]) @ H.T
+        return float(np.sqrt(np.mean(np.sum((q[:, :2] / q[:, 2:] - uv) ** 2, axis=1))))
+
+    assert homography_rms(found) <= homography_rms(theirs)
+    body["stationary"]["face_toward_camera"] = "true"
+    code, answer = run(tmp_path, "stationary", body)
+    assert (code, answer["field"]) == (2, "stationary.face_toward_camera")

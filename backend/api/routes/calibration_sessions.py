@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, status
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, StrictBool, model_validator
 
 from backend.api.deps import ReaderCaller, SessionDep, TechnicianCaller, committed
 from backend.api.routes.calibrations import CalibrationPublic, calibration_public
@@ -67,12 +67,15 @@ class SphereScanCreate(Strict):
 
 
 class CameraView(Strict):
-    """What one camera saw of its target face: an image or the hole centres (pixels)."""
+    """What one camera saw of its target face: an image or the hole centres (pixels);
+    ``face_toward_camera``: whether the +z axis of that face points towards the camera
+    (the contract's; default the station's target geometry: true)."""
 
     K: tuple[Row3, Row3, Row3] | None = None
     dist: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
     image_base64: str | None = None
     hole_centres_px: list[Pixel] | None = Field(default=None, max_length=10_000)
+    face_toward_camera: StrictBool | None = None
 
     @model_validator(mode="after")
     def _one_source(self) -> CameraView:
