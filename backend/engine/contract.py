@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from backend.engine.accuracy import evaluate_accuracy
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, as_nested_list, parse_pose, parse_vector
-from backend.engine.handeye import HandEyeResult, solve_flexible
+from backend.engine.handeye import HandEyeResult, relabel_scans, solve_flexible
 from backend.engine.stationary import solve_stationary
 from backend.engine.workpiece import solve_321, solve_rps
 
@@ -165,12 +165,23 @@ def _direction(value: Any, field: str) -> FloatArray:
 
 
 def _profile(value: Any, field: str) -> FloatArray:
-    """A stripe: rows of [x, y, z] or null (NaN rows)."""
+    """A stripe: rows of [x, y, z] or null (NaN rows); a row partly null or NaN is
+    refused naming it (the contract's missing point is a whole ``null`` row)."""
     rows = _list(value, field)
     out = np.full((len(rows), 3), np.nan)
     for k, row in enumerate(rows):
         if row is None:
             continue
+        if (
+            isinstance(row, list)
+            and len(row) == 3
+            and any(v is None or (isinstance(v, float) and math.isnan(v)) for v in row)
+        ):
+            raise InputError(
+                f"row {k} is partly missing (a null or NaN coordinate): a missing point is "
+                "a whole null row",
+                f"{field}[{k}]",
+            )
         out[k] = _array(row, f"{field}[{k}]", (3,))
     return out
 
@@ -179,6 +190,16 @@ def _profile(value: Any, field: str) -> FloatArray:
 
 
 def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
+    """The flexible hand-eye from the body's scans.
+
+    With ``method: "paper"`` every stripe must give a whole centre (the paper's rules: a
+    stripe it cannot use refuses the set). The default uses each scan for what it fixes:
+    a stripe near the equator joins with its in-plane centre only; a stripe that gives
+    no centre (too few arc points, too short an arc, too near the rim, a circle larger
+    than the sphere, points off the plane) is left out with a warning naming it and why;
+    the set is refused only when what remains is below the method's minimum. The answer's
+    ``scans_used`` says, per scan, how it was used.
+    """
     method = _method(body, ("paper", "default"), "default")
     scans = _list(_get(body, "scans", "scans"), "scans")
     side = (
@@ -209,77 +230,175 @@ def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
         else:
             profiles[i] = _profile(scan["profile_mm"], f"scans[{i}].profile_mm")
     T_base_flange = np.array(poses)
-    reported_side = None if side is None else side
+    n = len(scans)
     if not profiles:
-        x = np.array([centres[i] for i in range(len(scans))])
+        x = np.array([centres[i] for i in range(n)])
         result = solve_flexible(T_base_flange, x, motions, method)
-        return _flexible_answer(result, x, reported_side, [])
+        return _flexible_answer(result, side, [], list(range(n)), {}, {}, n)
     radius = _positive(_get(body, "sphere_radius_mm", "sphere_radius_mm"), "sphere_radius_mm")
-    from backend.engine.sphere_fit import sphere_centre_from_profile
+    from backend.engine.sphere_fit import SphereFit, sphere_centre_from_profile
 
-    fits = {
-        i: sphere_centre_from_profile(
-            points, radius, centre_side=side, field=f"scans[{i}].profile_mm"
+    fits: dict[int, SphereFit] = {}
+    excluded: dict[int, str] = {}
+    for i, points in profiles.items():
+        field = f"scans[{i}].profile_mm"
+        try:
+            fits[i] = sphere_centre_from_profile(
+                points,
+                radius,
+                centre_side=side,
+                field=field,
+                in_plane_near_equator=method == "default",
+            )
+        except InputError as exc:
+            if method == "paper" or not exc.field.startswith(field):
+                raise
+            excluded[i] = exc.message
+    kept = [i for i in range(n) if i not in excluded]
+    in_plane = {i: fits[i].plane_normal for i in fits if not fits[i].offset_determined}
+    if len(kept) - len(in_plane) < 4:
+        reasons = "; ".join(
+            [f"scan {i} left out: {why}" for i, why in excluded.items()]
+            + [
+                f"scan {i} near the equator fixes the centre only within its plane"
+                for i in in_plane
+            ]
         )
-        for i, points in profiles.items()
-    }
-    undetermined = [i for i, fit in fits.items() if not fit.side_determined]
+        raise InputError(
+            f"only {len(kept) - len(in_plane)} of {n} scans give a whole sphere centre, the "
+            f"method needs at least 4 ({reasons})",
+            f"scans[{min([*excluded, *in_plane])}].profile_mm",
+        )
+    warnings = [
+        f"scan {i} left out: {why} (its stripe gives no sphere centre; retake it if you can)"
+        for i, why in excluded.items()
+    ] + [
+        f"scan {i} used within its laser plane only: the stripe is near the sphere's "
+        f"equator (plane {fits[i].offset_mm:.3f} mm from the centre), where the offset "
+        "along the plane's normal is ill-conditioned"
+        for i in in_plane
+    ]
+    sub_in_plane = {kept.index(i): v for i, v in in_plane.items()}
+    T_kept = T_base_flange[kept]
+    motions_kept = [motions[i] for i in kept]
+
+    def run(x_kept: FloatArray) -> HandEyeResult:
+        try:
+            return solve_flexible(T_kept, x_kept, motions_kept, method, in_plane=sub_in_plane)
+        except InputError as exc:
+            if len(kept) == n:
+                raise
+            left = ", ".join(map(str, excluded))
+            raise InputError(
+                f"{relabel_scans(exc.message, kept)} (scan(s) {left} left out: no centre)",
+                relabel_scans(exc.field, kept),
+            ) from exc
+
+    def centre(i: int, direction: FloatArray | None = None) -> FloatArray:
+        if i in centres:
+            return centres[i]
+        fit = fits[i]
+        if direction is not None and fit.offset_determined and not fit.side_determined:
+            return fit.centre_on_side(direction)
+        return fit.centre_mm
+
+    undetermined = [i for i, f in fits.items() if not f.side_determined and f.offset_determined]
     if side is not None or not undetermined:
-        x = np.array([centres[i] if i in centres else fits[i].centre_mm for i in range(len(scans))])
-        if reported_side is None:
-            first = fits[min(fits)]
+        x = np.array([centre(i) for i in kept])
+        reported_side = side
+        whole = [i for i in fits if fits[i].offset_determined]
+        if reported_side is None and whole:
+            first = fits[min(whole)]
             reported_side = _direction(first.centre_mm - first.circle_centre_mm, "centre_side")
-        result = solve_flexible(T_base_flange, x, motions, method)
-        return _flexible_answer(result, x, reported_side, [])
+        return _flexible_answer(run(x), reported_side, warnings, kept, excluded, in_plane, n)
     reference = fits[undetermined[0]].plane_normal
     tried = []
     failure: InputError | None = None
     for direction in (reference, -reference):
-        x = np.array(
-            [
-                centres[i]
-                if i in centres
-                else fits[i].centre_on_side(direction)
-                if i in undetermined
-                else fits[i].centre_mm
-                for i in range(len(scans))
-            ]
-        )
+        x = np.array([centre(i, direction) for i in kept])
         try:
-            tried.append((solve_flexible(T_base_flange, x, motions, method), x, direction))
+            tried.append((run(x), direction))
         except InputError as exc:
             failure = exc
     if not tried:
         assert failure is not None
         raise failure
     tried.sort(key=lambda item: item[0].residual_rms_mm)
-    result, x, direction = tried[0]
-    warnings = []
+    result, direction = tried[0]
     if len(tried) == 2 and result.residual_rms_mm > SIDE_CLEAR_RATIO * tried[1][0].residual_rms_mm:
         warnings.append(
             "centre_side: the two sides of the laser plane fit almost equally well "
             f"({result.residual_rms_mm:.3g} against {tried[1][0].residual_rms_mm:.3g} mm RMS); "
             "give centre_side"
         )
-    return _flexible_answer(result, x, direction / np.linalg.norm(direction), warnings)
+    return _flexible_answer(
+        result, direction / np.linalg.norm(direction), warnings, kept, excluded, in_plane, n
+    )
 
 
 def _flexible_answer(
-    result: HandEyeResult, x: FloatArray, side: FloatArray | None, warnings: list[str]
+    result: HandEyeResult,
+    side: FloatArray | None,
+    warnings: list[str],
+    kept: list[int],
+    excluded: Mapping[int, str],
+    in_plane: Mapping[int, Any],
+    n: int,
 ) -> dict[str, Any]:
+    """The contract's answer; ``centres_sensor_mm`` and ``residuals_mm`` hold ``null`` for
+    a scan left out. ``scans_used`` (an added field) lists per scan ``used`` (bool),
+    ``fixes`` (``"centre"``, ``"in-plane centre"`` or ``null``), ``weight`` (the robust
+    weight it had in the solution, 0 when left out) and ``reason``."""
+    assert result.centres_sensor_mm is not None
+    centres: list[Any] = [None] * n
+    residuals: list[Any] = [None] * n
+    weights = np.ones(len(kept)) if result.scan_weights is None else np.asarray(result.scan_weights)
+    used: list[dict[str, Any]] = [
+        {"scan": i, "used": False, "fixes": None, "weight": 0.0, "reason": why}
+        for i, why in sorted(excluded.items())
+    ]
+    for k, i in enumerate(kept):
+        centres[i] = [float(v) for v in result.centres_sensor_mm[k]]
+        residuals[i] = float(result.residuals_mm[k])
+        weight = float(weights[k])
+        if weight == 0.0:
+            reason = "left out: the paper's solution takes whole sphere centres only"
+        elif i in in_plane:
+            reason = (
+                "stripe near the sphere's equator: its offset along the plane normal is unknown"
+            )
+        elif weight < 0.5:
+            reason = "down-weighted: disagrees with the other scans"
+        else:
+            reason = ""
+        used.append(
+            {
+                "scan": i,
+                "used": weight > 0.0,
+                "fixes": None
+                if weight == 0.0
+                else "in-plane centre"
+                if i in in_plane
+                else "centre",
+                "weight": weight,
+                "reason": reason,
+            }
+        )
+    used.sort(key=lambda item: item["scan"])
     return {
         "T_flange_sensor": as_nested_list(result.T_flange_sensor),
         "sphere_centre_base_mm": [float(v) for v in result.sphere_centre_base_mm],
-        "centres_sensor_mm": as_nested_list(x),
-        "residuals_mm": [float(v) for v in result.residuals_mm],
+        "centres_sensor_mm": centres,
+        "residuals_mm": residuals,
         "residual_rms_mm": float(result.residual_rms_mm),
         "centre_side": None if side is None else [float(v) for v in side],
-        "warnings": [*result.warnings, *warnings],
+        "warnings": [*warnings, *(relabel_scans(w, kept) for w in result.warnings)],
         "method": result.method,
         "solution": result.solution,
-        "solution_note": result.solution_note,
+        "solution_note": relabel_scans(result.solution_note, kept),
         "std_translation_mm": [float(v) for v in result.std_translation_mm],
         "std_rotation_deg": [float(v) for v in result.std_rotation_deg],
+        "scans_used": used,
     }
 
 

@@ -37,7 +37,8 @@ Standard deviations come from the (weighted) Jacobian at the solution:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -122,6 +123,13 @@ class HandEyeResult:
         choice), ``"joint"`` (the default's joint refinement).
     solution_note : str
         Why the default returned that solution (empty for ``method="paper"``).
+    scan_weights : ndarray, shape (N,), optional
+        The default's robust weight of each scan (1: fully used; small: an outlier).
+    robot_error_ratio : float
+        The default's sigma_robot^2 / sigma_noise^2 (0 for the paper's method).
+    centres_sensor_mm : ndarray, shape (N, 3), optional
+        The sphere centres used, sensor frame; for an in-plane scan (``in_plane``) the
+        centre on its line that the solution puts it at.
     """
 
     T_flange_sensor: FloatArray
@@ -134,6 +142,9 @@ class HandEyeResult:
     method: str
     solution: str = "joint"
     solution_note: str = ""
+    scan_weights: FloatArray | None = None
+    robot_error_ratio: float = 0.0
+    centres_sensor_mm: FloatArray | None = None
 
 
 def solve_flexible(
@@ -141,6 +152,7 @@ def solve_flexible(
     centres_sensor_mm: FloatArray,
     motions: Sequence[str],
     method: str = "default",
+    in_plane: Mapping[int, FloatArray] | None = None,
 ) -> HandEyeResult:
     """Hand-eye ``T_flange_sensor`` of the flexible sensor from sphere-centre scans.
 
@@ -154,6 +166,13 @@ def solve_flexible(
         ``"translation"`` (the scan shares the translation set's flange orientation,
         Eq. 9-11) or ``"rotation"`` (Eq. 12-14).
     method : {"default", "paper"}
+    in_plane : mapping of int to ndarray (3,), optional
+        Scans whose stripe fixes the sphere centre only within its laser plane (near the
+        sphere's equator the offset along the normal is ill-conditioned): scan index to
+        the plane's unit normal (sensor frame); their ``centres_sensor_mm`` row is any
+        point of the line through the centre along that normal (the stripe's circle
+        centre). The default solves each one's position along the line as an unknown of
+        its own (:func:`_solve_in_plane`); the paper's method does not take them.
 
     Raises
     ------
@@ -180,6 +199,10 @@ def solve_flexible(
         raise InputError("NaN or infinite value in the scans", "scans")
     if n < 4:
         raise InputError(f"need at least 4 scans, got {n}", "scans")
+    if in_plane:
+        if method != "default":
+            raise InputError("the paper's method takes whole sphere centres only", "method")
+        return _solve_in_plane(T, x, list(motions), dict(in_plane))
     R, t = T[:, :3, :3], T[:, :3, 3]
     warnings = duplicate_warnings(R, t, x)
     translation = [i for i, m in enumerate(motions) if m == "translation"]
@@ -189,14 +212,14 @@ def solve_flexible(
     pairs = pair_rotvecs(R)
     warnings += rotation_checks(R, rotation if method == "paper" else range(n), pairs)
     solution, note = "paper", ""
-    cov = None
+    cov, robust, ratio = None, None, 0.0
     try:
         if method == "paper":
             R_F, T_F, more = paper_solution(R, t, x, translation, rotation)
             C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
             weights = np.eye(3 * n)
         else:
-            R_F, T_F, C, weights, robust, more, equal_fit = _default(R, t, x, translation)
+            R_F, T_F, C, weights, robust, more, equal_fit, ratio = _default(R, t, x, translation)
             cov = _covariance(R, t, x, R_F, T_F, C, weights)
             paper, note = _versus_paper(
                 R,
@@ -241,7 +264,158 @@ def solve_flexible(
         method=method,
         solution=solution,
         solution_note=note,
+        scan_weights=robust,
+        robot_error_ratio=ratio,
+        centres_sensor_mm=x,
     )
+
+
+def relabel_scans(text: str, index: Sequence[int]) -> str:
+    """``text`` with the scan numbers of a subset (``scan 2``, ``scans 1 and 3``,
+    ``scan(s) 0, 4``, ``scans[2]``) replaced by the original ones, ``index[k]``."""
+
+    def numbers(match: re.Match[str]) -> str:
+        return match.group(1) + re.sub(r"\d+", lambda m: str(index[int(m.group())]), match.group(2))
+
+    return re.sub(r"(\bscans?(?:\(s\))?(?: |\[))(\d+(?:(?:, | and )\d+)*)", numbers, text)
+
+
+def _solve_in_plane(
+    T: FloatArray, x: FloatArray, motions: list[str], in_plane: dict[int, FloatArray]
+) -> HandEyeResult:
+    """The default with some scans fixing the centre only within their laser plane.
+
+    The scans with whole centres are solved as usual (every check, the robot error model,
+    the robust weights, the choice against the paper's solution). When that gives the joint
+    solution, all scans are solved together: an in-plane scan ``i`` contributes
+    ``R_i (R_F (x_i + s_i n_i) + T_F) + t_i = C`` with its own unknown ``s_i``, so only the
+    two in-plane directions of its centre count (the residual along ``R_i R_F n_i`` is
+    absorbed by ``s_i``), weighted by the same residual model (robot error ratio of the
+    whole-centre scans, weight 1 for the in-plane ones). When the paper's solution is kept,
+    the in-plane scans are left out (it takes whole centres only) and the answer says so.
+    """
+    n = len(x)
+    part = sorted(in_plane)
+    full = [i for i in range(n) if i not in in_plane]
+    if len(full) < 4 or not all(0 <= i < n for i in part):
+        raise InputError(
+            f"only {len(full)} scan(s) fix the whole sphere centre (scan(s) "
+            f"{', '.join(map(str, part))} fix it only within the laser plane): the default "
+            "needs at least 4 whole centres (5 without a translation set) to start from",
+            "scans",
+        )
+    normals = np.zeros((n, 3))
+    for i in part:
+        v = np.asarray(in_plane[i], dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
+            raise InputError("an in-plane scan needs its laser plane's normal", f"scans[{i}]")
+        normals[i] = v / np.linalg.norm(v)
+    try:
+        base = solve_flexible(T[full], x[full], [motions[i] for i in full], "default")
+    except InputError as exc:
+        raise InputError(
+            relabel_scans(exc.message, full)
+            + f" (scan(s) {', '.join(map(str, part))} near the equator were set aside: they "
+            "fix the centre only within the laser plane)",
+            relabel_scans(exc.field, full),
+        ) from exc
+    warnings = [relabel_scans(w, full) for w in base.warnings]
+    note = relabel_scans(base.solution_note, full)
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    weights_all = np.zeros(n)
+    centres = x.copy()
+    if base.solution == "paper":
+        R_F, T_F = base.T_flange_sensor[:3, :3], base.T_flange_sensor[:3, 3]
+        C = base.sphere_centre_base_mm
+        weights_all[full] = 1.0
+        warnings.append(
+            f"scan(s) {', '.join(map(str, part))} left out: the paper's solution was kept "
+            "and it takes whole sphere centres only"
+        )
+        for i in part:  # the point of its line nearest to the solution's centre
+            along = normals[i] @ (_unmapped(R[i], t[i], R_F, T_F, C) - x[i])
+            centres[i] = x[i] + along * normals[i]
+        std_t, std_r = base.std_translation_mm, base.std_rotation_deg
+    else:
+        assert base.scan_weights is not None
+        robust = np.ones(n)
+        robust[full] = base.scan_weights
+        weights_all = robust.copy()
+        corr = pose_correlation(R, t)
+        P = _model_inverse(corr, np.linalg.eigh(corr), base.robot_error_ratio, robust)
+        W = _kron_eye3(P)
+        R_F, T_F = base.T_flange_sensor[:3, :3], base.T_flange_sensor[:3, 3]
+        C = base.sphere_centre_base_mm
+        s = np.array([normals[i] @ (_unmapped(R[i], t[i], R_F, T_F, C) - x[i]) for i in part])
+        R_F, T_F, C, s, cov = _gauss_newton_in_plane(R, t, x, normals, part, R_F, T_F, C, s, W)
+        for k, i in enumerate(part):
+            centres[i] = x[i] + s[k] * normals[i]
+        var = np.clip(np.diag(cov), 0.0, None)
+        std_t, std_r = np.sqrt(var[3:6]), np.degrees(np.sqrt(var[:3]))
+        warnings = [w for w in warnings if not w.startswith("the scans determine the hand-eye")]
+        if np.linalg.norm(std_t) > POOR_STD_MM or np.linalg.norm(std_r) > POOR_STD_DEG:
+            warnings.append(
+                f"the scans determine the hand-eye poorly (std {np.linalg.norm(std_t):.3g} "
+                f"mm, {np.linalg.norm(std_r):.3g} deg): add scans, turn the flange further"
+            )
+        note = note + (
+            f"; scan(s) {', '.join(map(str, part))} joined it with their in-plane centre only"
+        )
+    residuals = np.linalg.norm(_mapped(R, t, centres, R_F, T_F) - C, axis=1)
+    return HandEyeResult(
+        T_flange_sensor=transform_from_rt(R_F, T_F),
+        sphere_centre_base_mm=C,
+        residuals_mm=residuals,
+        residual_rms_mm=float(np.sqrt(np.mean(residuals**2))),
+        std_translation_mm=std_t,
+        std_rotation_deg=std_r,
+        warnings=tuple(warnings),
+        method="default",
+        solution=base.solution,
+        solution_note=note,
+        scan_weights=weights_all,
+        robot_error_ratio=base.robot_error_ratio,
+        centres_sensor_mm=centres,
+    )
+
+
+def _unmapped(R_i, t_i, R_F, T_F, C) -> FloatArray:
+    """The base point ``C`` in the sensor frame of scan ``i``."""
+    return np.asarray(R_F.T @ (R_i.T @ (C - t_i) - T_F), dtype=float)
+
+
+def _gauss_newton_in_plane(R, t, x, normals, part, R_F, T_F, C, s, W, iterations: int = 30):
+    """Minimise ``r^T W r`` over (R_F, T_F, C, s); scan ``part[k]``'s centre is
+    ``x_i + s_k n_i``. Returns the solution and the (9, 9) covariance of (omega, T_F, C),
+    ``s^2`` from ``3N - 9 - len(part)`` degrees of freedom."""
+    n, k = len(x), len(part)
+    rows = np.array([3 * i for i in part])
+    J = np.zeros((3 * n, 9 + k))
+    for _ in range(iterations):
+        xs = x.copy()
+        xs[part] += s[:, None] * normals[part]
+        r = (_mapped(R, t, xs, R_F, T_F) - C).reshape(-1)
+        J[:, :9] = _jacobian(R, xs, R_F)
+        m = np.einsum("nij,nj->ni", R[part], normals[part] @ R_F.T)  # R_i R_F n_i
+        J[:, 9:] = 0.0
+        for col, (row, m_i) in enumerate(zip(rows, m, strict=True)):
+            J[row : row + 3, 9 + col] = m_i
+        JtW = J.T @ W
+        step = np.linalg.solve(JtW @ J, -(JtW @ r))
+        R_F = exp_so3(step[:3]) @ R_F
+        T_F, C, s = T_F + step[3:6], C + step[6:9], s + step[9:]
+        if math.sqrt(step @ step) < GN_TOLERANCE:
+            break
+    xs = x.copy()
+    xs[part] += s[:, None] * normals[part]
+    r = (_mapped(R, t, xs, R_F, T_F) - C).reshape(-1)
+    J[:, :9] = _jacobian(R, xs, R_F)
+    s2 = float(r @ W @ r) / max(3 * n - 9 - k, 1)
+    try:
+        cov = s2 * np.linalg.inv(J.T @ W @ J)[:9, :9]
+    except np.linalg.LinAlgError:
+        cov = np.full((9, 9), np.inf)
+    return R_F, T_F, C, s, np.asarray(cov, dtype=float)
 
 
 def _mapped(R: FloatArray, t: FloatArray, x: FloatArray, R_F: FloatArray, T_F: FloatArray):
@@ -363,7 +537,7 @@ def _default(R, t, x, translation: list[int]):
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
-    return R_F, T_F, C, W, robust, warnings, equal_fit
+    return R_F, T_F, C, W, robust, warnings, equal_fit, ratio
 
 
 #: Index pattern of the cross-product matrix: ``[y]x[a, b] = sign * y[c]``.

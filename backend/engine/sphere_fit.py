@@ -96,6 +96,11 @@ class SphereFit:
         False when the side is a guess (``+plane_normal``).
     arc_span_deg : float
         Angle the kept points span about the circle centre.
+    offset_determined : bool
+        False for a stripe near the equator taken with ``in_plane_near_equator``: the
+        centre is known only within the laser plane, on the line through
+        ``circle_centre_mm`` along ``plane_normal`` (``centre_mm`` is then the circle
+        centre, ``side_determined`` False).
     """
 
     centre_mm: FloatArray
@@ -107,6 +112,7 @@ class SphereFit:
     n_points_used: int
     side_determined: bool
     arc_span_deg: float
+    offset_determined: bool = True
 
     def centre_on_side(self, direction: FloatArray) -> FloatArray:
         """The sphere centre on the side of the plane that ``direction`` (3,) points to."""
@@ -125,7 +131,16 @@ def _points(points_mm: Any, field: str) -> FloatArray:
         raise InputError(f"profile must be (N, 3) points, got shape {arr.shape}", field)
     if np.any(np.isinf(arr)):
         raise InputError("profile has an infinite coordinate", field)
-    return arr[np.all(np.isfinite(arr), axis=1)]
+    finite = np.isfinite(arr)
+    partly = np.flatnonzero(finite.any(axis=1) & ~finite.all(axis=1))
+    if len(partly):
+        k = int(partly[0])
+        raise InputError(
+            f"row {k} is partly missing (NaN or null coordinate): a missing point is a "
+            "whole null row",
+            f"{field}[{k}]",
+        )
+    return arr[finite.all(axis=1)]
 
 
 def _plane(
@@ -230,6 +245,7 @@ def sphere_centre_from_profile(
     laser_plane: tuple[FloatArray, float] | None = None,
     field: str = "profile_mm",
     options: SphereFitOptions | None = None,
+    in_plane_near_equator: bool = False,
 ) -> SphereFit:
     """Sphere centre from one laser stripe of a sphere of known radius.
 
@@ -248,6 +264,9 @@ def sphere_centre_from_profile(
     field : str
         Contract field named by errors, e.g. ``"scans[3].profile_mm"``.
     options : SphereFitOptions, optional
+    in_plane_near_equator : bool
+        A stripe too near the equator is returned with ``offset_determined = False`` (its
+        circle centre: the sphere centre within the laser plane) instead of refused.
 
     Returns
     -------
@@ -322,6 +341,20 @@ def sphere_centre_from_profile(
         )
     offset = float(np.sqrt(max(R * R - r * r, 0.0)))
     ratio = offset / R
+    circle_centre = origin + c2[0] * e1 + c2[1] * e2
+    if ratio < opts.min_offset_ratio and in_plane_near_equator:
+        return SphereFit(
+            centre_mm=circle_centre,
+            circle_centre_mm=circle_centre,
+            circle_radius_mm=float(r),
+            plane_normal=n,
+            offset_mm=offset,
+            fit_rms_mm=float(np.sqrt(np.mean(residual**2))),
+            n_points_used=len(used),
+            side_determined=False,
+            arc_span_deg=span,
+            offset_determined=False,
+        )
     if ratio < opts.min_offset_ratio:
         raise InputError(
             f"stripe too close to the sphere's equator (plane {offset:.3f} mm from the "
@@ -336,7 +369,6 @@ def sphere_centre_from_profile(
             field,
         )
 
-    circle_centre = origin + c2[0] * e1 + c2[1] * e2
     side_determined = True
     if centre_side is not None:
         direction = np.asarray(centre_side, dtype=float)

@@ -103,9 +103,16 @@ def test_flexible_bad_stripe_names_its_scan() -> None:
     rows = scans[2]["profile_mm"]
     seen = [k for k, row in enumerate(rows) if row is not None]
     scans[2]["profile_mm"] = [rows[k] for k in seen[:20]]  # a sliver of the arc
+    body = {"sphere_radius_mm": R_SPHERE, "scans": scans}
+    # The paper's method refuses the set, naming the stripe ...
     with pytest.raises(InputError, match="arc too short") as err:
-        contract.solve("flexible", {"sphere_radius_mm": R_SPHERE, "scans": scans})
+        contract.solve("flexible", {**body, "method": "paper"})
     assert err.value.field == "scans[2].profile_mm"
+    # ... the default leaves that scan out, saying why (issue 17).
+    answer = contract.solve("flexible", body)
+    used = answer["scans_used"][2]
+    assert not used["used"] and used["reason"].startswith("arc too short")
+    assert any(w.startswith("scan 2 left out: arc too short") for w in answer["warnings"])
 
 
 # ------------------------------------------------------------------------- stationary

@@ -144,3 +144,71 @@ def test_refuses_a_side_lying_in_the_plane() -> None:
     with pytest.raises(InputError, match="lies in the laser plane") as err:
         sphere_centre_from_profile(_stripe([0.0, 5.0, 150.0]), R, centre_side=np.array([1.0, 0, 0]))
     assert err.value.field == "centre_side"
+
+
+# --------------------------------------------------- what real profiles hold (issue 17)
+
+SIDE = np.array([0.0, 1.0, 0.0])
+
+
+def test_gaps_in_the_arc_leave_the_centre_within_20_microns() -> None:
+    centre = np.array([2.0, 6.0, 155.0])
+    profile = _stripe(centre, noise=0.01, outliers=0.01, seed=7, n=360)
+    seen = np.flatnonzero(np.isfinite(profile[:, 0]))
+    for start in (len(seen) // 5, len(seen) // 2, 4 * len(seen) // 5):  # three dropouts
+        profile[seen[start : start + 25]] = np.nan
+    fit = sphere_centre_from_profile(profile, R, centre_side=SIDE)
+    assert np.linalg.norm(fit.centre_mm - centre) < 0.02
+
+
+def test_partial_arc_one_side_of_the_sphere_only() -> None:
+    centre = np.array([-1.0, 5.5, 150.0])
+    profile = _stripe(centre, noise=0.01, seed=8, n=360)
+    profile[profile[:, 0] > centre[0] + 2.0] = np.nan  # a shadow hides part of the arc
+    fit = sphere_centre_from_profile(profile, R, centre_side=SIDE)
+    assert 60.0 <= fit.arc_span_deg < 130.0
+    # A short arc fixes its circle's centre well, its radius (and so the offset along the
+    # normal, y) less well: 0.02 mm in the plane, 0.05 mm in all.
+    assert np.linalg.norm((fit.centre_mm - centre)[[0, 2]]) < 0.02
+    assert np.linalg.norm(fit.centre_mm - centre) < 0.05
+
+
+def test_a_second_sphere_in_view_does_not_pull_the_first() -> None:
+    centre = np.array([0.0, 6.0, 150.0])
+    other = np.array([24.0, 4.0, 165.0])  # a second, partly seen sphere beside it
+    main = _stripe(centre, noise=0.01, seed=9, n=360)
+    second = _stripe(other, noise=0.01, seed=10, n=360)
+    second = second[np.isfinite(second[:, 0]) & (second[:, 0] > 16.0)]
+    fit = sphere_centre_from_profile(np.vstack([main, second]), R, centre_side=SIDE)
+    assert np.linalg.norm(fit.centre_mm - centre) < 0.02
+    assert fit.n_points_used <= np.sum(np.isfinite(main[:, 0]))
+
+
+def test_a_profile_of_a_few_thousand_points() -> None:
+    centre = np.array([1.5, 6.5, 160.0])
+    arc = _stripe(centre, noise=0.01, outliers=0.01, seed=11, n=3000)
+    wall = np.column_stack([np.linspace(-60, 60, 1000), np.zeros(1000), np.full(1000, 200.0)])
+    fit = sphere_centre_from_profile(np.vstack([arc, wall]), R, centre_side=SIDE)
+    assert np.linalg.norm(fit.centre_mm - centre) < 0.02
+
+
+def test_a_row_partly_nan_is_refused_naming_the_row() -> None:
+    profile = _stripe(np.array([0.0, 6.0, 150.0]))
+    k = int(np.flatnonzero(np.isfinite(profile[:, 0]))[5])
+    profile[k, 2] = np.nan
+    with pytest.raises(InputError, match=r"row .* partly missing") as err:
+        sphere_centre_from_profile(profile, R, field="scans[1].profile_mm")
+    assert err.value.field == f"scans[1].profile_mm[{k}]"
+
+
+def test_near_the_equator_the_in_plane_centre_is_returned_when_asked() -> None:
+    centre = np.array([1.0, 0.6, 150.0])  # the plane 0.6 mm from the centre: ratio 0.05
+    profile = _stripe(centre, noise=0.01, seed=12, n=360)
+    with pytest.raises(InputError, match="equator"):
+        sphere_centre_from_profile(profile, R, centre_side=SIDE)
+    fit = sphere_centre_from_profile(profile, R, in_plane_near_equator=True)
+    assert not fit.offset_determined and not fit.side_determined
+    # Within the plane (x, z) the centre is the sphere's; off it, the plane (y = 0).
+    np.testing.assert_allclose(fit.centre_mm[[0, 2]], centre[[0, 2]], atol=0.02)
+    assert abs(fit.centre_mm[1]) < 1e-9
+    np.testing.assert_allclose(np.abs(fit.plane_normal), [0.0, 1.0, 0.0], atol=1e-12)
