@@ -8,8 +8,13 @@
 2. Sphere centres: stripes of about 300 points with 0.01 mm noise and 1 % reflections on
    a 12.7 mm sphere; centre error median, p95 and max, time per stripe.
 
+3. Scan use (issue 17): sets of 10-15 rendered scans (``backend.sim.stripes``) of which 1-3
+   are near the sphere's equator or partial arcs, solved by the default through the
+   contract, against the same sets without those scans: hand-eye error (T_F mm, R_F deg).
+
 Targets (issue 4): hole median error <= half of findCirclesGrid's and p95 < 0.05 px, one
-image < 100 ms; sphere centre error < 0.02 mm in < 2 ms.
+image < 100 ms; sphere centre error < 0.02 mm in < 2 ms. Issue 17: with the equator-near or
+partial stripes the default's hand-eye error no more than 10 % worse than without them.
 """
 
 from __future__ import annotations
@@ -148,9 +153,57 @@ def bench_spheres(n_stripes: int = 200) -> None:
     )
 
 
+def _hand_eye_error(body: dict) -> tuple[float, float]:
+    from backend.engine.contract import solve
+    from backend.engine.frames import rotation_between_deg
+    from backend.sim.stripes import T_FLANGE_SENSOR
+
+    T = np.array(solve("flexible", body)["T_flange_sensor"])
+    return (
+        float(np.linalg.norm(T[:3, 3] - T_FLANGE_SENSOR[:3, 3])),
+        float(rotation_between_deg(T[:3, :3], T_FLANGE_SENSOR[:3, :3])),
+    )
+
+
+def bench_scan_use(n_sets: int = 24) -> None:
+    from backend.sim.stripes import SPHERE_RADIUS_MM, flexible_scans
+
+    rng = np.random.default_rng(17)
+    rows = {"equator": [], "partial": []}
+    for k in range(n_sets):
+        kind = "equator" if k % 2 == 0 else "partial"
+        n = int(rng.integers(10, 16))
+        bad = sorted(int(i) for i in rng.choice(n, size=int(rng.integers(1, 4)), replace=False))
+        kinds = [kind if i in bad else "cap" for i in range(n)]
+        scans, _ = flexible_scans(kinds, seed=1000 + k)
+        body = {"sphere_radius_mm": SPHERE_RADIUS_MM, "centre_side": [0, 1, 0]}
+        with_them = _hand_eye_error({**body, "scans": scans})
+        without = _hand_eye_error(
+            {**body, "scans": [s for i, s in enumerate(scans) if i not in bad]}
+        )
+        rows[kind].append((with_them, without))
+    print(f"scan use: {n_sets} sets of 10-15 scans, 1-3 of them near the equator or partial")
+    print(
+        f"  {'stripes':<10}{'sets':>5}{'T_F mm with':>13}{'without':>9}{'ratio':>7}"
+        f"{'R_F deg with':>14}{'without':>9}{'ratio':>7}"
+    )
+    for kind, pairs in rows.items():
+        a = np.array(pairs)  # (sets, with/without, t/r)
+        t_with, t_without = np.median(a[:, 0, 0]), np.median(a[:, 1, 0])
+        r_with, r_without = np.median(a[:, 0, 1]), np.median(a[:, 1, 1])
+        print(
+            f"  {kind:<10}{len(a):>5}{t_with:>13.4f}{t_without:>9.4f}{t_with / t_without:>7.3f}"
+            f"{r_with:>14.4f}{r_without:>9.4f}{r_with / r_without:>7.3f}"
+        )
+        worse = np.mean(a[:, 0, 0] > 1.1 * a[:, 1, 0])
+        print(f"    sets whose T_F error is > 10 % worse with them: {100 * worse:.0f} %")
+    print("  (medians over the sets; target: ratio <= 1.10)")
+
+
 def main() -> None:
     bench_holes()
     bench_spheres()
+    bench_scan_use()
 
 
 if __name__ == "__main__":

@@ -281,10 +281,22 @@ def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
     sub_in_plane = {kept.index(i): v for i, v in in_plane.items()}
     T_kept = T_base_flange[kept]
     motions_kept = [motions[i] for i in kept]
+    # Each stripe weighted by its fit's centre variance (a given centre: the median's).
+    fitted = [max(fits[i].centre_variance_mm2, 1e-12) for i in kept if i in fits]
+    variances = np.array(
+        [max(fits[i].centre_variance_mm2, 1e-12) if i in fits else np.median(fitted) for i in kept]
+    )
 
     def run(x_kept: FloatArray) -> HandEyeResult:
         try:
-            return solve_flexible(T_kept, x_kept, motions_kept, method, in_plane=sub_in_plane)
+            return solve_flexible(
+                T_kept,
+                x_kept,
+                motions_kept,
+                method,
+                in_plane=sub_in_plane,
+                centre_variances=variances if method == "default" else None,
+            )
         except InputError as exc:
             if len(kept) == n:
                 raise

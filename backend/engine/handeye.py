@@ -96,6 +96,8 @@ ROBOT_ERROR_LEVEL = 0.001
 #: (3.5 / sqrt(0.1)) off the others: a bad scan, not the robot's pose error, and the
 #: paper's method (no guard against it) is not offered in place of the joint solution.
 GROSS_OUTLIER_WEIGHT = 0.1
+#: Largest ratio of a scan's prior weight (from its centre variance) to the median scan's.
+PRIOR_WEIGHT_RANGE = 10.0
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,7 @@ def solve_flexible(
     motions: Sequence[str],
     method: str = "default",
     in_plane: Mapping[int, FloatArray] | None = None,
+    centre_variances: FloatArray | None = None,
 ) -> HandEyeResult:
     """Hand-eye ``T_flange_sensor`` of the flexible sensor from sphere-centre scans.
 
@@ -173,6 +176,11 @@ def solve_flexible(
         point of the line through the centre along that normal (the stripe's circle
         centre). The default solves each one's position along the line as an unknown of
         its own (:func:`_solve_in_plane`); the paper's method does not take them.
+    centre_variances : ndarray, shape (N,), optional
+        Each measured centre's variance (mm^2) per direction it fixes (the trace of its
+        covariance over 3, over 2 for an in-plane scan), e.g. from the stripe's fit: the default
+        weights scan ``i`` by ``median / variance_i`` (:func:`_prior_weights`), times
+        its robust weight. Ignored by the paper's method.
 
     Raises
     ------
@@ -202,7 +210,7 @@ def solve_flexible(
     if in_plane:
         if method != "default":
             raise InputError("the paper's method takes whole sphere centres only", "method")
-        return _solve_in_plane(T, x, list(motions), dict(in_plane))
+        return _solve_in_plane(T, x, list(motions), dict(in_plane), centre_variances)
     R, t = T[:, :3, :3], T[:, :3, 3]
     warnings = duplicate_warnings(R, t, x)
     translation = [i for i, m in enumerate(motions) if m == "translation"]
@@ -213,13 +221,16 @@ def solve_flexible(
     warnings += rotation_checks(R, rotation if method == "paper" else range(n), pairs)
     solution, note = "paper", ""
     cov, robust, ratio = None, None, 0.0
+    prior = _prior_weights(centre_variances, n)
     try:
         if method == "paper":
             R_F, T_F, more = paper_solution(R, t, x, translation, rotation)
             C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
             weights = np.eye(3 * n)
         else:
-            R_F, T_F, C, weights, robust, more, equal_fit, ratio = _default(R, t, x, translation)
+            R_F, T_F, C, weights, robust, more, equal_fit, ratio = _default(
+                R, t, x, translation, prior
+            )
             cov = _covariance(R, t, x, R_F, T_F, C, weights)
             paper, note = _versus_paper(
                 R,
@@ -264,7 +275,7 @@ def solve_flexible(
         method=method,
         solution=solution,
         solution_note=note,
-        scan_weights=robust,
+        scan_weights=None if robust is None else robust * prior,
         robot_error_ratio=ratio,
         centres_sensor_mm=x,
     )
@@ -280,8 +291,26 @@ def relabel_scans(text: str, index: Sequence[int]) -> str:
     return re.sub(r"(\bscans?(?:\(s\))?(?: |\[))(\d+(?:(?:, | and )\d+)*)", numbers, text)
 
 
+def _prior_weights(variances: FloatArray | None, n: int) -> FloatArray:
+    """Relative scan weights ``median(v) / v_i`` from centre variances, held within
+    [1 / :data:`PRIOR_WEIGHT_RANGE`, :data:`PRIOR_WEIGHT_RANGE`] (a fit's own variance
+    leaves out what it does not model: no scan outweighs the typical one by more)."""
+    if variances is None:
+        return np.ones(n)
+    v = np.asarray(variances, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise InputError("centre variances must be N positive numbers", "scans")
+    return np.asarray(
+        np.clip(np.median(v) / v, 1.0 / PRIOR_WEIGHT_RANGE, PRIOR_WEIGHT_RANGE), dtype=float
+    )
+
+
 def _solve_in_plane(
-    T: FloatArray, x: FloatArray, motions: list[str], in_plane: dict[int, FloatArray]
+    T: FloatArray,
+    x: FloatArray,
+    motions: list[str],
+    in_plane: dict[int, FloatArray],
+    centre_variances: FloatArray | None = None,
 ) -> HandEyeResult:
     """The default with some scans fixing the centre only within their laser plane.
 
@@ -311,7 +340,13 @@ def _solve_in_plane(
             raise InputError("an in-plane scan needs its laser plane's normal", f"scans[{i}]")
         normals[i] = v / np.linalg.norm(v)
     try:
-        base = solve_flexible(T[full], x[full], [motions[i] for i in full], "default")
+        base = solve_flexible(
+            T[full],
+            x[full],
+            [motions[i] for i in full],
+            "default",
+            centre_variances=None if centre_variances is None else centre_variances[full],
+        )
     except InputError as exc:
         raise InputError(
             relabel_scans(exc.message, full)
@@ -338,7 +373,11 @@ def _solve_in_plane(
         std_t, std_r = base.std_translation_mm, base.std_rotation_deg
     else:
         assert base.scan_weights is not None
+        # The whole-centre scans' weights are relative to their median: so are these.
         robust = np.ones(n)
+        if centre_variances is not None:
+            v = np.asarray(centre_variances, dtype=float)
+            robust = np.clip(np.median(v[full]) / v, 1 / PRIOR_WEIGHT_RANGE, PRIOR_WEIGHT_RANGE)
         robust[full] = base.scan_weights
         weights_all = robust.copy()
         corr = pose_correlation(R, t)
@@ -482,8 +521,11 @@ def pose_correlation(R: FloatArray, t: FloatArray) -> FloatArray:
     return np.exp(-0.5 * (dt**2 + dr**2))
 
 
-def _default(R, t, x, translation: list[int]):
+def _default(R, t, x, translation: list[int], prior: FloatArray | None = None):
+    """The joint solution; ``prior`` (N,) the scans' relative weights from their own
+    measurement (1 / centre variance, normalised), multiplying the robust ones."""
     n = len(x)
+    prior = np.ones(n) if prior is None else np.asarray(prior, dtype=float)
     warnings: list[str] = []
     start, R_translation = None, None
     if len(translation) >= 3:
@@ -516,16 +558,16 @@ def _default(R, t, x, translation: list[int]):
     corr = pose_correlation(R, t)
     corr_eig = np.linalg.eigh(corr)
     ratio, robust = 0.0, np.ones(n)
-    W = np.eye(3 * n)
+    W = np.eye(3 * n) if np.all(prior == 1.0) else _kron_eye3(np.diag(prior))
     R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     # The equal-weight fit (and the translation set's own R_F), for the robot error test.
     equal_fit = (R_F, T_F, C, R_translation)
     grid: _RemlGrid | None = None
     for _ in range(3):
-        P = _model_inverse(corr, corr_eig, ratio, np.ones(n))
+        P = _model_inverse(corr, corr_eig, ratio, prior)
         new_robust = _outlier_weights(R, t, x, R_F, T_F, C, P)
-        if grid is None or not np.array_equal(new_robust, grid.robust):
-            grid = _RemlGrid(R, corr, new_robust, corr_eig)
+        if grid is None or not np.array_equal(new_robust * prior, grid.robust):
+            grid = _RemlGrid(R, corr, new_robust * prior, corr_eig)
         new_ratio = grid.ratio(x, t, R_F)
         if new_ratio == ratio and bool(
             np.all(np.abs(new_robust - robust) <= 1e-8 + 1e-3 * np.abs(robust))  # np.allclose
@@ -533,7 +575,7 @@ def _default(R, t, x, translation: list[int]):
             break  # the weights are settled: W, and so the solution, would not change
         ratio, robust = new_ratio, new_robust
         # A down-weighted scan carries extra noise of its own, on top of the robot's.
-        W = _kron_eye3(_model_inverse(corr, corr_eig, ratio, robust))
+        W = _kron_eye3(_model_inverse(corr, corr_eig, ratio, robust * prior))
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")

@@ -29,6 +29,7 @@ is poorly measured) or too near its equator (``r`` close to ``R``: the offset
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +97,11 @@ class SphereFit:
         False when the side is a guess (``+plane_normal``).
     arc_span_deg : float
         Angle the kept points span about the circle centre.
+    centre_variance_mm2 : float
+        Variance of the centre per direction it fixes, mm^2: the trace of its covariance
+        (from the circle fit's, ``s^2 (J^T J)^-1`` over centre and radius, the offset's
+        through ``d sqrt(R^2 - r^2) / dr = -r / offset``) over 3; for an in-plane centre
+        (``offset_determined`` False) the in-plane part's over 2.
     offset_determined : bool
         False for a stripe near the equator taken with ``in_plane_near_equator``: the
         centre is known only within the laser plane, on the line through
@@ -113,6 +119,7 @@ class SphereFit:
     side_determined: bool
     arc_span_deg: float
     offset_determined: bool = True
+    centre_variance_mm2: float = 0.0
 
     def centre_on_side(self, direction: FloatArray) -> FloatArray:
         """The sphere centre on the side of the plane that ``direction`` (3,) points to."""
@@ -231,6 +238,22 @@ def _circle_geometric(
     return c, r, residual, weights
 
 
+def _fit_variances(
+    xy: FloatArray, centre: FloatArray, radius: float, residual: FloatArray
+) -> tuple[float, float]:
+    """Variance of the circle centre (trace, mm^2) and of the radius from the geometric
+    fit's Jacobian at the solution, ``s^2 (J^T J)^-1``, ``s^2 = sum(res^2) / (m - 3)``."""
+    delta = xy - centre
+    dist = np.maximum(np.linalg.norm(delta, axis=1), 1e-12)
+    J = np.column_stack([-delta / dist[:, None], -np.ones(len(xy))])
+    s2 = float(residual @ residual) / max(len(xy) - 3, 1)
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return math.inf, math.inf
+    return float(cov[0, 0] + cov[1, 1]), float(cov[2, 2])
+
+
 def _arc_span_deg(xy: FloatArray, centre: FloatArray) -> float:
     """Angle covered by the points about ``centre``: 360 minus the largest gap."""
     angles = np.sort(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]))
@@ -342,6 +365,7 @@ def sphere_centre_from_profile(
     offset = float(np.sqrt(max(R * R - r * r, 0.0)))
     ratio = offset / R
     circle_centre = origin + c2[0] * e1 + c2[1] * e2
+    in_plane_var, offset_var = _fit_variances(used, c2, r, residual)
     if ratio < opts.min_offset_ratio and in_plane_near_equator:
         return SphereFit(
             centre_mm=circle_centre,
@@ -354,6 +378,7 @@ def sphere_centre_from_profile(
             side_determined=False,
             arc_span_deg=span,
             offset_determined=False,
+            centre_variance_mm2=in_plane_var / 2.0,
         )
     if ratio < opts.min_offset_ratio:
         raise InputError(
@@ -393,4 +418,5 @@ def sphere_centre_from_profile(
         n_points_used=len(used),
         side_determined=side_determined,
         arc_span_deg=span,
+        centre_variance_mm2=(in_plane_var + offset_var * (r / offset) ** 2) / 3.0,
     )

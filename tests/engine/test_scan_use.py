@@ -151,3 +151,30 @@ def test_a_row_partly_null_is_refused_naming_the_row() -> None:
     with pytest.raises(InputError, match="partly missing") as err:
         _solve(scans)
     assert err.value.field == f"scans[4].profile_mm[{k}]"
+
+
+def test_stripes_are_weighted_by_their_fit_variance() -> None:
+    kinds = list(CAP)
+    kinds[6] = kinds[10] = "partial"
+    scans, _ = flexible_scans(kinds, seed=7)
+    used = _usage(_solve(scans))
+    cap = np.median([used[i]["weight"] for i in range(12) if kinds[i] == "cap"])
+    # A short arc's centre is the less certain (its radius, so its offset): it weighs less.
+    for i in (6, 10):
+        assert used[i]["used"] and used[i]["fixes"] == "centre"
+        assert used[i]["weight"] < 0.5 * cap
+
+
+def test_the_fit_variance_follows_the_noise() -> None:
+    from backend.engine.sphere_fit import sphere_centre_from_profile
+    from backend.sim.render import laser_stripe_on_sphere
+    from backend.sim.stripes import IMAGE_SIZE, K_LASER, PLANE_XZ
+
+    centre = np.array([0.0, 6.0, 150.0])
+    var = []
+    for noise in (0.01, 0.02):
+        profile = laser_stripe_on_sphere(
+            centre, SPHERE_RADIUS_MM, PLANE_XZ, K_LASER, IMAGE_SIZE, 300, noise, 0.0, 3
+        )
+        var.append(sphere_centre_from_profile(profile, SPHERE_RADIUS_MM).centre_variance_mm2)
+    assert var[1] / var[0] == pytest.approx(4.0, rel=0.25)
