@@ -208,8 +208,19 @@ def hand_eye_text(s: WizardState) -> str:
         "| scan | motion | residual mm |",
         "|---|---|---|",
     ]
+    # How the solve used each scan (issue 17): a left-out or in-plane scan says so; a
+    # retake is still the first advice (the default only makes the best of what it has).
+    usage = {u["scan"]: u for u in result.get("scans_used") or []}
     for i, (scan, r) in enumerate(zip(s.scans, result["residuals_mm"], strict=False)):
-        rows.append(f"| {i + 1} | {scan.motion} | {r:.4f} |")
+        use = usage.get(i, {})
+        if r is None:
+            rows.append(
+                f"| {i + 1} | {scan.motion} | retake it: left out ({use.get('reason', '')}) |"
+            )
+        elif use.get("fixes") == "in-plane centre":
+            rows.append(f"| {i + 1} | {scan.motion} | {r:.4f} (retake it: in-plane only) |")
+        else:
+            rows.append(f"| {i + 1} | {scan.motion} | {r:.4f} |")
     return "\n".join(rows)
 
 

@@ -112,3 +112,46 @@ def test_the_back_to_nominal_dialog_states_the_predicted_loss() -> None:
     assert "points move" not in texts.nominal_confirm_text(
         {**preview, "point_difference_mm": None}, "x"
     )
+
+
+def test_the_hand_eye_table_says_which_scans_were_left_out_and_advises_a_retake() -> None:
+    from frontend.wizard.state import Scan
+
+    pose = np.eye(4).tolist()
+    state = WizardState(
+        scans=[Scan("translation", pose), Scan("rotation", pose), Scan("rotation", pose)],
+        hand_eye={
+            "id": 3,
+            "kind": "flexible",
+            "session_id": 9,
+            "T": np.eye(4).tolist(),
+            "result": {
+                "residual_rms_mm": 0.01,
+                "residuals_mm": [0.012, None, 0.008],
+                "warnings": ["scan 1 left out: arc too short"],
+                "scans_used": [
+                    {"scan": 0, "used": True, "fixes": "centre", "weight": 1.0, "reason": ""},
+                    {
+                        "scan": 1,
+                        "used": False,
+                        "fixes": None,
+                        "weight": 0.0,
+                        "reason": "arc too short",
+                    },
+                    {
+                        "scan": 2,
+                        "used": True,
+                        "fixes": "in-plane centre",
+                        "weight": 1.0,
+                        "reason": "near the equator",
+                    },
+                ],
+            },
+        },
+    )
+    rows = texts.hand_eye_text(state).splitlines()
+    assert rows[-3:] == [
+        "| 1 | translation | 0.0120 |",
+        "| 2 | rotation | retake it: left out (arc too short) |",
+        "| 3 | rotation | 0.0080 (retake it: in-plane only) |",
+    ]
