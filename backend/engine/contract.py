@@ -12,7 +12,8 @@ Raw inputs go to the sensing steps: a scan's ``profile_mm`` to
 :func:`backend.engine.holes.hole_centres_from_image`. When a stripe cannot tell which side
 of the laser plane the sphere centre is on (the plane passes through the sensor origin)
 and the body gives no ``centre_side``, both sides are solved and the one whose scans agree
-better (lower residual RMS) is kept and reported.
+better (lower residual RMS) is kept and reported. The default method uses each stripe for
+what it fixes (:func:`_flexible`); ``method: "paper"`` refuses at the first it cannot use.
 """
 
 from __future__ import annotations

@@ -24,7 +24,12 @@ centre (the paper's "sphere-center at one robot position by one laser shoot"):
 A stripe is refused, with the reason, when its arc spans too small an angle, when the plane
 cuts the sphere too near its rim (small ``r``: the offset barely depends on ``r`` but ``r``
 is poorly measured) or too near its equator (``r`` close to ``R``: the offset
-``sqrt(R^2 - r^2)`` is infinitely sensitive to ``r``), or when the fitted ``r`` exceeds ``R``.
+``sqrt(R^2 - r^2)`` is infinitely sensitive to ``r``), or when the fitted ``r`` exceeds ``R``;
+near the equator the caller may instead take the in-plane centre
+(``in_plane_near_equator``: the contract's default method does). A row partly NaN is
+refused naming it (a missing point is a whole ``null`` row). Each fit gives its centre's
+variance (the circle fit's covariance, the offset's through ``-r / offset``), by which the
+default weights the scans.
 """
 
 from __future__ import annotations
