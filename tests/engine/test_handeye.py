@@ -371,3 +371,45 @@ def test_bad_arguments_name_their_field() -> None:
         solve_flexible(poses, bad, motions)
     with pytest.raises(InputError, match="at least 4 scans"):
         solve_flexible(poses[:3], x[:3], motions[:3])
+
+
+# ------------------------------------------ scans fixing the centre in-plane (issue 17)
+
+
+def test_in_plane_scans_recover_the_truth_exactly(exact) -> None:
+    """Two scans move their centre 3 mm along an arbitrary plane normal (what a stripe
+    near the equator knows): the default solves their offsets with the hand-eye."""
+    n_scans = len(exact.centres_sensor_mm)
+    x = exact.centres_sensor_mm.copy()
+    normals = {n_scans - 1: np.array([0.0, 1.0, 0.0]), 2: np.array([0.6, 0.0, 0.8])}
+    for i, n in normals.items():
+        x[i] = x[i] + 3.0 * n
+    result = solve_flexible(exact.T_base_flange, x, exact.motions, in_plane=normals)
+    assert np.allclose(result.T_flange_sensor, exact.T_flange_sensor, atol=1e-6)
+    assert np.allclose(result.sphere_centre_base_mm, exact.sphere_centre_base_mm, atol=1e-6)
+    assert result.centres_sensor_mm is not None
+    assert np.allclose(result.centres_sensor_mm, exact.centres_sensor_mm, atol=1e-6)
+    assert result.residual_rms_mm < 1e-6
+    with pytest.raises(InputError, match="whole sphere centres only"):
+        solve_flexible(exact.T_base_flange, x, exact.motions, "paper", in_plane=normals)
+
+
+def test_too_few_whole_centres_are_refused_naming_the_in_plane_scans(exact) -> None:
+    n_scans = len(exact.centres_sensor_mm)
+    normals = {i: np.array([0.0, 0.0, 1.0]) for i in range(n_scans - 3)}
+    with pytest.raises(InputError, match="only 3 scan") as err:
+        solve_flexible(
+            exact.T_base_flange, exact.centres_sensor_mm, exact.motions, in_plane=normals
+        )
+    assert "scan(s) 0, 1, 2" in err.value.message and err.value.field == "scans"
+
+
+def test_scan_numbers_of_a_subset_are_relabelled() -> None:
+    from backend.engine.handeye import relabel_scans
+
+    index = [0, 2, 5, 7]
+    assert relabel_scans("scan 1 disagrees", index) == "scan 2 disagrees"
+    assert relabel_scans("scans 0 and 3 are duplicates", index) == "scans 0 and 7 are duplicates"
+    assert relabel_scans("scan(s) 1, 2 far off", index) == "scan(s) 2, 5 far off"
+    assert relabel_scans("scans[3].T_base_flange", index) == "scans[7].T_base_flange"
+    assert relabel_scans("4 scans, span 3 mm", index) == "4 scans, span 3 mm"
