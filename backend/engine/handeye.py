@@ -387,6 +387,30 @@ def _solve_in_plane(
         C = base.sphere_centre_base_mm
         s = np.array([normals[i] @ (_unmapped(R[i], t[i], R_F, T_F, C) - x[i]) for i in part])
         R_F, T_F, C, s, cov = _gauss_newton_in_plane(R, t, x, normals, part, R_F, T_F, C, s, W)
+        # An in-plane scan far off the others (in robust standard deviations of the
+        # whole-centre scans' residuals) is down-weighted as they would be (1 / u^2),
+        # re-solved until the weights settle (at most 3 rounds, as for the others).
+        prior_part = robust[part].copy()
+        flagged = np.zeros(len(part), dtype=bool)
+        for _ in range(3):
+            xs = x.copy()
+            xs[part] += s[:, None] * normals[part]
+            norms = np.linalg.norm(_mapped(R, t, xs, R_F, T_F) - C, axis=1)
+            sigma = _median(norms[full]) / 1.5382 + 1e-12
+            u = norms[part] / (OUTLIER_K * sigma)
+            new = np.where(u <= 1.0, 1.0, 1.0 / np.maximum(u, 1.0) ** 2) * prior_part
+            if np.allclose(new, robust[part], rtol=1e-3, atol=1e-8):
+                break
+            flagged |= u > 1.0
+            robust[part] = new
+            P = _model_inverse(corr, np.linalg.eigh(corr), base.robot_error_ratio, robust)
+            W = _kron_eye3(P)
+            R_F, T_F, C, s, cov = _gauss_newton_in_plane(R, t, x, normals, part, R_F, T_F, C, s, W)
+        weights_all = robust.copy()
+        for k in np.flatnonzero(flagged & (robust[part] < 0.5 * prior_part)):
+            warnings.append(
+                f"scan {part[k]} disagrees with the others (down-weighted as an outlier)"
+            )
         for k, i in enumerate(part):
             centres[i] = x[i] + s[k] * normals[i]
         var = np.clip(np.diag(cov), 0.0, None)

@@ -413,3 +413,15 @@ def test_scan_numbers_of_a_subset_are_relabelled() -> None:
     assert relabel_scans("scan(s) 1, 2 far off", index) == "scan(s) 2, 5 far off"
     assert relabel_scans("scans[3].T_base_flange", index) == "scans[7].T_base_flange"
     assert relabel_scans("4 scans, span 3 mm", index) == "4 scans, span 3 mm"
+
+
+def test_an_in_plane_scan_far_off_the_others_is_down_weighted(exact) -> None:
+    rng = np.random.default_rng(4)
+    x = exact.centres_sensor_mm + rng.normal(0.0, 0.01, exact.centres_sensor_mm.shape)
+    normals = {2: np.array([0.0, 0.0, 1.0]), 5: np.array([0.0, 1.0, 0.0])}
+    x[5] += [2.0, 0.0, 0.0]  # 2 mm off within its plane: a bad stripe
+    result = solve_flexible(exact.T_base_flange, x, exact.motions, in_plane=normals)
+    assert result.scan_weights is not None
+    assert result.scan_weights[5] < 0.01 and result.scan_weights[2] == 1.0
+    assert "scan 5 disagrees with the others (down-weighted as an outlier)" in result.warnings
+    assert translation_error_mm(result.T_flange_sensor, exact.T_flange_sensor) < 0.1
