@@ -407,10 +407,10 @@ def _solve_in_plane(
             W = _kron_eye3(P)
             R_F, T_F, C, s, cov = _gauss_newton_in_plane(R, t, x, normals, part, R_F, T_F, C, s, W)
         weights_all = robust.copy()
-        for k in np.flatnonzero(flagged & (robust[part] < 0.5 * prior_part)):
-            warnings.append(
-                f"scan {part[k]} disagrees with the others (down-weighted as an outlier)"
-            )
+        warnings += [
+            f"scan {part[int(j)]} disagrees with the others (down-weighted as an outlier)"
+            for j in np.flatnonzero(flagged & (robust[part] < 0.5 * prior_part))
+        ]
         for k, i in enumerate(part):
             centres[i] = x[i] + s[k] * normals[i]
         var = np.clip(np.diag(cov), 0.0, None)
