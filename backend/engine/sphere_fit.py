@@ -24,11 +24,17 @@ centre (the paper's "sphere-center at one robot position by one laser shoot"):
 A stripe is refused, with the reason, when its arc spans too small an angle, when the plane
 cuts the sphere too near its rim (small ``r``: the offset barely depends on ``r`` but ``r``
 is poorly measured) or too near its equator (``r`` close to ``R``: the offset
-``sqrt(R^2 - r^2)`` is infinitely sensitive to ``r``), or when the fitted ``r`` exceeds ``R``.
+``sqrt(R^2 - r^2)`` is infinitely sensitive to ``r``), or when the fitted ``r`` exceeds ``R``;
+near the equator the caller may instead take the in-plane centre
+(``in_plane_near_equator``: the contract's default method does). A row partly NaN is
+refused naming it (a missing point is a whole ``null`` row). Each fit gives its centre's
+variance (the circle fit's covariance, the offset's through ``-r / offset``), by which the
+default weights the scans.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +102,16 @@ class SphereFit:
         False when the side is a guess (``+plane_normal``).
     arc_span_deg : float
         Angle the kept points span about the circle centre.
+    centre_variance_mm2 : float
+        Variance of the centre per direction it fixes, mm^2: the trace of its covariance
+        (from the circle fit's, ``s^2 (J^T J)^-1`` over centre and radius, the offset's
+        through ``d sqrt(R^2 - r^2) / dr = -r / offset``) over 3; for an in-plane centre
+        (``offset_determined`` False) the in-plane part's over 2.
+    offset_determined : bool
+        False for a stripe near the equator taken with ``in_plane_near_equator``: the
+        centre is known only within the laser plane, on the line through
+        ``circle_centre_mm`` along ``plane_normal`` (``centre_mm`` is then the circle
+        centre, ``side_determined`` False).
     """
 
     centre_mm: FloatArray
@@ -107,6 +123,8 @@ class SphereFit:
     n_points_used: int
     side_determined: bool
     arc_span_deg: float
+    offset_determined: bool = True
+    centre_variance_mm2: float = 0.0
 
     def centre_on_side(self, direction: FloatArray) -> FloatArray:
         """The sphere centre on the side of the plane that ``direction`` (3,) points to."""
@@ -125,7 +143,16 @@ def _points(points_mm: Any, field: str) -> FloatArray:
         raise InputError(f"profile must be (N, 3) points, got shape {arr.shape}", field)
     if np.any(np.isinf(arr)):
         raise InputError("profile has an infinite coordinate", field)
-    return arr[np.all(np.isfinite(arr), axis=1)]
+    finite = np.isfinite(arr)
+    partly = np.flatnonzero(finite.any(axis=1) & ~finite.all(axis=1))
+    if len(partly):
+        k = int(partly[0])
+        raise InputError(
+            f"row {k} is partly missing (NaN or null coordinate): a missing point is a "
+            "whole null row",
+            f"{field}[{k}]",
+        )
+    return arr[finite.all(axis=1)]
 
 
 def _plane(
@@ -216,6 +243,22 @@ def _circle_geometric(
     return c, r, residual, weights
 
 
+def _fit_variances(
+    xy: FloatArray, centre: FloatArray, radius: float, residual: FloatArray
+) -> tuple[float, float]:
+    """Variance of the circle centre (trace, mm^2) and of the radius from the geometric
+    fit's Jacobian at the solution, ``s^2 (J^T J)^-1``, ``s^2 = sum(res^2) / (m - 3)``."""
+    delta = xy - centre
+    dist = np.maximum(np.linalg.norm(delta, axis=1), 1e-12)
+    J = np.column_stack([-delta / dist[:, None], -np.ones(len(xy))])
+    s2 = float(residual @ residual) / max(len(xy) - 3, 1)
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return math.inf, math.inf
+    return float(cov[0, 0] + cov[1, 1]), float(cov[2, 2])
+
+
 def _arc_span_deg(xy: FloatArray, centre: FloatArray) -> float:
     """Angle covered by the points about ``centre``: 360 minus the largest gap."""
     angles = np.sort(np.arctan2(xy[:, 1] - centre[1], xy[:, 0] - centre[0]))
@@ -230,6 +273,7 @@ def sphere_centre_from_profile(
     laser_plane: tuple[FloatArray, float] | None = None,
     field: str = "profile_mm",
     options: SphereFitOptions | None = None,
+    in_plane_near_equator: bool = False,
 ) -> SphereFit:
     """Sphere centre from one laser stripe of a sphere of known radius.
 
@@ -248,6 +292,9 @@ def sphere_centre_from_profile(
     field : str
         Contract field named by errors, e.g. ``"scans[3].profile_mm"``.
     options : SphereFitOptions, optional
+    in_plane_near_equator : bool
+        A stripe too near the equator is returned with ``offset_determined = False`` (its
+        circle centre: the sphere centre within the laser plane) instead of refused.
 
     Returns
     -------
@@ -322,6 +369,22 @@ def sphere_centre_from_profile(
         )
     offset = float(np.sqrt(max(R * R - r * r, 0.0)))
     ratio = offset / R
+    circle_centre = origin + c2[0] * e1 + c2[1] * e2
+    in_plane_var, offset_var = _fit_variances(used, c2, r, residual)
+    if ratio < opts.min_offset_ratio and in_plane_near_equator:
+        return SphereFit(
+            centre_mm=circle_centre,
+            circle_centre_mm=circle_centre,
+            circle_radius_mm=float(r),
+            plane_normal=n,
+            offset_mm=offset,
+            fit_rms_mm=float(np.sqrt(np.mean(residual**2))),
+            n_points_used=len(used),
+            side_determined=False,
+            arc_span_deg=span,
+            offset_determined=False,
+            centre_variance_mm2=in_plane_var / 2.0,
+        )
     if ratio < opts.min_offset_ratio:
         raise InputError(
             f"stripe too close to the sphere's equator (plane {offset:.3f} mm from the "
@@ -336,7 +399,6 @@ def sphere_centre_from_profile(
             field,
         )
 
-    circle_centre = origin + c2[0] * e1 + c2[1] * e2
     side_determined = True
     if centre_side is not None:
         direction = np.asarray(centre_side, dtype=float)
@@ -361,4 +423,5 @@ def sphere_centre_from_profile(
         n_points_used=len(used),
         side_determined=side_determined,
         arc_span_deg=span,
+        centre_variance_mm2=(in_plane_var + offset_var * (r / offset) ** 2) / 3.0,
     )
