@@ -1,4 +1,4 @@
-"""Rigid frames: homogeneous transforms, KUKA A/B/C angles, pose parsing.
+"""Rigid frames: homogeneous transforms, the robot makers' pose forms, pose parsing.
 
 Conventions (``docs/conventions.md``, ``../shared/CONTRACT.md``):
 
@@ -10,6 +10,12 @@ Conventions (``docs/conventions.md``, ``../shared/CONTRACT.md``):
 - Lengths in millimetres; angles in degrees only where a name says ``deg``.
 - KUKA ``xyzabc``: position ``(x, y, z)`` in mm and the rotation
   ``R = Rz(a) @ Ry(b) @ Rx(c)``, angles in degrees (intrinsic Z-Y'-X'').
+- FANUC ``xyzwpr``: position in mm and ``R = Rz(r) @ Ry(p) @ Rx(w)``, degrees: the same
+  matrix as KUKA's with the angles listed the other way round (``w = c``, ``p = b``,
+  ``r = a``), i.e. fixed-axis rotations about x by ``w``, then y by ``p``, then z by ``r``.
+- ABB ``xyzq``: position in mm and the unit quaternion ``[q1, q2, q3, q4]`` scalar first
+  (``q1 = w``); a quaternion off unit length by at most :data:`QUATERNION_NORM_TOLERANCE`
+  is normalised, one further off is refused.
 """
 
 from __future__ import annotations
@@ -34,6 +40,16 @@ AXES = ("x", "y", "z")
 #: Published or rounded matrices (the paper's section 4.2 hand-eye) sit near 1e-4; they are
 #: accepted and projected onto SO(3).
 ORTHONORMALITY_TOLERANCE = 1e-3
+
+#: Largest ``| |q| - 1 |`` of an input quaternion (ABB ``xyzq``) that is normalised rather
+#: than refused. A quaternion printed with 4 decimals is off by up to ~1e-4; the rotation
+#: of ``q / |q|`` then differs from the one meant by well under a thousandth of a degree.
+#: Same order as :data:`ORTHONORMALITY_TOLERANCE` (``R^T R - I`` of ``|q| = 1 + e`` is
+#: about ``4 e``).
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+#: The pose forms read beside a 4x4 list, with the number of values each holds.
+POSE_FORMS = {"xyzabc": 6, "xyzwpr": 6, "xyzq": 7}
 
 
 def transform_from_rt(R: FloatArray, t: FloatArray | Sequence[float]) -> FloatArray:
@@ -111,18 +127,24 @@ def rotation_from_abc(a_deg: float, b_deg: float, c_deg: float) -> FloatArray:
 def abc_from_rotation(R: FloatArray) -> FloatArray:
     """KUKA ``[a, b, c]`` in degrees from a rotation, with ``b`` in [-90, 90].
 
-    At the gimbal lock (``|b| = 90``) only ``a - c`` (``b = +90``) or ``a + c``
-    (``b = -90``) is defined; ``c = 0`` is chosen, as KUKA controllers do.
+    ``b = atan2(-R[2, 0], hypot(R[0, 0], R[1, 0]))`` (accurate up to the lock, where an
+    ``arcsin`` loses half the digits), ``a = atan2(R[1, 0], R[0, 0])``, and ``c`` from
+    what is left, ``(Rz(a) Ry(b))^T R = Rx(c)``, so that the angles give ``R`` back to
+    rounding however close to the lock (``a`` and ``c`` alone are ill-conditioned there,
+    their combination is not). At the gimbal lock (``|b| = 90`` to 1e-12 rad) only
+    ``a - c`` (``b = +90``) or ``a + c`` (``b = -90``) is defined; ``c = 0`` is chosen, as
+    KUKA controllers do.
     """
-    sb = -R[2, 0]
-    b = np.degrees(np.arcsin(np.clip(sb, -1.0, 1.0)))
-    if abs(R[2, 0]) < 1.0 - 1e-12:
-        a = np.degrees(np.arctan2(R[1, 0], R[0, 0]))
-        c = np.degrees(np.arctan2(R[2, 1], R[2, 2]))
+    cos_b = math.hypot(float(R[0, 0]), float(R[1, 0]))
+    b = math.atan2(-float(R[2, 0]), cos_b)
+    if cos_b > 1e-12:
+        a = math.atan2(float(R[1, 0]), float(R[0, 0]))
+        M = (rot_z(math.degrees(a)) @ rot_y(math.degrees(b))).T @ R
+        c = math.atan2(float(M[2, 1]), float(M[1, 1]))
     else:
+        a = math.atan2(-float(R[0, 1]), float(R[1, 1]))
         c = 0.0
-        a = np.degrees(np.arctan2(-R[0, 1], R[1, 1]))
-    return np.array([a, b, c])
+    return np.degrees(np.array([a, b, c]))
 
 
 def transform_from_xyzabc(xyzabc: Sequence[float] | FloatArray) -> FloatArray:
@@ -134,6 +156,90 @@ def transform_from_xyzabc(xyzabc: Sequence[float] | FloatArray) -> FloatArray:
 def xyzabc_from_transform(T: FloatArray) -> FloatArray:
     """KUKA ``[x, y, z, a, b, c]`` (mm, degrees) from ``T``."""
     return np.concatenate([T[:3, 3], abc_from_rotation(T[:3, :3])])
+
+
+def rotation_from_wpr(w_deg: float, p_deg: float, r_deg: float) -> FloatArray:
+    """FANUC W/P/R: ``R = Rz(r) @ Ry(p) @ Rx(w)``, angles in degrees."""
+    return rot_z(r_deg) @ rot_y(p_deg) @ rot_x(w_deg)
+
+
+def wpr_from_rotation(R: FloatArray) -> FloatArray:
+    """FANUC ``[w, p, r]`` in degrees from a rotation, with ``p`` in [-90, 90].
+
+    KUKA's ``[a, b, c]`` reversed (:func:`abc_from_rotation`); at the gimbal lock
+    (``|p| = 90``) ``w = 0`` is chosen.
+    """
+    return abc_from_rotation(R)[::-1].copy()
+
+
+def transform_from_xyzwpr(xyzwpr: Sequence[float] | FloatArray) -> FloatArray:
+    """``T`` from FANUC ``[x, y, z, w, p, r]`` (mm, degrees)."""
+    x, y, z, w, p, r = (float(v) for v in xyzwpr)
+    return transform_from_rt(rotation_from_wpr(w, p, r), [x, y, z])
+
+
+def xyzwpr_from_transform(T: FloatArray) -> FloatArray:
+    """FANUC ``[x, y, z, w, p, r]`` (mm, degrees) from ``T``."""
+    return np.concatenate([T[:3, 3], wpr_from_rotation(T[:3, :3])])
+
+
+def rotation_from_wxyz(q: Sequence[float] | FloatArray, field: str = "q") -> FloatArray:
+    """Rotation of a quaternion ``[w, x, y, z]`` (scalar first, ABB's ``q1..q4``).
+
+    ``q`` and ``-q`` give the same rotation. A quaternion within
+    :data:`QUATERNION_NORM_TOLERANCE` of unit length is normalised first.
+
+    Raises
+    ------
+    InputError
+        Naming ``field``: ``| |q| - 1 |`` over the tolerance.
+    """
+    w, x, y, z = (float(v) for v in q)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE:
+        raise InputError(
+            f"the quaternion [q1, q2, q3, q4] must be of unit length: |q| = {norm:.6g} "
+            f"(accepted within {QUATERNION_NORM_TOLERANCE:g} of 1, then normalised)",
+            field,
+        )
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return np.array(
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+            [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+            [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        ]
+    )
+
+
+def transform_from_xyzq(xyzq: Sequence[float] | FloatArray, field: str = "xyzq") -> FloatArray:
+    """``T`` from ABB ``[x, y, z, q1, q2, q3, q4]`` (mm; unit quaternion, ``q1 = w``).
+
+    Raises
+    ------
+    InputError
+        Naming ``field``: the quaternion is not of unit length (:func:`rotation_from_wxyz`).
+    """
+    values = [float(v) for v in xyzq]
+    return transform_from_rt(rotation_from_wxyz(values[3:], field), values[:3])
+
+
+def xyzq_from_transform(T: FloatArray) -> FloatArray:
+    """ABB ``[x, y, z, q1, q2, q3, q4]`` from ``T``: the unit quaternion with ``q1 >= 0``."""
+    return np.concatenate([T[:3, 3], wxyz_from_rotation(T[:3, :3])])
+
+
+def transform_from_form(form: str, values: Sequence[float] | FloatArray, field: str) -> FloatArray:
+    """``T`` from the values of one of :data:`POSE_FORMS` (``"xyzabc"``, ``"xyzwpr"``,
+    ``"xyzq"``), checked as :func:`parse_pose` checks them; refusals name ``field``."""
+    if form not in POSE_FORMS:
+        raise InputError(f"unknown pose form {form!r}: one of {', '.join(POSE_FORMS)}", field)
+    arr = _finite_array(values, (POSE_FORMS[form],), field)
+    if form == "xyzabc":
+        return transform_from_xyzabc(arr)
+    if form == "xyzwpr":
+        return transform_from_xyzwpr(arr)
+    return transform_from_xyzq(arr, field)
 
 
 def orthonormalize(M: FloatArray) -> FloatArray:
@@ -234,20 +340,34 @@ def parse_vector(value: Any, field: str, length: int = 3) -> FloatArray:
 
 
 def parse_pose(value: Any, field: str) -> FloatArray:
-    """A pose as the contract accepts it: a 4x4 nested list or ``{"xyzabc": [...]}``.
+    """A pose as the contract accepts it: a 4x4 nested list, ``{"xyzabc": [x, y, z, a, b,
+    c]}`` (KUKA), ``{"xyzwpr": [x, y, z, w, p, r]}`` (FANUC) or ``{"xyzq": [x, y, z, q1,
+    q2, q3, q4]}`` (ABB, scalar first).
 
     The rotation block must be orthonormal to :data:`ORTHONORMALITY_TOLERANCE`; it is
-    then projected exactly onto SO(3). The last row must be ``[0, 0, 0, 1]``.
+    then projected exactly onto SO(3). The last row must be ``[0, 0, 0, 1]``. A
+    quaternion must be of unit length to :data:`QUATERNION_NORM_TOLERANCE`; it is then
+    normalised.
 
     Raises
     ------
     InputError
-        Naming ``field`` (or ``field + ".xyzabc"``) and what is wrong.
+        Naming ``field`` (or ``field + ".xyzabc"`` ...) and what is wrong; a mapping with
+        two forms at once, or with an unknown key, names ``field``.
     """
     if isinstance(value, dict):
-        if set(value) != {"xyzabc"}:
-            raise InputError('a pose is a 4x4 list or {"xyzabc": [x, y, z, a, b, c]}', field)
-        return transform_from_xyzabc(_finite_array(value["xyzabc"], (6,), f"{field}.xyzabc"))
+        forms = [key for key in value if key in POSE_FORMS]
+        if len(forms) > 1:
+            raise InputError(
+                f"a pose is given in one form, not {' and '.join(forms)} at once", field
+            )
+        if len(value) != 1 or not forms:
+            raise InputError(
+                'a pose is a 4x4 list or one of {"xyzabc": [x, y, z, a, b, c]}, '
+                '{"xyzwpr": [x, y, z, w, p, r]}, {"xyzq": [x, y, z, q1, q2, q3, q4]}',
+                field,
+            )
+        return transform_from_form(forms[0], value[forms[0]], f"{field}.{forms[0]}")
     T = _finite_array(value, (4, 4), field)
     if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
         raise InputError("last row of a homogeneous transform must be [0, 0, 0, 1]", field)
