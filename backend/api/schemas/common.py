@@ -23,8 +23,13 @@ from pydantic import (
     Field,
     StringConstraints,
     Tag,
+    field_validator,
+    model_validator,
 )
 
+from backend.engine.errors import InputError
+from backend.engine.frames import POSE_FORMS as FRAME_POSE_FORMS
+from backend.engine.frames import rotation_from_wxyz
 from backend.services.times import measured_at_problem, query_bound_problem, utc
 
 
@@ -69,21 +74,71 @@ Matrix4 = Annotated[
 Cycle = Annotated[int, Field(strict=True, ge=0, le=2**31 - 1)]
 
 
-class XyzAbc(Strict):
+#: The pose forms beside a 4x4 matrix (``backend.engine.frames.POSE_FORMS``).
+POSE_FORMS = tuple(FRAME_POSE_FORMS)
+
+
+class _PoseForm(Strict):
+    """One of the robot makers' pose forms: a mapping with exactly one key."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_form(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            forms = [key for key in value if key in POSE_FORMS]
+            if len(forms) > 1:
+                raise ValueError(f"a pose is given in one form, not {' and '.join(forms)} at once")
+        return value
+
+
+class XyzAbc(_PoseForm):
     """KUKA pose ``[x, y, z, a, b, c]``: mm and degrees, ``R = Rz(a) Ry(b) Rx(c)``."""
 
     xyzabc: tuple[Coordinate, Coordinate, Coordinate, Coordinate, Coordinate, Coordinate]
 
 
+class XyzWpr(_PoseForm):
+    """FANUC pose ``[x, y, z, w, p, r]``: mm and degrees, ``R = Rz(r) Ry(p) Rx(w)``."""
+
+    xyzwpr: tuple[Coordinate, Coordinate, Coordinate, Coordinate, Coordinate, Coordinate]
+
+
+class XyzQ(_PoseForm):
+    """ABB pose ``[x, y, z, q1, q2, q3, q4]``: mm and a unit quaternion, scalar first
+    (``q1 = w``); within ``frames.QUATERNION_NORM_TOLERANCE`` of unit length, else refused."""
+
+    xyzq: tuple[Coordinate, Coordinate, Coordinate, Coordinate, Coordinate, Coordinate, Coordinate]
+
+    @field_validator("xyzq")
+    @classmethod
+    def _unit_quaternion(cls, xyzq: tuple[float, ...]) -> tuple[float, ...]:
+        try:
+            rotation_from_wxyz(xyzq[3:])
+        except InputError as exc:
+            raise ValueError(exc.message) from exc
+        return xyzq
+
+
 def _pose_form(value: Any) -> str:
-    return "<xyzabc>" if isinstance(value, dict | XyzAbc) else "<4x4>"
+    """The union's tag: a mapping's first pose-form key (``{}`` and unknown keys: KUKA's,
+    whose refusal names them), a list the 4x4."""
+    if isinstance(value, BaseModel):
+        value = value.model_dump()
+    if isinstance(value, dict):
+        return f"<{next((key for key in value if key in POSE_FORMS), 'xyzabc')}>"
+    return "<4x4>"
 
 
-#: A pose: a 4x4 matrix or ``{"xyzabc"}``, told apart by its JSON form, so that a refusal
-#: names the one form meant (``T_base_flange[0][3]``), not both. The tags, in ``<>``, are
-#: left out of a refusal's field (``backend.api.errors.field_path``).
+#: A pose: a 4x4 matrix, ``{"xyzabc"}`` (KUKA), ``{"xyzwpr"}`` (FANUC) or ``{"xyzq"}``
+#: (ABB), told apart by its JSON form (the key of a mapping), so that a refusal names the
+#: one form meant (``T_base_flange[0][3]``, ``T_base_flange.xyzq``), not all. Two forms at
+#: once are refused naming the pose. The tags, in ``<>``, are left out of a refusal's
+#: field (``backend.api.errors.field_path``).
 Pose = Annotated[
-    Annotated[Matrix4, Tag("<4x4>")] | Annotated[XyzAbc, Tag("<xyzabc>")],
+    Annotated[Matrix4, Tag("<4x4>")]
+    | Annotated[XyzAbc, Tag("<xyzabc>")]
+    | Annotated[XyzWpr, Tag("<xyzwpr>")]
+    | Annotated[XyzQ, Tag("<xyzq>")],
     Discriminator(_pose_form),
 ]
 
