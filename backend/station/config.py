@@ -9,7 +9,10 @@ measures each, the taught robot pose (KUKA ``xyzabc``) of each flexible point, a
 role (``A`` slot, ``B`` hole, ``C`` plane, section 2.2) of the three locating points.
 
 Units: millimetres; angles in degrees where a name says ``deg``; poses as KUKA
-``[x, y, z, a, b, c]`` with ``R = Rz(a) Ry(b) Rx(c)`` (``backend.engine.frames``).
+``[x, y, z, a, b, c]`` with ``R = Rz(a) Ry(b) Rx(c)`` (``backend.engine.frames``). Any
+pose field ``<name>_xyzabc`` may instead be written ``<name>_xyzwpr: [x, y, z, w, p, r]``
+(FANUC, ``R = Rz(r) Ry(p) Rx(w)``) or ``<name>_xyzq: [x, y, z, q1, q2, q3, q4]`` (ABB,
+unit quaternion, scalar first); it is read into ``<name>_xyzabc`` (one form per pose).
 A laser plane is the points ``p`` of the sensor frame with ``normal . p = d_mm``; the
 normal is a unit vector pointing away from the sensor origin (``d_mm >= 0``).
 
@@ -39,7 +42,12 @@ from pydantic import (
 )
 
 from backend.engine.errors import InputError
-from backend.engine.frames import FloatArray, transform_from_xyzabc
+from backend.engine.frames import (
+    FloatArray,
+    transform_from_form,
+    transform_from_xyzabc,
+    xyzabc_from_transform,
+)
 
 #: Brackets the field path in the message of a cross-section check (see ``_consistent``).
 FIELD_MARK = "\u241f"
@@ -61,8 +69,58 @@ Vec3 = tuple[float, float, float]
 XyzAbc = tuple[float, float, float, float, float, float]
 
 
+#: The other makers' forms a pose field ``<name>_xyzabc`` may be written in, as
+#: ``<name>_xyzwpr`` (FANUC) or ``<name>_xyzq`` (ABB); read into ``<name>_xyzabc``.
+OTHER_POSE_FORMS = ("xyzwpr", "xyzq")
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _pose_forms(cls, data: object) -> object:
+        """``<name>_xyzwpr`` / ``<name>_xyzq`` read into the field ``<name>_xyzabc``.
+
+        KUKA's angles of the same rotation: exactly the FANUC angles reversed
+        (``[w, p, r] -> [r, p, w]``), and for a quaternion ``abc_from_rotation`` of it
+        (the rotation back to 1e-15). Two forms of one pose, or a malformed one, are
+        refused naming the key written (``points[3].taught_pose_xyzq``).
+        """
+        if not isinstance(data, dict):
+            return data
+        out = dict(data)
+        for key in data:
+            if not isinstance(key, str):
+                continue
+            name, _, form = key.rpartition("_")
+            target = f"{name}_xyzabc"
+            if form not in OTHER_POSE_FORMS or target not in cls.model_fields:
+                continue
+            given = [f"{name}_{f}" for f in ("xyzabc", *OTHER_POSE_FORMS) if f"{name}_{f}" in data]
+            if len(given) > 1:
+                raise ValueError(
+                    f"{FIELD_MARK}.{key}{FIELD_MARK}one pose form only: "
+                    f"{' and '.join(given)} are both given"
+                )
+            value = out.pop(key)
+            if value is None:
+                out[target] = None
+                continue
+            if not isinstance(value, list | tuple) or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value
+            ):
+                raise ValueError(f"{FIELD_MARK}.{key}{FIELD_MARK}a pose is a list of numbers")
+            try:
+                T = transform_from_form(form, value, key)
+            except InputError as exc:
+                raise ValueError(f"{FIELD_MARK}.{key}{FIELD_MARK}{exc.message}") from exc
+            if form == "xyzwpr":
+                x, y, z, w, p, r = (float(v) for v in value)
+                out[target] = (x, y, z, r, p, w)
+            else:
+                out[target] = tuple(float(v) for v in xyzabc_from_transform(T))
+        return out
 
 
 def _unit(vector: Vec3, tolerance: float, what: str, norm_name: str) -> Vec3:
@@ -311,7 +369,11 @@ class StationConfig(_Model):
                 return f"{where}.sensor", f"unknown sensor {point.sensor!r}"
             flexible = kinds[point.sensor] == "flexible"
             if flexible and point.taught_pose_xyzabc is None:
-                return f"{where}.taught_pose_xyzabc", "a flexible point needs taught_pose_xyzabc"
+                return (
+                    f"{where}.taught_pose_xyzabc",
+                    "a flexible point needs taught_pose_xyzabc (KUKA), or "
+                    "taught_pose_xyzwpr (FANUC) or taught_pose_xyzq (ABB)",
+                )
             if not flexible and point.taught_pose_xyzabc is not None:
                 return f"{where}.taught_pose_xyzabc", "a stationary point has no taught pose"
             if point.rps is not None and flexible:
@@ -392,7 +454,9 @@ def station_from_dict(data: object) -> StationConfig:
         first = exc.errors()[0]
         message, field = str(first["msg"]), _field_path(tuple(first["loc"]))
         if FIELD_MARK in message:
-            _, field, message = message.split(FIELD_MARK, 2)
+            _, marked, message = message.split(FIELD_MARK, 2)
+            # A mark starting with "." names a key of the model that refused.
+            field = f"{field}{marked}" if marked.startswith(".") and field else marked.lstrip(".")
         raise InputError(message, field) from exc
 
 

@@ -1,7 +1,8 @@
 """The robot makers' pose forms over REST (both stores): a flexible calibration whose
 scans come as KUKA ``xyzabc``, FANUC ``xyzwpr``, ABB ``xyzq`` and 4x4 solves to the true
 hand-eye, a product whose flange poses come as FANUC's and ABB's ingests to the true deviations,
-and every malformed pose is refused with 422 naming its field."""
+every malformed pose is refused with 422 naming its field, and a station YAML whose poses
+are FANUC's or ABB's is imported."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from fastapi.testclient import TestClient
 
 from backend.engine.frames import (
@@ -22,7 +24,8 @@ from backend.engine.frames import (
 from tests.api.conftest import auth
 from tests.api.test_calibration_sessions import _scans
 from tests.api.test_products import DEVIATION, body, post
-from tests.services.station_builder import POINTS, Truth, truth
+from tests.services.station_builder import POINTS, Truth, station_document, truth
+from tests.station.test_pose_forms import _rewrite
 
 FORMS = ("xyzabc", "xyzwpr", "xyzq", "4x4")
 
@@ -119,3 +122,33 @@ def test_bad_poses_are_refused_naming_the_field(
     assert response.json()["field"] == field
     assert re.search(message, response.json()["error"]), response.json()
     assert client.get(url, headers=tech).json()["inputs"] == []
+
+
+def test_a_station_in_fanuc_and_abb_forms_is_imported_over_rest(
+    client: TestClient, keys: dict[str, str]
+) -> None:
+    admin = {**auth(keys["admin"]), "Content-Type": "application/yaml"}
+    for form in ("xyzwpr", "xyzq"):
+        document, count = _rewrite(station_document(f"cell_{form}"), form)
+        assert count > 0
+        response = client.post("/api/v1/stations", content=yaml.safe_dump(document), headers=admin)
+        assert response.status_code == 201, response.text
+        stored = client.get(f"/api/v1/stations/cell_{form}", headers=admin).json()
+        want = {
+            p["name"]: transform_from_xyzabc(p["taught_pose_xyzabc"])
+            for p in station_document()["points"]
+            if "taught_pose_xyzabc" in p
+        }
+        got = {
+            p["name"]: transform_from_xyzabc(p["robot_pose"])
+            for p in stored["points"]
+            if p["robot_pose"] is not None
+        }
+        assert got.keys() == want.keys()
+        assert max(float(np.abs(got[k] - want[k]).max()) for k in want) < 1e-12
+    bad, _ = _rewrite(station_document("cell_bad"), "xyzq")
+    i = next(i for i, p in enumerate(bad["points"]) if "taught_pose_xyzq" in p)
+    bad["points"][i]["taught_pose_xyzq"][3] = 2.0
+    response = client.post("/api/v1/stations", content=yaml.safe_dump(bad), headers=admin)
+    assert response.status_code == 422
+    assert response.json()["field"] == f"points[{i}].taught_pose_xyzq"
