@@ -9,7 +9,10 @@ A recording is a folder of *steps*, one per robot position, in the order they we
           points.csv        (stationary points of a product, for instance)
         001/
           pose.txt          the flange pose the controller reported, KUKA "x y z a b c"
-                            (mm, degrees, R = Rz(a) Ry(b) Rx(c)), one line
+                            (mm, degrees, R = Rz(a) Ry(b) Rx(c)), one line; or instead
+                            pose_xyzwpr.txt, FANUC "x y z w p r" (R = Rz(r) Ry(p) Rx(w)),
+                            or pose_xyzq.txt, ABB "x y z q1 q2 q3 q4" (unit quaternion,
+                            scalar first): one pose file per step
           joints.txt        optional: the six joint angles the controller reported,
                             degrees, one line (needed by a robot calibration's scans)
           flex.csv          a laser profile from sensor "flex": header "x,y,z", one row
@@ -41,9 +44,10 @@ from numpy.typing import NDArray
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
+    POSE_FORMS,
     FloatArray,
     rotation_between_deg,
-    transform_from_xyzabc,
+    transform_from_form,
     xyzabc_from_transform,
 )
 from backend.station.config import StationConfig, load_station
@@ -51,6 +55,8 @@ from backend.station.driver import DriverProxy, StationDriver
 
 POSE_TOLERANCE_MM = 0.05
 POSE_TOLERANCE_DEG = 0.01
+#: A step's pose file and the form it holds (``backend.engine.frames.POSE_FORMS``).
+POSE_FILES = {"pose.txt": "xyzabc", "pose_xyzwpr.txt": "xyzwpr", "pose_xyzq.txt": "xyzq"}
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,28 @@ def _read_numbers(path: Path, count: int) -> FloatArray:
     if values.shape != (count,) or not np.all(np.isfinite(values)):
         raise InputError(f"{path.name} must hold {count} finite numbers", str(path))
     return values
+
+
+def read_pose_file(folder: Path) -> FloatArray | None:
+    """The flange pose of a step folder from its one pose file (:data:`POSE_FILES`), or
+    ``None`` when it has none.
+
+    Raises
+    ------
+    InputError
+        Naming the file: not the form's count of finite numbers, a quaternion off unit
+        length (``frames.QUATERNION_NORM_TOLERANCE``); naming the folder: two pose files.
+    """
+    found = [name for name in POSE_FILES if (folder / name).exists()]
+    if len(found) > 1:
+        raise InputError(
+            f"step {folder.name} holds {' and '.join(found)}: one pose file per step", str(folder)
+        )
+    if not found:
+        return None
+    path = folder / found[0]
+    form = POSE_FILES[found[0]]
+    return transform_from_form(form, _read_numbers(path, POSE_FORMS[form]), str(path))
 
 
 def read_profile_csv(path: Path) -> FloatArray:
@@ -135,13 +163,12 @@ class FileDriver:
         self._station = station
         self.steps: list[Step] = []
         for folder in sorted(p for p in steps_dir.iterdir() if p.is_dir()):
-            pose = folder / "pose.txt"
             joints = folder / "joints.txt"
             self.steps.append(
                 Step(
                     folder.name,
                     folder,
-                    transform_from_xyzabc(_read_numbers(pose, 6)) if pose.exists() else None,
+                    read_pose_file(folder),
                     _read_numbers(joints, 6) if joints.exists() else None,
                 )
             )
@@ -196,7 +223,9 @@ class FileDriver:
     def read_flange_pose(self) -> FloatArray:
         step = self._step("T_base_flange")
         if step.T_base_flange is None:
-            raise InputError(f"step {step.name} has no pose.txt", "T_base_flange")
+            raise InputError(
+                f"step {step.name} has no pose file ({', '.join(POSE_FILES)})", "T_base_flange"
+            )
         return step.T_base_flange.copy()
 
     def read_joints(self) -> FloatArray:
