@@ -4,10 +4,14 @@ neighbourhood, and every malformed pose refused naming its field."""
 
 from __future__ import annotations
 
+import copy
+from typing import Any
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from backend.engine.contract import solve
 from backend.engine.errors import InputError
 from backend.engine.frames import (
     QUATERNION_NORM_TOLERANCE,
@@ -24,6 +28,7 @@ from backend.engine.frames import (
     xyzq_from_transform,
     xyzwpr_from_transform,
 )
+from tests.utils.bodies import flexible_body, stationary_body
 
 #: Pitches at and around the gimbal lock (|p| = 90 deg), degrees.
 NEAR_LOCK_DEG = [
@@ -163,4 +168,60 @@ def test_a_rounded_quaternion_is_normalised_and_one_far_off_is_refused() -> None
 def test_bad_poses_are_refused_naming_the_field(value, field, message) -> None:
     with pytest.raises(InputError, match=message) as info:
         parse_pose(value, "p")
+    assert info.value.field == field
+
+
+# --- through the solver contract ------------------------------------------------------
+
+
+def _in_form(T: Any, form: str) -> Any:
+    T = np.asarray(T, dtype=float)
+    convert = {
+        "xyzabc": xyzabc_from_transform,
+        "xyzwpr": xyzwpr_from_transform,
+        "xyzq": xyzq_from_transform,
+    }
+    return as_nested_list(T) if form == "4x4" else {form: [float(v) for v in convert[form](T)]}
+
+
+FORMS = ("xyzwpr", "xyzq", "xyzabc", "4x4")
+
+
+def test_the_contract_solves_flexible_scans_in_every_form() -> None:
+    body, data = flexible_body(seed=1)
+    for k, scan in enumerate(body["scans"]):
+        scan["T_base_flange"] = _in_form(parse_pose(scan["T_base_flange"], "p"), FORMS[k % 4])
+    result = solve("flexible", body)
+    assert np.allclose(result["T_flange_sensor"], data.T_flange_sensor, atol=1e-6)
+    assert np.allclose(result["sphere_centre_base_mm"], data.sphere_centre_base_mm, atol=1e-6)
+
+
+@pytest.mark.parametrize("form", ["xyzwpr", "xyzq"])
+def test_the_contract_solves_stationary_with_fanuc_and_abb_poses(form: str) -> None:
+    body, data = stationary_body(seed=1)
+    want = solve("stationary", copy.deepcopy(body))
+    for key in ("T_base_flange", "T_flange_flex"):
+        body[key] = _in_form(parse_pose(body[key], key), form)
+    target = body["target"]
+    target["T_front_back"] = _in_form(parse_pose(target["T_front_back"], "t"), form)
+    got = solve("stationary", body)
+    assert np.abs(np.array(got["T_base_sensor"]) - np.array(want["T_base_sensor"])).max() < 1e-9
+    assert np.allclose(got["T_base_sensor"], data.T_base_sensor, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("pose", "field", "message"),
+    [
+        ({"xyzq": [0, 0, 0, 1, 1, 0, 0]}, "scans[3].T_base_flange.xyzq", "unit length"),
+        ({"xyzwpr": [0, 0, 0]}, "scans[3].T_base_flange.xyzwpr", "expected shape"),
+        ({"xyzwpr": [0] * 6, "xyzq": [0] * 7}, "scans[3].T_base_flange", "one form"),
+    ],
+)
+def test_the_contract_refuses_bad_poses_naming_the_scan(
+    pose: Any, field: str, message: str
+) -> None:
+    body, _ = flexible_body(seed=1)
+    body["scans"][3]["T_base_flange"] = pose
+    with pytest.raises(InputError, match=message) as info:
+        solve("flexible", body)
     assert info.value.field == field
