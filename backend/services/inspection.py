@@ -58,8 +58,9 @@ from db.models import Product, Station
 class Reading:
     """One point's raw reading: ``p_sensor_mm`` in its sensor's frame.
 
-    ``T_base_flange`` (a 4x4 list or ``{"xyzabc": [...]}``) is the flange pose the robot
-    reported when the flexible sensor took the reading; stationary readings have none.
+    ``T_base_flange`` (a 4x4 list or ``{"xyzabc" | "xyzwpr" | "xyzq": [...]}``) is the
+    flange pose the robot reported when the flexible sensor took the reading; stationary
+    readings have none.
     ``sensor``, when given, must be the sensor the station assigns to the point.
     ``joints_deg`` (6,), optional on flexible readings, are the robot's joints at the
     reading: a robot model in force then gives the flange pose from them (else from
@@ -464,8 +465,9 @@ def _flange_poses(values: Sequence[tuple[int, Any]]) -> FloatArray:
 
     4x4 matrices are checked and projected onto SO(3) as one stack (a product has some
     fifty: one at a time costs more than the rest of the ingest); a pose the batch check
-    refuses, and every ``xyzabc`` pose, goes through ``parse_pose`` itself, which raises
-    the error naming ``readings[i].T_base_flange``.
+    refuses, and every pose given as a mapping (``xyzabc``, ``xyzwpr``, ``xyzq``), goes
+    through ``parse_pose`` itself, which raises the error naming
+    ``readings[i].T_base_flange``.
     """
     if not values:
         return np.empty((0, 4, 4))
