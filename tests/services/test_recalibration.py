@@ -149,7 +149,7 @@ def test_a_hand_eye_recalibration_keeps_the_robot_model_and_the_products(
     # The products read as before: the same parts move by a few hundredths of a mm.
     moved = np.linalg.norm(after["work"] - before["work"], axis=1)
     # Measured (seed 0, the 4 products' 48 flexible points each): moved median
-    # 0.087 max 0.114 mm; mean |hybrid - CMM| 0.112 -> 0.109 mm; NOK 1 -> 1.
+    # 0.099 max 0.137 mm; mean |hybrid - CMM| 0.112 -> 0.114 mm; NOK 1 -> 1.
     assert np.median(moved) < 0.1 and moved.max() < 0.15
     assert after["mean_abs_vs_cmm_mm"] <= before["mean_abs_vs_cmm_mm"] + 0.01
     assert after["flexible_nok"] <= before["flexible_nok"]
@@ -166,8 +166,8 @@ def test_the_old_path_through_the_nominal_robot_loses_the_accuracy(session: Sess
     moved = np.linalg.norm(after["work"] - before["work"], axis=1)
     assert np.median(moved) > 0.5  # the flexible points move by the loss stated
     assert loss == pytest.approx(1.055, abs=0.001)
-    # Measured: loss 1.059 mm; moved median 0.932 max 1.534 mm; mean |hybrid - CMM|
-    # 0.112 -> 0.446 mm; NOK 1 -> 15.
+    # Measured: loss 1.055 mm; moved median 1.026 max 1.604 mm; mean |hybrid - CMM|
+    # 0.112 -> 0.479 mm; NOK 1 -> 17.
     assert after["mean_abs_vs_cmm_mm"] > before["mean_abs_vs_cmm_mm"] + 0.2
     assert after["flexible_nok"] > before["flexible_nok"] + 5
 
