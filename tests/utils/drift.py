@@ -96,7 +96,8 @@ def scans_of(
 
 
 def truth_robot(cell: Any) -> RobotCalibration:
-    """A simulated cell's true arm, hand-eye and spheres as a robot model (day 0)."""
+    """A simulated cell's true arm (its transmission error too), hand-eye and spheres as a
+    robot model (day 0)."""
     from backend.engine.robot_calibration import MASS_POINTS
 
     t = cell.truth
@@ -118,6 +119,7 @@ def truth_robot(cell: Any) -> RobotCalibration:
         residual_rms_mm=0.0,
         expected_flange_error_mm=0.0,
         compliance=compliance,
+        transmission_deg=np.array(t.robot.transmission_deg, dtype=float),
     )
 
 
