@@ -19,14 +19,14 @@ from typer.testing import CliRunner
 
 from backend.cli import app
 from db.migrate import head_revision, upgrade
-from db.models import ActivationEvent, ApiKey, Calibration, Product
+from db.models import ActivationEvent, ApiKey, Calibration, Product, RobotModel
 from tests.utils.processes import start_serve, uvicorn_workers
 from tests.utils.servers import free_port
 from tests.utils.store import row_counts
 
 runner = CliRunner()
 #: The tables counted after each start of ``hvi run``.
-COUNTED = (ApiKey, Calibration, ActivationEvent, Product)
+COUNTED = (ApiKey, Calibration, ActivationEvent, Product, RobotModel)
 
 
 def test_help_lists_the_commands() -> None:
@@ -131,8 +131,10 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
         assert sock.connect_ex(("127.0.0.1", port)) != 0, "the API outlived hvi run"
     first = row_counts(database_url, *COUNTED)
     assert first["ApiKey"] == 3
-    # The hand-eye, the robot calibration that replaced it, and 10 stationary sensors.
-    assert first["Calibration"] == first["ActivationEvent"] == 12
+    # The hand-eye, the robot calibration that replaced it, and 10 stationary sensors; the
+    # robot calibration's model in force on the robot layer (its own activation event).
+    assert first["Calibration"] == 12 and first["RobotModel"] == 1
+    assert first["ActivationEvent"] == 12 + 1
     assert first["Product"] >= 1
 
     # A second start on the same store: same keys, no new calibration, the line goes on
@@ -152,7 +154,8 @@ def test_run_serves_health_fills_the_store_and_stops_cleanly_on_ctrl_c(tmp_path:
     assert "commissioning" not in output
     assert dict(line.split("=", 1) for line in keys_file.read_text().split() if "=" in line) == keys
     second = row_counts(database_url, *COUNTED)
-    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (3, 12, 12)
+    assert (second["ApiKey"], second["Calibration"], second["ActivationEvent"]) == (3, 12, 13)
+    assert second["RobotModel"] == 1
     assert second["Product"] > first["Product"]
 
 
