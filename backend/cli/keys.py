@@ -10,17 +10,36 @@ from __future__ import annotations
 
 import getpass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from backend.services.keys import ROLES
+
+if TYPE_CHECKING:
+    from sqlalchemy.engine import Engine
 
 AuditFile = Annotated[
     Path | None,
     typer.Option(help="The audit file (default: beside an SQLite store, else data/)."),
 ]
 keys_app = typer.Typer(name="keys", help="API keys per role (stored hashed).", no_args_is_help=True)
+
+
+def _migrated_engine(url: str) -> Engine:
+    """An engine on the store at ``url``, or exit 2 saying the store is not migrated (a
+    store that does not exist yet, or one of an older revision), instead of a traceback."""
+    from db.migrate import current_revision, head_revision
+    from db.session import make_engine
+
+    engine = make_engine(url)
+    found, head = current_revision(engine), head_revision()
+    if found != head:
+        engine.dispose()
+        state = "is not migrated" if found is None else f"is at revision {found}"
+        typer.echo(f"error: the store {state}, not {head}: run `hvi migrate` first", err=True)
+        raise typer.Exit(2)
+    return engine
 
 
 @keys_app.command("create")
@@ -32,9 +51,9 @@ def create(
     from backend.services.errors import ServiceError
     from backend.services.keys import create_key
     from backend.settings import get_settings
-    from db.session import make_engine, make_sessionmaker, transaction
+    from db.session import make_sessionmaker, transaction
 
-    engine = make_engine(get_settings().database_url)
+    engine = _migrated_engine(get_settings().database_url)
     try:
         with transaction(make_sessionmaker(engine)) as session:
             row, key = create_key(session, role, name)
@@ -57,10 +76,10 @@ def list_(
     revoked. The keys themselves are not stored and cannot be shown."""
     from backend.services.keys import audit_path, list_keys, read_audit
     from backend.settings import get_settings
-    from db.session import make_engine, make_sessionmaker
+    from db.session import make_sessionmaker
 
     url = get_settings().database_url
-    engine = make_engine(url)
+    engine = _migrated_engine(url)
     try:
         with make_sessionmaker(engine)() as session:
             keys = list_keys(session, include_revoked=revoked)
@@ -90,10 +109,10 @@ def revoke(
     from backend.services.errors import ServiceError
     from backend.services.keys import append_audit, audit_path, revoke_key
     from backend.settings import get_settings
-    from db.session import make_engine, make_sessionmaker, transaction
+    from db.session import make_sessionmaker, transaction
 
     url = get_settings().database_url
-    engine = make_engine(url)
+    engine = _migrated_engine(url)
     try:
         with transaction(make_sessionmaker(engine)) as session:
             info, record = revoke_key(session, key, by or getpass.getuser(), why)

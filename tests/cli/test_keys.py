@@ -117,3 +117,16 @@ def test_revoked_twice_is_refused(
     assert code == 2
     assert "key 2 was revoked at" in out
     assert len(read_audit(Path(audit))) == 1
+
+
+@pytest.mark.parametrize(
+    "args",
+    [("list",), ("create", "--role", "plc"), ("revoke", "1", "--why", "lost")],
+)
+def test_a_store_not_migrated_is_said_not_a_traceback(
+    tmp_path: Path, args: tuple[str, ...]
+) -> None:
+    code, output = _hvi(f"sqlite:///{tmp_path / 'new.db'}", *args)
+    assert code == 2
+    assert "the store is not migrated" in output and "hvi migrate" in output
+    assert "Traceback" not in output
