@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
 from backend.api.main import create_app
-from backend.settings import Settings
+from backend.settings import Settings, get_settings
 from db.migrate import upgrade
 
 # The builders' own checks (tests/utils/bodies.py) report as the tests' asserts do.
@@ -54,6 +54,15 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
         sqlite_only = metafunc.definition.get_closest_marker("sqlite_only") is not None
         backends = ["sqlite"] if sqlite_only else ["sqlite", "postgresql"]
         metafunc.parametrize("database_url", backends, indirect=True)
+
+
+@pytest.fixture(autouse=True)
+def fresh_settings() -> Iterator[None]:
+    """Every test reads its own environment: ``get_settings`` is cached per process, and a
+    CLI test run with ``DATABASE_URL`` set must not leave its store to the next test."""
+    get_settings.cache_clear()
+    yield
+    get_settings.cache_clear()
 
 
 @pytest.fixture
