@@ -39,6 +39,7 @@ from backend.engine.robot_calibration import RobotCalibration, RobotScan
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations, robot_models
 from backend.services.errors import ConflictError, InvalidError
+from backend.services.robot_scans import check_joint_limits, scanned_sphere
 from backend.services.rows import get_row
 from backend.services.stations import sensors_of
 from backend.station.config import DriftCheckConfig, StationConfig, station_from_dict
@@ -129,28 +130,15 @@ def plan(
 def _scan(config: StationConfig, body: Mapping[str, Any], k: int) -> tuple[RobotScan, dict]:
     """One scan of the request as the engine takes it, and as it is stored (a stripe is
     fitted here, as a robot session's scans are)."""
-    spheres = {s.name: s for s in config.spheres}
     name = body.get("sphere")
-    if name not in spheres:
-        raise InvalidError(
-            f"no sphere {name!r} in station {config.name!r}; it has {sorted(spheres)}",
-            f"scans[{k}].sphere",
-        )
+    sphere = scanned_sphere(config, name, f"scans[{k}].sphere")
     try:
         joints = np.asarray(body.get("joints_deg"), dtype=float)
     except (TypeError, ValueError) as exc:
         raise InvalidError("joints_deg is 6 numbers of degrees", f"scans[{k}].joints_deg") from exc
     if joints.shape != (6,) or not np.all(np.isfinite(joints)):
         raise InvalidError("joints_deg is 6 finite numbers of degrees", f"scans[{k}].joints_deg")
-    limits = np.array([j.limits_deg for j in config.robot.joints], dtype=float)
-    outside = np.flatnonzero((joints < limits[:, 0]) | (joints > limits[:, 1]))
-    if len(outside):
-        i = int(outside[0])
-        raise InvalidError(
-            f"joint {i + 1} at {joints[i]:.3f} deg is outside the robot's limits "
-            f"{limits[i].tolist()}",
-            f"scans[{k}].joints_deg[{i}]",
-        )
+    check_joint_limits(config, joints, f"scans[{k}].joints_deg")
     stored: dict[str, Any] = {"sphere": name, "joints_deg": [float(v) for v in joints]}
     centre = body.get("centre_mm")
     profile = body.get("profile_mm")
@@ -168,7 +156,7 @@ def _scan(config: StationConfig, body: Mapping[str, Any], k: int) -> tuple[Robot
         try:
             fit = sphere_centre_from_profile(
                 points,
-                spheres[str(name)].radius_mm,
+                sphere.radius_mm,
                 laser_plane=config.flexible_sensor.laser_plane.as_tuple(),
                 field=f"scans[{k}].profile_mm",
             )

@@ -44,6 +44,7 @@ from backend.engine.robot_scan_plan import plan_scans
 from backend.engine.sphere_fit import sphere_centre_from_profile
 from backend.services import calibrations, robot_models
 from backend.services.errors import ConflictError, InvalidError
+from backend.services.robot_scans import check_joint_limits, scanned_sphere
 from backend.services.rows import get_row
 from backend.services.stations import get_sensor, get_station, sensors_of
 from backend.station.captures import ROBOT_SCANS
@@ -438,29 +439,17 @@ def add_robot_scan(session: Session, session_id: int, body: Mapping[str, Any]) -
     sensor's laser plane) and kept with its fit."""
     run, station = _robot_run(session, session_id)
     config = station_config(station)
-    spheres = {s.name: s for s in config.spheres}
     name = body.get("sphere")
-    if name not in spheres:
-        raise InvalidError(
-            f"no sphere {name!r} in station {station.name!r}; it has {sorted(spheres)}", "sphere"
-        )
+    sphere = scanned_sphere(config, name, "sphere")
     joints = np.asarray(body["joints_deg"], dtype=float)
-    limits = np.array([j.limits_deg for j in config.robot.joints], dtype=float)
-    outside = np.flatnonzero((joints < limits[:, 0]) | (joints > limits[:, 1]))
-    if len(outside):
-        i = int(outside[0])
-        raise InvalidError(
-            f"joint {i + 1} at {joints[i]:.3f} deg is outside the robot's limits "
-            f"{limits[i].tolist()}",
-            f"joints_deg[{i}]",
-        )
+    check_joint_limits(config, joints, "joints_deg")
     document = dict(body)
     if body.get("profile_mm") is not None:
         fit = sphere_centre_from_profile(
             np.array(
                 [[np.nan] * 3 if p is None else p for p in body["profile_mm"]], dtype=float
             ).reshape(-1, 3),
-            spheres[str(name)].radius_mm,
+            sphere.radius_mm,
             laser_plane=config.flexible_sensor.laser_plane.as_tuple(),
             field="profile_mm",
         )

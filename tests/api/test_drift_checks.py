@@ -13,12 +13,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from backend.services import calibrations
-from backend.services import robot_models as rm
-from backend.services.stations import get_sensor, get_station
+from backend.services.stations import get_station
 from db.session import transaction
 from tests.api.conftest import auth, factory_of
-from tests.utils.drift import GROWTH, IN_FORCE, STATION, scans_at, warmed
+from tests.utils.drift import GROWTH, IN_FORCE, STATION, commission_robot, scans_at, warmed
 
 URL = f"/api/v1/stations/{STATION.name}/drift-checks"
 
@@ -30,24 +28,9 @@ def paper(client: TestClient, keys: dict[str, str]) -> int:
 
     with transaction(factory_of(client)) as session:
         station_id = import_station(session, spec_from_config(STATION)).id
-        made = calibrations.record_calibration(
-            session,
-            get_sensor(session, station_id, STATION.flexible_sensor.name),
-            IN_FORCE.T_flange_sensor.tolist(),
-            inputs={},
-            result={"robot": IN_FORCE.as_json()},
-            residuals=[],
-            residual_rms=None,
-            warnings=[],
-            who="commissioning",
-            kind="robot",
-        )
-        model = rm.record_robot_model(
-            session, station_id, IN_FORCE, source="identified", who="t", calibration_id=made.id
-        )
-        calibrations.activate(session, made.id, "commissioning", "day 0")
+        model_id = commission_robot(session, STATION.name, IN_FORCE)
         assert get_station(session, STATION.name).id == station_id
-        return model.id
+        return model_id
 
 
 def _scans(client: TestClient, key: str) -> list[dict[str, Any]]:

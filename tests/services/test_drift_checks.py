@@ -26,7 +26,16 @@ from backend.services.stations import get_sensor, get_station, import_station, s
 from backend.sim.render import laser_stripe_on_sphere
 from db.models import ActivationEvent, Calibration, DriftCheckRow, RobotModel
 from db.session import make_engine, make_sessionmaker
-from tests.utils.drift import GROWTH, IN_FORCE, OFFSET, STATION, ZEROS, scans_at, warmed
+from tests.utils.drift import (
+    GROWTH,
+    IN_FORCE,
+    OFFSET,
+    STATION,
+    ZEROS,
+    commission_robot,
+    scans_at,
+    warmed,
+)
 
 
 @pytest.fixture
@@ -44,25 +53,9 @@ def _station_id(session: Session) -> int:
 
 def _commission(session: Session, robot: RobotCalibration = IN_FORCE) -> int:
     """A robot calibration and its robot model in force, as a robot session leaves them."""
-    station_id = _station_id(session)
-    made = calibrations.record_calibration(
-        session,
-        get_sensor(session, station_id, STATION.flexible_sensor.name),
-        robot.T_flange_sensor.tolist(),
-        inputs={},
-        result={"robot": robot.as_json()},
-        residuals=[],
-        residual_rms=None,
-        warnings=[],
-        who="commissioning",
-        kind="robot",
-    )
-    model = rm.record_robot_model(
-        session, station_id, robot, source="identified", who="t", calibration_id=made.id
-    )
-    calibrations.activate(session, made.id, "commissioning", "day 0")
-    assert rm.robot_model_id_in_force(session, station_id) == model.id
-    return model.id
+    model_id = commission_robot(session, STATION.name, robot)
+    assert rm.robot_model_id_in_force(session, _station_id(session)) == model_id
+    return model_id
 
 
 def _body(scans: list[RobotScan]) -> list[dict[str, Any]]:
