@@ -38,13 +38,16 @@ from sqlalchemy import and_, case, exists, func, select
 from sqlalchemy.orm import Session
 
 from backend.engine.correlation import vector_agreement
+from backend.engine.run_rules import rule_points
 from backend.services import calibrations as calibration_service
 from backend.services import drift_checks
 from backend.services import offsets as offset_service
 from backend.services.dashboards import point_of, point_statistics
 from backend.services.errors import InvalidError
+from backend.services.spc_alarms import chart_sigma
 from backend.services.stations import get_station, point_summary, points_of, sensors_of
 from backend.services.times import time_range, utc
+from backend.station.config import station_from_dict
 from db.models import (
     Calibration,
     CmmResult,
@@ -57,6 +60,8 @@ from db.models import (
 
 #: I-chart limit factor 3 / d2 for moving ranges of two (d2 = 1.128).
 I_CHART_FACTOR = 3.0 / 1.128
+#: MR-chart upper limit factor D4 for moving ranges of two (its lower limit is 0).
+MR_CHART_FACTOR = 3.267
 #: Cpk bands the dashboard colours by: capable, watch, out.
 CPK_CAPABLE = 1.33
 CPK_MINIMUM = 1.0
@@ -465,7 +470,8 @@ def individuals(
 ) -> dict[str, Any]:
     """One point's deviation per product, the latest ``limit`` of the window, with the
     individuals chart's centre line and control limits over those products."""
-    fp = point_of(session, get_station(session, station_name).id, point)
+    station = get_station(session, station_name)
+    fp = point_of(session, station.id, point)
     pm = PointMeasurement
     dev = getattr(pm, f"dev_{axis}")
     conditions = [pm.point_id == fp.id, *time_range(pm.measured_at, start, end)]
@@ -488,6 +494,10 @@ def individuals(
         .order_by(latest.c.measured_at, latest.c.product_id)
     ).all()
     half = None if moving_range is None else I_CHART_FACTOR * float(moving_range)
+    deviation = np.array([float(r[2]) for r in rows])
+    sigma = chart_sigma(deviation)
+    rules = station_from_dict(station.config).spc.rules
+    flagged = {} if sigma is None else rule_points(deviation, float(centre), sigma, rules)
     return {
         "point": fp.name,
         "axis": axis,
@@ -497,6 +507,10 @@ def individuals(
         "moving_range_mm": None if moving_range is None else float(moving_range),
         "ucl_mm": None if half is None else float(centre) + half,
         "lcl_mm": None if half is None else float(centre) - half,
+        "mr_ucl_mm": None if moving_range is None else MR_CHART_FACTOR * float(moving_range),
+        "datum": len(rows) >= 2 and sigma is None,
+        "rules": list(rules),
+        "rule_points": {rule: at for rule, at in flagged.items() if at},
         "serials": [r[0] for r in rows],
         "measured_at": [utc(r[1]) for r in rows],
         "deviation_mm": [float(r[2]) for r in rows],

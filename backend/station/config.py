@@ -48,6 +48,7 @@ from backend.engine.frames import (
     transform_from_xyzabc,
     xyzabc_from_transform,
 )
+from backend.engine.run_rules import NELSON, RULES
 
 #: Brackets the field path in the message of a cross-section check (see ``_consistent``).
 FIELD_MARK = "\u241f"
@@ -333,6 +334,26 @@ class DriftCheckConfig(_Model):
     offset_bound_mm: float = Field(default=1.0, gt=0)
 
 
+class SpcConfig(_Model):
+    """Which run rules the station's control charts and alarms apply
+    (:mod:`backend.engine.run_rules`: Nelson's eight ``N1``-``N8`` and the Western
+    Electric ``WE1``-``WE4``), and over how many of the latest products the line's alarm
+    list reads each point and axis."""
+
+    rules: tuple[str, ...] = Field(default=NELSON, min_length=1, max_length=len(RULES))
+    window_products: int = Field(default=200, ge=20, le=5000)
+
+    @field_validator("rules")
+    @classmethod
+    def _known(cls, rules: tuple[str, ...]) -> tuple[str, ...]:
+        unknown = [r for r in rules if r not in RULES]
+        if unknown:
+            raise ValueError(f"no run rule {unknown[0]!r}; the rules are {list(RULES)}")
+        if len(set(rules)) != len(rules):
+            raise ValueError("a rule is named twice")
+        return rules
+
+
 class StationConfig(_Model):
     """A whole cell, as the station YAML describes it."""
 
@@ -345,6 +366,7 @@ class StationConfig(_Model):
     panel: PanelConfig
     points: tuple[PointConfig, ...] = Field(min_length=3)
     drift_check: DriftCheckConfig = DriftCheckConfig()
+    spc: SpcConfig = SpcConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> StationConfig:

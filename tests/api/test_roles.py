@@ -90,6 +90,8 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
         )
     },
     ("GET", "/dashboards/me"): READERS,
+    # the SPC alarm list: the readers and the line (the PLC bridge)
+    ("GET", "/dashboards/{station}/alarms"): {*READERS, PLC},
     ("GET", "/stations/{station}/offset-sets"): READERS,
     # drift checks: the PLC bridge and the technician check, the technician applies
     ("GET", "/stations/{station}/drift-checks/plan"): {*READERS, PLC},

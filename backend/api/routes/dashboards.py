@@ -18,7 +18,7 @@ from typing import Literal
 
 from fastapi import APIRouter, Query
 
-from backend.api.deps import End, RangeDep, ReaderCaller, SessionDep, Start
+from backend.api.deps import AnyCaller, End, RangeDep, ReaderCaller, SessionDep, Start
 from backend.api.schemas.common import READ_ERRORS as ERRORS
 from backend.api.schemas.common import Message, Name, QueryTime
 from backend.api.schemas.dashboards import (
@@ -30,6 +30,7 @@ from backend.api.schemas.dashboards import (
     PointsPublic,
     ProductsPublic,
     SignedIn,
+    SpcAlarmsPublic,
     TrendPublic,
     VectorPublic,
     WindowPublic,
@@ -37,6 +38,7 @@ from backend.api.schemas.dashboards import (
 from backend.services import change_points as change_point_service
 from backend.services import dashboard_views as views
 from backend.services import dashboards as service
+from backend.services import spc_alarms
 
 router = APIRouter(prefix="/dashboards")
 STATISTICS: list[str | Enum] = ["dashboards"]
@@ -115,6 +117,27 @@ def change_points(
         session, station, series=series, window=window
     )
     return ChangePointsPublic.model_validate(found)
+
+
+@router.get("/{station}/alarms", response_model=SpcAlarmsPublic, responses=ERRORS, tags=STATISTICS)
+def alarms(
+    station: Name,
+    session: SessionDep,
+    _caller: AnyCaller,
+    start: QueryTime | None = Start,
+    end: QueryTime | None = End,
+    window: int | None = Query(
+        default=None,
+        ge=20,
+        le=5000,
+        description="Read the latest products of the range, this many (default: the "
+        "station's spc.window_products).",
+    ),
+) -> SpcAlarmsPublic:
+    """The station's run rules (Western Electric, Nelson; its YAML's ``spc.rules``) on
+    every point and axis's individuals chart: the runs that broke one, newest first."""
+    found = spc_alarms.station_alarms(session, station, start, end, window)
+    return SpcAlarmsPublic.model_validate(found)
 
 
 @router.get("/me", response_model=SignedIn, responses={401: {"model": Message}}, tags=VIEWS)

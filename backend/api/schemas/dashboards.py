@@ -208,6 +208,14 @@ class IndividualsPublic(BaseModel):
     moving_range_mm: float | None
     ucl_mm: float | None
     lcl_mm: float | None
+    #: The moving-range chart's upper limit (D4 MR, its lower limit 0).
+    mr_ucl_mm: float | None
+    #: A vector the 3-2-1 frame fixes (it does not vary): a datum, not charted for capability.
+    datum: bool
+    #: The station's run rules, and the index (into the series below) of each point at
+    #: which one fires (rules that fire nowhere are left out).
+    rules: list[str]
+    rule_points: dict[str, list[int]]
     #: The latest ``limit`` products of the window, oldest first, column by column.
     serials: list[str]
     measured_at: list[UtcTime]
@@ -272,3 +280,38 @@ class ChangePointsPublic(BaseModel):
     sensors: list[SensorChangePublic]
     changed: list[str]
     limits: ChangePointLimits
+
+
+class SpcAlarmPublic(BaseModel):
+    point: str
+    axis: str
+    #: The run rule (``N1``-``N8``, ``WE1``-``WE4``) and what it tests.
+    rule: str
+    description: str
+    #: The run that broke it: its first and last product.
+    first_serial: str
+    last_serial: str
+    first_measured_at: UtcTime
+    last_measured_at: UtcTime
+    points: int
+    #: The chart it was read on: centre line and moving-range sigma, mm.
+    centre_mm: float
+    sigma_mm: float
+
+
+class DatumPublic(BaseModel):
+    point: str
+    axis: str
+
+
+class SpcAlarmsPublic(BaseModel):
+    station: str
+    #: The run rules applied (the station YAML's ``spc.rules``).
+    rules: list[str]
+    #: Products read: the latest ``window_products`` of the range, and how many there were.
+    window_products: int
+    products: int
+    #: Newest first (by the run's last product).
+    alarms: list[SpcAlarmPublic]
+    #: Vectors fixed by the 3-2-1 frame, left out.
+    datums: list[DatumPublic]
