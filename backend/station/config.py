@@ -48,7 +48,7 @@ from backend.engine.frames import (
     transform_from_xyzabc,
     xyzabc_from_transform,
 )
-from backend.engine.run_rules import NELSON, RULES
+from backend.engine.run_rules import RULES, WESTERN_ELECTRIC
 
 #: Brackets the field path in the message of a cross-section check (see ``_consistent``).
 FIELD_MARK = "\u241f"
@@ -336,11 +336,14 @@ class DriftCheckConfig(_Model):
 
 class SpcConfig(_Model):
     """Which run rules the station's control charts and alarms apply
-    (:mod:`backend.engine.run_rules`: Nelson's eight ``N1``-``N8`` and the Western
-    Electric ``WE1``-``WE4``), and over how many of the latest products the line's alarm
-    list reads each point and axis."""
+    (:mod:`backend.engine.run_rules`: the Western Electric ``WE1``-``WE4`` by default, or
+    Nelson's eight ``N1``-``N8``, any subset), and over how many of the latest products
+    the line's alarm list reads each point and axis. In control, the Western Electric
+    rules raise about 12 alarms per 1,000 points of one vector, Nelson's eight about 16
+    (measured on 200,000 normal points), so a cell of 174 vectors sees some on every
+    product: choose the rules per station."""
 
-    rules: tuple[str, ...] = Field(default=NELSON, min_length=1, max_length=len(RULES))
+    rules: tuple[str, ...] = Field(default=WESTERN_ELECTRIC, min_length=1, max_length=len(RULES))
     window_products: int = Field(default=200, ge=20, le=5000)
 
     @field_validator("rules")

@@ -5,12 +5,13 @@ true calibrations; 260 products with seeded deviations (0.05 mm per axis) whose 
 one point of stationary sensor S4, reads 0.5 mm further along work y from product
 SN0230 on (S4 knocked); the other sensors' points do not move. The page must show the
 "moved" alarm naming S4 and the product the API names, a chart per tested sensor, and
-no alarm for the others.
+no alarm for the others; the SPC alarms list the run rules P03's step breaks.
 """
 
 from __future__ import annotations
 
 from datetime import UTC, datetime, timedelta
+from typing import Any
 
 import numpy as np
 import pytest
@@ -98,3 +99,26 @@ def test_the_overview_names_the_moved_sensor(
     drawn = page.eval_on_selector_all(".cusum-chart", "charts => charts.map(c => !!c.data)")
     assert drawn == [True] * len(statuses)
     shoot(page, "09_change_points")
+
+    # the SPC alarms beside it: the API's list, and S4's point P03 along y among them
+    with live_server.client(quality_key) as api:
+        spc = api.get(f"/api/v1/dashboards/{STATION}/alarms").json()
+    assert spc["products"] == 200  # the station's default window
+    page.wait_for_selector('#spc-alarms[data-loaded="true"]', timeout=TIMEOUT_MS)
+    rows = page.eval_on_selector_all(
+        "#spc-alarm-table tbody tr",
+        "rows => rows.map(r => [...r.children].slice(0, 3).map(c => c.textContent))",
+    )
+    vectors: dict[str, list[dict[str, Any]]] = {}
+    for a in spc["alarms"]:  # newest first: a vector's first run is its latest
+        vectors.setdefault(f"{a['point']}.{a['axis']}", []).append(a)
+    assert rows == [
+        [v, ", ".join(dict.fromkeys(a["rule"] for a in runs)), str(len(runs))]
+        for v, runs in vectors.items()
+    ]
+    knocked = [a for a in spc["alarms"] if (a["point"], a["axis"]) == ("P03", "y")]
+    # the chart's centre is the window's mean, which the step pulls up: runs before it
+    # break the one-side rules too; after it, the step itself does
+    after = {a["rule"] for a in knocked if int(a["last_serial"][2:]) >= KNOCK}
+    assert after & {"WE1", "WE2", "WE3", "WE4"}
+    shoot(page, "10_spc_alarms")

@@ -420,6 +420,17 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     daily = page.evaluate("() => document.getElementById('daily-chart').data[0].y")
     assert len(daily) == 10  # 40 products, four a day
     assert daily == pytest.approx([b["mean_deviation_mm"][1] for b in days["data"]], abs=1e-12)
+    # the moving-range chart below it, and the points at which a run rule fires, ringed
+    ranges = page.evaluate("() => document.getElementById('mr-chart').data[0].y")
+    assert ranges == pytest.approx(np.abs(np.diff(y)).tolist(), abs=1e-9)
+    mr_lines = page.evaluate(
+        "() => document.getElementById('mr-chart').layout.shapes.map(s => s.y0)"
+    )
+    assert mr_lines == pytest.approx([moving, 3.267 * moving], abs=1e-6)
+    assert ind["mr_ucl_mm"] == pytest.approx(3.267 * moving, abs=1e-6)
+    ringed = page.evaluate("() => document.getElementById('trend-chart').data[1].x.length")
+    assert ringed == len({i for points in ind["rule_points"].values() for i in points})
+    assert shown_trend["run rules fired"] == (", ".join(ind["rule_points"]) or "none")
     shoot(page, "04_trend")
 
     # --- Correlation of P01 x (Figure 6).

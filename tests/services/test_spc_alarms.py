@@ -11,7 +11,7 @@ import pytest
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import AXES
-from backend.engine.run_rules import NELSON, alarms
+from backend.engine.run_rules import NELSON, WESTERN_ELECTRIC, alarms
 from backend.services import dashboard_views
 from backend.services.spc_alarms import station_alarms
 from backend.services.stations import get_station, points_of
@@ -52,14 +52,14 @@ def _names(session: Session) -> list[str]:
 
 def test_the_alarms_are_the_rules_on_every_chart(session: Session, dev: np.ndarray) -> None:
     found = station_alarms(session, "test_cell", None, None)
-    assert found["rules"] == list(NELSON) and found["products"] == N
+    assert found["rules"] == list(WESTERN_ELECTRIC) and found["products"] == N
     names = _names(session)
     got = {
         (a["point"], a["axis"], a["rule"], a["first_serial"], a["last_serial"])
         for a in found["alarms"]
     }
-    assert got == _expected(dev, names, NELSON)
-    assert (names[1], "y", "N1", "SN00040", "SN00040") in got
+    assert got == _expected(dev, names, WESTERN_ELECTRIC)
+    assert (names[1], "y", "WE1", "SN00040", "SN00040") in got
     assert found["datums"] == [{"point": names[0], "axis": "x"}]
     last = [a["last_measured_at"] for a in found["alarms"]]
     assert last == sorted(last, reverse=True)
@@ -75,30 +75,30 @@ def test_the_window_reads_the_latest_products(session: Session, dev: np.ndarray)
     }
     late = {
         (p, axis, rule, f"SN{int(first[2:]) + 40:05d}", f"SN{int(last[2:]) + 40:05d}")
-        for p, axis, rule, first, last in _expected(dev[40:], names, NELSON)
+        for p, axis, rule, first, last in _expected(dev[40:], names, WESTERN_ELECTRIC)
     }
     assert got == late
 
 
 def test_the_station_chooses_its_rules(session: Session, dev: np.ndarray) -> None:
     station = get_station(session, "test_cell")
-    station.config = {**station.config, "spc": {"rules": ["WE1", "WE4"]}}
+    station.config = {**station.config, "spc": {"rules": list(NELSON)}}
     session.flush()
     found = station_alarms(session, "test_cell", None, None)
-    assert found["rules"] == ["WE1", "WE4"]
-    assert {a["rule"] for a in found["alarms"]} <= {"WE1", "WE4"}
+    assert found["rules"] == list(NELSON)
+    assert {a["rule"] for a in found["alarms"]} <= set(NELSON)
     got = {
         (a["point"], a["axis"], a["rule"], a["first_serial"], a["last_serial"])
         for a in found["alarms"]
     }
-    assert got == _expected(dev, _names(session), ("WE1", "WE4"))
+    assert got == _expected(dev, _names(session), NELSON)
 
 
 def test_the_individuals_chart_flags_its_points(session: Session, dev: np.ndarray) -> None:
     names = _names(session)
     chart = dashboard_views.individuals(session, "test_cell", names[1], "y", None, None, N)
-    assert chart["rules"] == list(NELSON) and not chart["datum"]
-    assert chart["rule_points"]["N1"] == [40]
+    assert chart["rules"] == list(WESTERN_ELECTRIC) and not chart["datum"]
+    assert chart["rule_points"]["WE1"] == [40]
     series = dev[:, 1, 1]
     assert chart["mr_ucl_mm"] == pytest.approx(3.267 * np.abs(np.diff(series)).mean())
     datum = dashboard_views.individuals(session, "test_cell", names[0], "x", None, None, N)

@@ -4,6 +4,7 @@
 
 import { el, fmt, note, pct, table, when } from "../format.js";
 import * as changePoints from "./change_points.js";
+import * as spcAlarms from "./spc_alarms.js";
 import * as drift from "./drift.js";
 
 export async function render(root, ctx) {
@@ -93,6 +94,7 @@ function content(o, ctx) {
     el("h3", {}, "Warnings"),
     warnings,
     changePoints.section(ctx),
+    spcAlarms.section(ctx),
     el("div", { class: "columns" },
       el("div", {}, el("h3", {}, "Calibrations in force"), calibrations),
       el("div", {}, el("h3", {}, "Offset set in force"), offset,

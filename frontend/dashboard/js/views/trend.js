@@ -1,5 +1,7 @@
 // Trend of one point: the individuals chart of its deviation per product, with the
-// tolerance and the I-chart's control limits (mean ± 2.66 MR).
+// tolerance and the I-chart's control limits (mean ± 2.66 MR), the points at which the
+// station's run rules fire ringed and named, and the moving-range chart below it
+// (limit D4 MR = 3.267 MR).
 
 import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT, plotly } from "../format.js";
 
@@ -21,6 +23,7 @@ export async function render(root, ctx) {
   }
   const body = el("div");
   const chart = el("div", { id: "trend-chart", class: "chart" });
+  const ranges = el("div", { id: "mr-chart", class: "chart" });
   const daily = el("div", { id: "daily-chart", class: "chart" });
   const redraw = () => draw().catch((e) => body.replaceChildren(note(e.message, "error")));
   const choice = pointAndAxis(root, ctx, redraw);
@@ -30,7 +33,7 @@ export async function render(root, ctx) {
     [500, 2000, 5000, 20000].map((n) => el("option", { value: String(n), selected: n === 2000 }, String(n))),
   );
   choice.point.parentElement.parentElement.append(el("label", {}, "Latest products drawn ", limit));
-  root.append(body, chart, daily);
+  root.append(body, chart, ranges, daily);
   const draw = async () => {
     const asked = { ...ctx.range, point: choice.point.value };
     const [data, days] = await Promise.all([
@@ -39,6 +42,7 @@ export async function render(root, ctx) {
     ]);
     body.replaceChildren(summary(data));
     await plot(chart, data);
+    await plotRanges(ranges, data);
     await plotDaily(daily, days, data);
     chart.dataset.drawn = `${data.point}.${data.axis}`;
   };
@@ -52,12 +56,17 @@ function summary(d) {
     ["mean moving range (mm)", fmt(d.moving_range_mm)],
     ["UCL (mm)", fmt(d.ucl_mm)],
     ["LCL (mm)", fmt(d.lcl_mm)],
+    ["MR UCL (mm)", fmt(d.mr_ucl_mm)],
     ["tolerance (mm)", `± ${fmt(d.tolerance_mm, 2)}`],
+    ["run rules fired", Object.keys(d.rule_points).join(", ") || "none"],
   ];
   return el(
     "div",
     {},
     el("dl", { id: "trend-summary", class: "summary" }, items.flatMap(([k, v]) => [el("dt", {}, k), el("dd", { dataset: { key: k } }, v)])),
+    d.datum
+      ? note(`${d.point} ${d.axis} is a datum of the 3-2-1 frame: the frame fixes it by construction, so it does not vary and has no control limits or capability.`)
+      : null,
     d.truncated
       ? note(`The individuals chart draws the latest ${d.serials.length} of the window's ${d.n} products; its centre line and limits are theirs. The daily chart below covers the whole window.`)
       : null,
@@ -80,6 +89,7 @@ async function plot(chart, d) {
     line(-d.tolerance_mm, "#d62728", "solid"),
   ].filter((shape) => shape.y0 !== null);
   const many = d.serials.length > 300;
+  const fired = flagged(d);
   await (await plotly()).react(chart, [
     {
       x, y: d.deviation_mm, text: d.serials, name: "deviation",
@@ -87,11 +97,17 @@ async function plot(chart, d) {
       marker: { size: many ? 4 : 6, color: d.ok.map((ok) => (ok ? "#1f77b4" : "#d62728")) },
       line: { width: 1, color: "#1f77b4" },
     },
+    {
+      x: fired.map(([i]) => x[i]), y: fired.map(([i]) => d.deviation_mm[i]),
+      text: fired.map(([i, rules]) => `${d.serials[i]}: ${rules.join(", ")}`), name: "run rules",
+      mode: "markers", type: "scatter", hoverinfo: "text",
+      marker: { size: 13, symbol: "circle-open", color: "#ff7f0e", line: { width: 2 } },
+    },
   ], {
     ...PLOT_LAYOUT,
     title: {
       text: `${d.point} ${d.axis}: deviation per product (individuals chart)<br>` +
-        "<sup>green centre, orange UCL/LCL, red tolerance; NOK products red</sup>",
+        "<sup>green centre, orange UCL/LCL, red tolerance; NOK products red; ringed: a run rule fires</sup>",
     },
     xaxis: { title: { text: "measured (UTC)" }, range: [first, last] },
     yaxis: { title: { text: "deviation from nominal (mm)" }, zeroline: true },
@@ -99,6 +115,40 @@ async function plot(chart, d) {
     showlegend: false,
     height: 460,
   }, PLOT_CONFIG);
+}
+
+// Per drawn point, the run rules that fire there: [[index, [rules]], ...] in order.
+function flagged(d) {
+  const at = new Map();
+  for (const [rule, points] of Object.entries(d.rule_points)) {
+    for (const i of points) at.set(i, [...(at.get(i) || []), rule]);
+  }
+  return [...at.entries()].sort((a, b) => a[0] - b[0]);
+}
+
+// The moving-range chart below the individuals chart: |x_i - x_i-1| per product against
+// its centre MR and its upper limit D4 MR (its lower limit is 0).
+async function plotRanges(chart, d) {
+  const x = d.measured_at.slice(1);
+  const y = d.deviation_mm.slice(1).map((v, i) => Math.abs(v - d.deviation_mm[i]));
+  const line = (value, color, dash) => ({
+    type: "line", xref: "paper", x0: 0, x1: 1, y0: value, y1: value, line: { color, dash, width: 1.5 },
+  });
+  const shapes = [line(d.moving_range_mm, "#2ca02c", "solid"), line(d.mr_ucl_mm, "#ff7f0e", "dash")]
+    .filter((shape) => shape.y0 !== null);
+  await (await plotly()).react(chart, [
+    { x, y, text: d.serials.slice(1), name: "moving range", mode: "lines+markers", type: "scatter",
+      marker: { size: 4, color: "#1f77b4" }, line: { width: 1, color: "#1f77b4" } },
+  ], {
+    ...PLOT_LAYOUT,
+    title: { text: `${d.point} ${d.axis}: moving range (MR chart)<br><sup>green MR, orange UCL = 3.267 MR</sup>` },
+    xaxis: { title: { text: "measured (UTC)" }, range: [x[0], x[x.length - 1]] },
+    yaxis: { title: { text: "moving range (mm)" }, rangemode: "tozero" },
+    shapes,
+    showlegend: false,
+    height: 260,
+  }, PLOT_CONFIG);
+  chart.dataset.ranges = String(y.length);
 }
 
 // The whole window, a point per UTC day: the day's mean deviation (from the store's
