@@ -87,6 +87,7 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
             "individuals",
             "vector",
             "change-points",
+            "events",
         )
     },
     ("GET", "/dashboards/me"): READERS,

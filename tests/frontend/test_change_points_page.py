@@ -16,10 +16,12 @@ from typing import Any
 import numpy as np
 import pytest
 from playwright.sync_api import Page
+from sqlalchemy import select
 
-from backend.services import inspection
+from backend.services import calibrations, inspection
 from backend.services.keys import create_key
-from backend.services.stations import import_station, spec_from_yaml
+from backend.services.stations import get_sensor, get_station, import_station, spec_from_yaml
+from db.models import ActivationEvent
 from db.session import transaction
 from tests.frontend.conftest import TIMEOUT_MS, LiveServer
 from tests.frontend.test_dashboard import shoot, wait_view
@@ -64,6 +66,15 @@ def quality_key(live_server: LiveServer) -> str:
                 ],
                 {},
             )
+        # a technician tried a recalibration of S4 soon after the knock and rolled it back
+        # (the events' times set to then: products here are back-dated)
+        put_in_force(session, STATION, "S4", poses["S4"], who="tech", reason="S4 after the knock")
+        calibrations.rollback(
+            session, get_sensor(session, get_station(session, STATION).id, "S4"), "tech", "no"
+        )
+        events = session.scalars(select(ActivationEvent).order_by(ActivationEvent.id)).all()
+        for k, event in enumerate(events[-2:]):
+            event.at = START + (KNOCK + 5 + k) * timedelta(minutes=15)
     return key
 
 
@@ -122,3 +133,18 @@ def test_the_overview_names_the_moved_sensor(
     after = {a["rule"] for a in knocked if int(a["last_serial"][2:]) >= KNOCK}
     assert after & {"WE1", "WE2", "WE3", "WE4"}
     shoot(page, "10_spc_alarms")
+
+    # the trend of P03 y draws the two events beside the step
+    page.click('#tabs a[data-tab="trend"]')
+    wait_view(page, "trend")
+    page.select_option("#v-point", "P03")
+    page.select_option("#v-axis", "y")
+    page.wait_for_selector('#trend-chart[data-drawn="P03.y"][data-events="2"]', timeout=TIMEOUT_MS)
+    labels = page.evaluate(
+        "() => document.getElementById('trend-chart').layout.annotations.map(a => a.text)"
+    )
+    with live_server.client(quality_key) as api:
+        timeline = api.get(f"/api/v1/dashboards/{STATION}/events").json()["events"]
+    assert labels == [e["label"] for e in timeline[:2]]  # back-dated: the oldest two
+    assert labels[1].startswith("S4: calibration #") and labels[1].endswith("(rollback)")
+    shoot(page, "11_trend_events")

@@ -31,6 +31,7 @@ from backend.api.schemas.dashboards import (
     ProductsPublic,
     SignedIn,
     SpcAlarmsPublic,
+    TimelinePublic,
     TrendPublic,
     VectorPublic,
     WindowPublic,
@@ -38,7 +39,7 @@ from backend.api.schemas.dashboards import (
 from backend.services import change_points as change_point_service
 from backend.services import dashboard_views as views
 from backend.services import dashboards as service
-from backend.services import spc_alarms
+from backend.services import spc_alarms, timeline
 
 router = APIRouter(prefix="/dashboards")
 STATISTICS: list[str | Enum] = ["dashboards"]
@@ -138,6 +139,20 @@ def alarms(
     every point and axis's individuals chart: the runs that broke one, newest first."""
     found = spc_alarms.station_alarms(session, station, start, end, window)
     return SpcAlarmsPublic.model_validate(found)
+
+
+@router.get("/{station}/events", response_model=TimelinePublic, responses=ERRORS, tags=VIEWS)
+def events(
+    station: Name,
+    session: SessionDep,
+    _caller: ReaderCaller,
+    start: QueryTime | None = Start,
+    end: QueryTime | None = End,
+) -> TimelinePublic:
+    """What changed the measurement in the range: calibrations, robot models (robot
+    calibrations, drift-check updates, the nominal robot) and offset sets put in force or
+    rolled back, oldest first, each with a label for the trend charts."""
+    return TimelinePublic.model_validate(timeline.station_events(session, station, start, end))
 
 
 @router.get("/me", response_model=SignedIn, responses={401: {"model": Message}}, tags=VIEWS)

@@ -315,3 +315,31 @@ class SpcAlarmsPublic(BaseModel):
     alarms: list[SpcAlarmPublic]
     #: Vectors fixed by the 3-2-1 frame, left out.
     datums: list[DatumPublic]
+
+
+class TimelineEventPublic(BaseModel):
+    at: UtcTime
+    #: ``calibration`` (a sensor's), ``robot`` (the robot layer) or ``offset_set``.
+    subject: str
+    #: ``activate``, ``rollback``; the robot layer also ``nominal``.
+    action: str
+    #: The calibration, robot model or offset set put in force (``None``: the nominal
+    #: robot), and the one it replaced.
+    activated_id: int | None
+    previous_id: int | None
+    who: str
+    why: str
+    #: The sensor of a calibration event.
+    sensor: str | None
+    #: A calibration's kind (``flexible``, ``robot``, ``stationary``...), a robot model's
+    #: source (``identified``, ``drift``).
+    kind: str | None
+    #: A short text for a chart.
+    label: str
+
+
+class TimelinePublic(BaseModel):
+    station: str
+    #: Oldest first; at most 1,000 (the newest of the range), ``truncated`` if more.
+    events: list[TimelineEventPublic]
+    truncated: bool

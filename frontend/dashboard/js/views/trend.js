@@ -36,14 +36,15 @@ export async function render(root, ctx) {
   root.append(body, chart, ranges, daily);
   const draw = async () => {
     const asked = { ...ctx.range, point: choice.point.value };
-    const [data, days] = await Promise.all([
+    const [data, days, timeline] = await Promise.all([
       ctx.api.get(ctx.path("individuals"), { ...asked, axis: choice.axis.value, limit: limit.value }),
       ctx.api.get(ctx.path("trend"), { ...asked, bucket: "day" }),
+      ctx.api.get(ctx.path("events"), ctx.range),
     ]);
     body.replaceChildren(summary(data));
-    await plot(chart, data);
+    await plot(chart, data, timeline.events);
     await plotRanges(ranges, data);
-    await plotDaily(daily, days, data);
+    await plotDaily(daily, days, data, timeline.events);
     chart.dataset.drawn = `${data.point}.${data.axis}`;
   };
   await draw();
@@ -73,10 +74,30 @@ function summary(d) {
   );
 }
 
-async function plot(chart, d) {
+// What changed the measurement (GET /dashboards/{s}/events) inside [first, last]: a dotted
+// vertical line each, coloured by what it put in force, labelled at the top.
+const EVENT_COLOURS = { calibration: "#6a51a3", robot: "#8c564b", offset_set: "#17becf" };
+
+function eventMarks(events, first, last) {
+  const inside = events.filter((e) => e.at >= first && e.at <= last);
+  return {
+    shapes: inside.map((e) => ({
+      type: "line", xref: "x", yref: "paper", x0: e.at, x1: e.at, y0: 0, y1: 1,
+      line: { color: EVENT_COLOURS[e.subject] || "#555", dash: "dot", width: 1.5 },
+    })),
+    annotations: inside.map((e) => ({
+      x: e.at, xref: "x", y: 1, yref: "paper", yanchor: "top", text: e.label, textangle: -90,
+      showarrow: false, font: { size: 10, color: EVENT_COLOURS[e.subject] || "#555" },
+      hovertext: `${e.label} by ${e.who}: ${e.why}`,
+    })),
+  };
+}
+
+async function plot(chart, d, events) {
   const x = d.measured_at;
   const first = x[0];
   const last = x[x.length - 1];
+  const marks = eventMarks(events, first, last);
   // Limits as shapes: cheaper to draw than traces, and named in the legend-free title.
   const line = (y, color, dash) => ({
     type: "line", xref: "paper", x0: 0, x1: 1, y0: y, y1: y, line: { color, dash, width: 1.5 },
@@ -107,14 +128,16 @@ async function plot(chart, d) {
     ...PLOT_LAYOUT,
     title: {
       text: `${d.point} ${d.axis}: deviation per product (individuals chart)<br>` +
-        "<sup>green centre, orange UCL/LCL, red tolerance; NOK products red; ringed: a run rule fires</sup>",
+        "<sup>green centre, orange UCL/LCL, red tolerance; NOK products red; ringed: a run rule fires; dotted: a calibration, robot model or offset set put in force</sup>",
     },
     xaxis: { title: { text: "measured (UTC)" }, range: [first, last] },
     yaxis: { title: { text: "deviation from nominal (mm)" }, zeroline: true },
-    shapes,
+    shapes: [...shapes, ...marks.shapes],
+    annotations: marks.annotations,
     showlegend: false,
     height: 460,
   }, PLOT_CONFIG);
+  chart.dataset.events = String(marks.shapes.length);
 }
 
 // Per drawn point, the run rules that fire there: [[index, [rules]], ...] in order.
@@ -153,11 +176,12 @@ async function plotRanges(chart, d) {
 
 // The whole window, a point per UTC day: the day's mean deviation (from the store's
 // per-day sums) against the tolerance.
-async function plotDaily(chart, days, d) {
+async function plotDaily(chart, days, d, events) {
   const k = ["x", "y", "z"].indexOf(d.axis);
   const x = days.data.map((b) => b.start);
   const first = x[0];
   const last = x[x.length - 1];
+  const marks = eventMarks(events, first, last);
   const line = (y, name) => ({
     x: [first, last], y: [y, y], name, mode: "lines", type: "scatter",
     line: { color: "#d62728", width: 1.5 }, hoverinfo: "name+y",
@@ -175,6 +199,8 @@ async function plotDaily(chart, days, d) {
     title: { text: `${d.point} ${d.axis}: mean deviation per day over the window (${days.data.length} days)` },
     xaxis: { title: { text: "day (UTC)" } },
     yaxis: { title: { text: "mean deviation (mm)" } },
+    shapes: marks.shapes,
+    annotations: marks.annotations,
     height: 340,
   }, PLOT_CONFIG);
 }
