@@ -46,6 +46,12 @@ from db.models import CmmDaily, CmmResult, FeaturePoint, PointDaily, PointMeasur
 LILLIEFORS_N = 30
 
 
+#: A vector whose spread over the products is below this (mm) does not vary: a datum of
+#: the 3-2-1 frame (a locating point's axis the frame fixes by construction), not a
+#: measured variable, so it has no capability (its Cp would be some 10^12).
+DATUM_SPREAD_MM = 1e-6
+
+
 def _std(sum_: Any, sum_sq: Any, n: Any) -> ColumnElement[Any]:
     """Sample standard deviation from sums, NULL below two values, never sqrt(< 0)."""
     variance = (sum_sq - sum_ * sum_ / n) / (n - 1)
@@ -184,7 +190,9 @@ def point_statistics(
         axes = []
         for a in AXES:
             tol = row[f"tol_{a}"]
-            cp, cpk = capability(tol, row[f"mean_{a}"], row[f"std_{a}"])
+            std = row[f"std_{a}"]
+            datum = int(row["n"]) >= 2 and std is not None and std < DATUM_SPREAD_MM
+            cp, cpk = (None, None) if datum else capability(tol, row[f"mean_{a}"], std)
             axes.append(
                 {
                     "axis": a,
@@ -195,6 +203,7 @@ def point_statistics(
                     "tolerance_mm": tol,
                     "cp": cp,
                     "cpk": cpk,
+                    "datum": datum,
                 }
             )
         out.append({"point": row["name"], "n": int(row["n"]), "nok": int(row["nok"]), "axes": axes})

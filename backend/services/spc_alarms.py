@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session
 
 from backend.engine.frames import AXES
 from backend.engine.run_rules import DESCRIPTIONS, alarms
+from backend.services.dashboards import DATUM_SPREAD_MM
 from backend.services.stations import get_station
 from backend.services.times import time_range, utc
 from backend.station.config import station_from_dict
@@ -33,7 +34,7 @@ from db.models import FeaturePoint, PointMeasurement, Product
 #: d2 of a moving range of two (Montgomery, Appendix VI): sigma = mean moving range / d2.
 D2 = 1.128
 #: A vector whose mean moving range is below this (mm) does not vary: a datum of the frame.
-DATUM_MR_MM = 1e-6
+DATUM_MR_MM = DATUM_SPREAD_MM
 
 
 def chart_sigma(deviation_mm: np.ndarray) -> float | None:

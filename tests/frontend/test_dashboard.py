@@ -356,11 +356,17 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
             assert same(r[5], axis["std_mm"])
             assert same(r[6], axis["min_mm"])
             assert same(r[7], axis["max_mm"])
-            assert same(r[9], axis["cp"], 2) and same(r[10], axis["cpk"], 2)
+            if axis["datum"]:  # fixed by the 3-2-1 frame: no capability
+                assert r[9] == r[10] == "datum" and point["point"] in ("A", "B", "C")
+            else:
+                assert same(r[9], axis["cp"], 2) and same(r[10], axis["cpk"], 2)
             v = by_vector[(point["point"], axis["axis"])]
             assert same(r[11], v["mean_deviation_mm"])
             assert same(r[12], v["correlation"])
             assert same(r[13], v["lilliefors_p"])
+    datums = sorted((p["point"], a["axis"]) for p in stats for a in p["axes"] if a["datum"])
+    # the 3-2-1 rule fixes 6 of them; the store's locating points are seeded at nominal
+    assert len(datums) >= 6 and {p for p, _ in datums} == {"A", "B", "C"}
     # The CMM deviation recovers the hybrid's bias.
     assert by_vector[("P03", "z")]["mean_deviation_mm"] == pytest.approx(0.15, abs=0.02)
     # Sorting by Cpk puts the drifting P02 y first.

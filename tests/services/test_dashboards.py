@@ -200,3 +200,19 @@ def test_lilliefors_takes_all_of_a_short_range(
     assert p01y["lilliefors_d"] == pytest.approx(
         lilliefors(d[:, 3, 1], pvalmethod="table")[0], abs=1e-6
     )
+
+
+def test_a_vector_the_frame_fixes_is_a_datum_without_capability(session: Session) -> None:
+    """Locating point A's axes and B's z do not vary (the 3-2-1 frame fixes them): datums,
+    no Cp/Cpk; every other vector keeps its capability."""
+    station, points, cals = stored_station(session)
+    dev = np.random.default_rng(8).normal(0.0, 0.05, (N, len(points), 3))
+    dev[:, 0, :] = 1e-13
+    dev[:, 1, 2] = 0.0
+    insert_products(session, station, points, cals, dev)
+    stats = dashboards.point_statistics(session, "test_cell", None, None)
+    datums = [(s["point"], a["axis"]) for s in stats for a in s["axes"] if a["datum"]]
+    assert datums == [("A", "x"), ("A", "y"), ("A", "z"), ("B", "z")]
+    for s in stats:
+        for a in s["axes"]:
+            assert (a["cp"] is None) == a["datum"] and (a["cpk"] is None) == a["datum"]

@@ -23,6 +23,8 @@ class AxisStatistics(BaseModel):
     tolerance_mm: float
     cp: float | None
     cpk: float | None
+    #: A vector the 3-2-1 frame fixes (it does not vary): a datum, no Cp/Cpk.
+    datum: bool = False
 
 
 class PointStatistics(BaseModel):

@@ -41,8 +41,8 @@ export async function render(root, ctx) {
     { key: "min", label: "Min (mm)", cell: (r) => fmt(r.min_mm), sort: (r) => r.min_mm },
     { key: "max", label: "Max (mm)", cell: (r) => fmt(r.max_mm), sort: (r) => r.max_mm },
     { key: "tol", label: "Tol ± (mm)", cell: (r) => fmt(r.tolerance_mm, 2), sort: (r) => r.tolerance_mm },
-    { key: "cp", label: "Cp", cell: (r) => fmt(r.cp, 2), sort: (r) => r.cp },
-    { key: "cpk", label: "Cpk", cell: (r) => fmt(r.cpk, 2), sort: (r) => r.cpk, cls: (r) => `band-${cpkBand(r.cpk, c)}` },
+    { key: "cp", label: "Cp", cell: (r) => (r.datum ? "datum" : fmt(r.cp, 2)), sort: (r) => r.cp },
+    { key: "cpk", label: "Cpk", cell: (r) => (r.datum ? "datum" : fmt(r.cpk, 2)), sort: (r) => r.cpk, cls: (r) => (r.datum ? "datum" : `band-${cpkBand(r.cpk, c)}`) },
     {
       key: "cmm_dev",
       label: "Mean dev. vs CMM (mm)",
@@ -62,8 +62,9 @@ export async function render(root, ctx) {
   root.append(
     note(
       `${rows.length} vectors; deviations are compensated minus nominal; CMM columns over the ${correlation.products} products with a CMM result. ` +
-        `Cpk ≥ ${c.cpk_capable} capable (green), ≥ ${c.cpk_minimum} watch (amber), below out of band (red). Click a header to sort.`,
+        `Cpk ≥ ${c.cpk_capable} capable (green), ≥ ${c.cpk_minimum} watch (amber), below out of band (red). ` +
+        `"datum": an axis of a locating point that the 3-2-1 frame fixes, which does not vary and has no capability. Click a header to sort.`,
     ),
-    table(columns, rows, { id: "point-table", rowClass: (r) => `row-${cpkBand(r.cpk, c)}` }),
+    table(columns, rows, { id: "point-table", rowClass: (r) => (r.datum ? "row-datum" : `row-${cpkBand(r.cpk, c)}`) }),
   );
 }

@@ -23,7 +23,7 @@ export async function render(root, ctx) {
   }
   const body = el("div");
   const chart = el("div", { id: "trend-chart", class: "chart" });
-  const ranges = el("div", { id: "mr-chart", class: "chart" });
+  const ranges = el("div", { id: "mr-chart", class: "chart short" });
   const daily = el("div", { id: "daily-chart", class: "chart" });
   const redraw = () => draw().catch((e) => body.replaceChildren(note(e.message, "error")));
   const choice = pointAndAxis(root, ctx, redraw);
