@@ -108,6 +108,7 @@ def context(session: Session, station_name: str) -> dict[str, Any]:
             {
                 "id": c.id,
                 "sensor": sensor.name,
+                "kind": c.kind,
                 "created_at": c.created_at,
                 "active": c.id == active_id,
             }

@@ -275,11 +275,23 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     # Eq. 24: the offset is the mean of CMM minus hybrid, here about -bias.
     assert offset_set["offsets_mm"]["P01"][0] == pytest.approx(-0.2, abs=0.03)
     shoot(page, "07_cmm")
+    # without a reason it is refused on the page; with one it asks to confirm
+    page.click(f'button.activate[data-id="{offset_set["id"]}"]')
+    expect(page.locator("#activate-result")).to_contain_text("Say why the offset set")
+    assert page.locator("#activate-confirm").is_hidden()
     page.fill("#activate-why", "CMM study of March")
     page.click(f'button.activate[data-id="{offset_set["id"]}"]')
+    expect(page.locator("#activate-confirm")).to_contain_text("CMM study of March")
+    page.click("#cancel-activate")
+    assert not api.get(f"/api/v1/stations/{STATION}/offset-sets").json()["data"][-1]["active"]
+    page.click(f'button.activate[data-id="{offset_set["id"]}"]')
+    page.click("#confirm-activate")
     expect(page.locator("#activate-result")).to_contain_text(
         f"Offset set #{offset_set['id']} is in force"
     )
+    # the filters' offset-set list is current without a reload
+    expect(page.locator("#f-offset-set")).to_contain_text(f"#{offset_set['id']}")
+    expect(page.locator("#f-offset-set")).to_contain_text("(active)")
     truth = station_truth()
     rng = np.random.default_rng(9)
     after = {i: _deviations(rng, i) for i in range(N_FIRST, N_FIRST + N_AFTER)}

@@ -96,6 +96,9 @@ class ContextPoint(BaseModel):
 class ContextCalibration(BaseModel):
     id: int
     sensor: str
+    #: ``robot`` (a robot calibration: the robot model and the hand-eye), ``flexible`` (a
+    #: hand-eye), ``stationary``; the filter's label says which.
+    kind: str
     created_at: UtcTime
     active: bool
 

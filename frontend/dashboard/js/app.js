@@ -57,6 +57,9 @@ function readFilters() {
   };
 }
 
+// What a calibration of each kind is, in the filter's labels.
+const KIND_LABELS = { robot: "robot + hand-eye", flexible: "hand-eye", stationary: "stationary" };
+
 function fillSelect(select, options, keep) {
   const previous = keep ? select.value : "";
   select.replaceChildren(...options.map(([value, label]) => el("option", { value }, label)));
@@ -71,7 +74,7 @@ function fillFilterOptions() {
       ["", "any"],
       ...c.calibrations.map((k) => [
         String(k.id),
-        `#${k.id} ${k.sensor} ${k.created_at.slice(0, 10)}${k.active ? " (active)" : ""}`,
+        `#${k.id} ${k.sensor} ${KIND_LABELS[k.kind] || k.kind} ${k.created_at.slice(0, 10)}${k.active ? " (active)" : ""}`,
       ]),
     ],
     true,

@@ -1,5 +1,6 @@
 // CMM: import a CSV or DFQ file of CMM results; compute an offset set (Eq. 24) from
-// chosen products with CMM results; activate an offset set (audited, with a reason).
+// chosen products with CMM results; activate an offset set (audited: a reason and a
+// confirmation).
 
 import { el, fmt, note, table, when } from "../format.js";
 
@@ -127,9 +128,30 @@ async function fillSets(root, ctx) {
   }
   const why = el("input", { id: "activate-why", placeholder: "reason (audited)", size: "30" });
   const status = el("p", { id: "activate-result", role: "status" });
+  const confirmBox = el("div", { id: "activate-confirm", class: "confirm", hidden: true });
+  // Putting a set in force changes every compensated value from the next product on: it
+  // asks a reason (audited) and a confirmation, as the wizard's activations do.
+  const ask = (id) => {
+    status.textContent = "";
+    if (!why.value.trim()) {
+      status.textContent = "Say why the offset set is put in force: the reason is audited.";
+      status.className = "error";
+      why.focus();
+      return;
+    }
+    const current = sets.data.find((s) => s.active);
+    confirmBox.replaceChildren(
+      el("p", {}, `Put offset set #${id} in force${current ? ` in place of #${current.id}` : ""}? ` +
+        `Every product measured from now on is compensated by it (Eq. 25). Reason: “${why.value.trim()}”.`),
+      el("button", { type: "button", id: "confirm-activate", onclick: () => { confirmBox.hidden = true; activate(id); } }, `Put #${id} in force`),
+      " ",
+      el("button", { type: "button", id: "cancel-activate", onclick: () => { confirmBox.hidden = true; } }, "Cancel"),
+    );
+    confirmBox.hidden = false;
+  };
   const activate = async (id) => {
     try {
-      const event = await ctx.api.post(`/offset-sets/${id}/activate`, { why: why.value || "activated from the quality dashboard" });
+      const event = await ctx.api.post(`/offset-sets/${id}/activate`, { why: why.value.trim() });
       status.textContent = `Offset set #${event.activated_id} is in force (by ${event.who}, ${when(event.at)}).`;
       status.className = "ok-text";
       await ctx.reloadContext();
@@ -148,11 +170,11 @@ async function fillSets(root, ctx) {
       { key: "note", label: "Note", cell: (s) => s.note },
       {
         key: "state", label: "",
-        cell: (s) => (s.active ? el("strong", {}, "in force") : el("button", { type: "button", class: "activate", dataset: { id: String(s.id) }, onclick: () => activate(s.id) }, "Activate")),
+        cell: (s) => (s.active ? el("strong", {}, "in force") : el("button", { type: "button", class: "activate", dataset: { id: String(s.id) }, onclick: () => ask(s.id) }, "Activate")),
       },
     ],
     sets.data,
     { id: "offset-set-list", rowClass: (s) => (s.active ? "band-ok" : "") },
   );
-  root.replaceChildren(el("label", {}, "Reason ", why), list, status);
+  root.replaceChildren(el("label", {}, "Reason ", why), list, confirmBox, status);
 }
