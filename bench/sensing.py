@@ -153,51 +153,155 @@ def bench_spheres(n_stripes: int = 200) -> None:
     )
 
 
-def _hand_eye_error(body: dict) -> tuple[float, float]:
+def _hand_eye_error(body: dict, truth: np.ndarray | None = None) -> tuple[float, float, float]:
+    """T_F error (mm), R_F error (deg) and the answer's T_F std (norm, mm) of the default."""
     from backend.engine.contract import solve
     from backend.engine.frames import rotation_between_deg
     from backend.sim.stripes import T_FLANGE_SENSOR
 
-    T = np.array(solve("flexible", body)["T_flange_sensor"])
+    truth = T_FLANGE_SENSOR if truth is None else truth
+    answer = solve("flexible", body)
+    T = np.array(answer["T_flange_sensor"])
     return (
-        float(np.linalg.norm(T[:3, 3] - T_FLANGE_SENSOR[:3, 3])),
-        float(rotation_between_deg(T[:3, :3], T_FLANGE_SENSOR[:3, :3])),
+        float(np.linalg.norm(T[:3, 3] - truth[:3, 3])),
+        float(rotation_between_deg(T[:3, :3], truth[:3, :3])),
+        float(np.linalg.norm(answer["std_translation_mm"])),
     )
 
 
-def bench_scan_use(n_sets: int = 24) -> None:
-    from backend.sim.stripes import SPHERE_RADIUS_MM, flexible_scans
-
+def synthetic_scan_use_sets(n_sets: int = 24) -> list[tuple[str, list[str], list[int]]]:
+    """The bench's synthetic sets: (kind, kinds of the n scans, the 1-3 odd ones)."""
     rng = np.random.default_rng(17)
-    rows = {"equator": [], "partial": []}
+    sets = []
     for k in range(n_sets):
         kind = "equator" if k % 2 == 0 else "partial"
         n = int(rng.integers(10, 16))
         bad = sorted(int(i) for i in rng.choice(n, size=int(rng.integers(1, 4)), replace=False))
-        kinds = [kind if i in bad else "cap" for i in range(n)]
-        scans, _ = flexible_scans(kinds, seed=1000 + k)
-        body = {"sphere_radius_mm": SPHERE_RADIUS_MM, "centre_side": [0, 1, 0]}
-        with_them = _hand_eye_error({**body, "scans": scans})
-        without = _hand_eye_error(
-            {**body, "scans": [s for i, s in enumerate(scans) if i not in bad]}
-        )
-        rows[kind].append((with_them, without))
-    print(f"scan use: {n_sets} sets of 10-15 scans, 1-3 of them near the equator or partial")
-    print(
-        f"  {'stripes':<10}{'sets':>5}{'T_F mm with':>13}{'without':>9}{'ratio':>7}"
-        f"{'R_F deg with':>14}{'without':>9}{'ratio':>7}"
-    )
-    for kind, pairs in rows.items():
-        a = np.array(pairs)  # (sets, with/without, t/r)
-        t_with, t_without = np.median(a[:, 0, 0]), np.median(a[:, 1, 0])
-        r_with, r_without = np.median(a[:, 0, 1]), np.median(a[:, 1, 1])
+        sets.append((kind, [kind if i in bad else "cap" for i in range(n)], bad))
+    return sets
+
+
+def simulated_cell_scan_use_sets(n_sets: int = 16):
+    """Per set of the simulated cell (seed k): (kind, contract body of 10-15 scans of
+    sphere1 through the flexible sensor's stripes, the 1-3 scans aimed near the equator or
+    cut by the image border, the true hand-eye). The poses are the cell's scan plan (the
+    taught 10 and shifted repeats); the odd scans are :func:`aimed_flange_pose`'s."""
+    from backend.engine.frames import as_nested_list, transform_from_xyzabc
+    from backend.services.cell import EXTRA_SCAN_SHIFTS_MM
+    from backend.sim.cell import SimParams
+    from backend.sim.driver import SimDriver
+    from backend.sim.stripes import aimed_flange_pose
+    from backend.station.config import load_station
+
+    station = load_station()
+    sphere = station.spheres[0]
+    taught = [(p.motion, transform_from_xyzabc(p.pose_xyzabc)) for p in sphere.scan_poses]
+    rng = np.random.default_rng(171)
+    for k in range(n_sets):
+        kind = "equator" if k % 2 == 0 else "partial"
+        n = int(rng.integers(10, 16))
+        bad = sorted(int(i) for i in rng.choice(n, size=int(rng.integers(1, 4)), replace=False))
+        plan = list(taught)
+        for j in range(n - len(taught)):
+            motion, T = taught[j % len(taught)]
+            shifted = T.copy()
+            shifted[:3, 3] += np.asarray(EXTRA_SCAN_SHIFTS_MM[0])
+            plan.append((motion, shifted))
+        driver = SimDriver(station, seed=k, params=SimParams())
+        scans = []
+        for i, (motion, T) in enumerate(plan):
+            pose = aimed_flange_pose(driver.cell, T, kind) if i in bad else T
+            driver.move_to_pose(pose)
+            profile = driver.capture_profile(station.flexible_sensor.name)
+            scans.append(
+                {
+                    "T_base_flange": as_nested_list(driver.read_flange_pose()),
+                    "motion": motion,
+                    "profile_mm": [
+                        None if np.isnan(p[0]) else [float(v) for v in p] for p in profile
+                    ],
+                }
+            )
+        body = {"sphere_radius_mm": float(sphere.radius_mm), "scans": scans}
+        yield kind, body, bad, driver.cell.truth.T_flange_flex
+
+
+def _scan_use_summary(name: str, rows: list[tuple[str, float]]) -> None:
+    for kind in ("equator", "partial"):
+        r = np.array([ratio for k, ratio in rows if k == kind])
         print(
-            f"  {kind:<10}{len(a):>5}{t_with:>13.4f}{t_without:>9.4f}{t_with / t_without:>7.3f}"
-            f"{r_with:>14.4f}{r_without:>9.4f}{r_with / r_without:>7.3f}"
+            f"    {name} {kind}: median {np.median(r):.3f}, worst {r.max():.3f}, "
+            f"> 1.10 in {int(np.sum(r > 1.1))} of {len(r)}"
         )
-        worse = np.mean(a[:, 0, 0] > 1.1 * a[:, 1, 0])
-        print(f"    sets whose T_F error is > 10 % worse with them: {100 * worse:.0f} %")
-    print("  (medians over the sets; target: ratio <= 1.10)")
+
+
+def bench_scan_use(n_sets: int = 24, draws: int = 10, cell_sets: int = 16) -> None:
+    """Issue 17's target: the default's hand-eye error with 1-3 equator-near or partial
+    stripes among 10-15 against the same set without them, set by set.
+
+    Synthetic sets (:func:`backend.sim.stripes.flexible_scans`, exact poses, stripe noise
+    0.01 mm): the ratio of one draw, and of the RMS error over ``draws`` noise draws of the
+    same poses (what the extra scans do on average, not by the luck of one draw), with the
+    ratio of the answers' own T_F std. Simulated cell (:func:`simulated_cell_scan_use_sets`,
+    the robot's errors, stripes rendered by the cell): one draw per set (seed)."""
+    from backend.sim.stripes import SPHERE_RADIUS_MM, flexible_scans
+
+    print(
+        f"scan use: {n_sets} synthetic sets of 10-15 scans, 1-3 of them near the equator or "
+        f"partial; T_F error with / without them ({draws} noise draws each)"
+    )
+    print(
+        f"  {'set':>3} {'kind':<8}{'n':>3}{'odd':>4}{'one draw':>10}{'RMS with':>10}"
+        f"{'without':>9}{'RMS ratio':>10}{'std ratio':>10}"
+    )
+    single, rms, std = [], [], []
+    body = {"sphere_radius_mm": SPHERE_RADIUS_MM, "centre_side": [0, 1, 0]}
+    for k, (kind, kinds, bad) in enumerate(synthetic_scan_use_sets(n_sets)):
+        errors = []
+        for draw in [None, *range(draws)]:
+            scans, _ = flexible_scans(kinds, seed=1000 + k, noise_seed=draw)
+            with_them = _hand_eye_error({**body, "scans": scans})
+            without = _hand_eye_error(
+                {**body, "scans": [s for i, s in enumerate(scans) if i not in bad]}
+            )
+            errors.append((with_them, without))
+        e = np.array(errors)  # (1 + draws, with/without, t/r/std)
+        one = e[0, 0, 0] / e[0, 1, 0]
+        rms_with, rms_without = np.sqrt(np.mean(e[1:, :, 0] ** 2, axis=0))
+        std_ratio = float(np.mean(e[1:, 0, 2]) / np.mean(e[1:, 1, 2]))
+        single.append((kind, one))
+        rms.append((kind, rms_with / rms_without))
+        std.append((kind, std_ratio))
+        print(
+            f"  {k:>3} {kind:<8}{len(kinds):>3}{len(bad):>4}{one:>10.3f}{rms_with:>10.4f}"
+            f"{rms_without:>9.4f}{rms_with / rms_without:>10.3f}{std_ratio:>10.3f}"
+        )
+    _scan_use_summary("one draw", single)
+    _scan_use_summary("RMS over draws", rms)
+    _scan_use_summary("reported std", std)
+
+    print(f"scan use on the simulated cell: {cell_sets} sets (seeds), T_F error with / without")
+    print(f"  {'seed':>4} {'kind':<8}{'n':>3}{'odd':>4}{'with mm':>9}{'without':>9}{'ratio':>7}")
+    cell = []
+    for k, (kind, cell_body, bad, truth) in enumerate(simulated_cell_scan_use_sets(cell_sets)):
+        with_them = _hand_eye_error(cell_body, truth)
+        without = _hand_eye_error(
+            {**cell_body, "scans": [s for i, s in enumerate(cell_body["scans"]) if i not in bad]},
+            truth,
+        )
+        cell.append((kind, with_them[0] / without[0], with_them[0], without[0]))
+        print(
+            f"  {k:>4} {kind:<8}{len(cell_body['scans']):>3}{len(bad):>4}{with_them[0]:>9.4f}"
+            f"{without[0]:>9.4f}{with_them[0] / without[0]:>7.3f}"
+        )
+    _scan_use_summary("simulated cell", [(k, r) for k, r, _, _ in cell])
+    for kind in ("equator", "partial"):
+        e = np.array([(w, wo) for k, _, w, wo in cell if k == kind])
+        print(
+            f"    simulated cell {kind}: RMS over the sets {np.sqrt(np.mean(e[:, 0] ** 2)):.4f} "
+            f"with, {np.sqrt(np.mean(e[:, 1] ** 2)):.4f} mm without"
+        )
+    print("  (target: no worse than without by more than 10 %)")
 
 
 def main() -> None:

@@ -285,13 +285,14 @@ def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
     sub_in_plane = {kept.index(i): v for i, v in in_plane.items()}
     T_kept = T_base_flange[kept]
     motions_kept = [motions[i] for i in kept]
-    # Each stripe weighted by its fit's centre variance (a given centre: the median's).
+    # Each stripe weighted by its fit's centre covariance (a given centre: the median
+    # stripe's variance in every direction).
     fitted = [max(fits[i].centre_variance_mm2, 1e-12) for i in kept if i in fits]
-    variances = np.array(
-        [max(fits[i].centre_variance_mm2, 1e-12) if i in fits else np.median(fitted) for i in kept]
+    covariances = np.array(
+        [_fit_covariance(fits[i]) if i in fits else np.median(fitted) * np.eye(3) for i in kept]
     )
 
-    def run(x_kept: FloatArray) -> HandEyeResult:
+    def run(x_kept: FloatArray, cov_kept: FloatArray = covariances) -> HandEyeResult:
         try:
             return solve_flexible(
                 T_kept,
@@ -299,7 +300,7 @@ def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
                 motions_kept,
                 method,
                 in_plane=sub_in_plane,
-                centre_variances=variances if method == "default" else None,
+                centre_covariances=cov_kept if method == "default" else None,
             )
         except InputError as exc:
             if len(kept) == n:
@@ -332,8 +333,17 @@ def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
     failure: InputError | None = None
     for direction in (reference, -reference):
         x = np.array([centre(i, direction) for i in kept])
+        cov = covariances.copy()
+        for k, i in enumerate(kept):
+            fit = fits.get(i)
+            if fit is None or not fit.offset_determined or fit.side_determined:
+                continue
+            if fit.plane_normal @ direction < 0:
+                # The offset's sign flips with the side: mirror its covariance.
+                mirror = np.eye(3) - 2.0 * np.outer(fit.plane_normal, fit.plane_normal)
+                cov[k] = mirror @ cov[k] @ mirror
         try:
-            tried.append((run(x), direction))
+            tried.append((run(x, cov), direction))
         except InputError as exc:
             failure = exc
     if not tried:
@@ -350,6 +360,12 @@ def _flexible(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
     return _flexible_answer(
         result, direction / np.linalg.norm(direction), warnings, kept, excluded, in_plane, n
     )
+
+
+def _fit_covariance(fit: Any) -> FloatArray:
+    """A stripe's centre covariance (3, 3), held away from singular (1e-12 mm^2)."""
+    cov = np.asarray(fit.centre_covariance_mm2, dtype=float)
+    return np.asarray(cov + 1e-12 * np.eye(3), dtype=float)
 
 
 def _flexible_answer(

@@ -129,6 +129,9 @@ class HandEyeResult:
         The default's robust weight of each scan (1: fully used; small: an outlier).
     robot_error_ratio : float
         The default's sigma_robot^2 / sigma_noise^2 (0 for the paper's method).
+    isotropic_ratio : float
+        With ``centre_covariances``: the isotropic noise the default found beside the
+        centres' own covariances, relative to the median scan's (0 otherwise).
     centres_sensor_mm : ndarray, shape (N, 3), optional
         The sphere centres used, sensor frame; for an in-plane scan (``in_plane``) the
         centre on its line that the solution puts it at.
@@ -147,6 +150,7 @@ class HandEyeResult:
     scan_weights: FloatArray | None = None
     robot_error_ratio: float = 0.0
     centres_sensor_mm: FloatArray | None = None
+    isotropic_ratio: float = 0.0
 
 
 def solve_flexible(
@@ -155,7 +159,7 @@ def solve_flexible(
     motions: Sequence[str],
     method: str = "default",
     in_plane: Mapping[int, FloatArray] | None = None,
-    centre_variances: FloatArray | None = None,
+    centre_covariances: FloatArray | None = None,
 ) -> HandEyeResult:
     """Hand-eye ``T_flange_sensor`` of the flexible sensor from sphere-centre scans.
 
@@ -176,11 +180,13 @@ def solve_flexible(
         point of the line through the centre along that normal (the stripe's circle
         centre). The default solves each one's position along the line as an unknown of
         its own (:func:`_solve_in_plane`); the paper's method does not take them.
-    centre_variances : ndarray, shape (N,), optional
-        Each measured centre's variance (mm^2) per direction it fixes (the trace of its
-        covariance over 3, over 2 for an in-plane scan), e.g. from the stripe's fit: the default
-        weights scan ``i`` by ``median / variance_i`` (:func:`_prior_weights`), times
-        its robust weight. Ignored by the paper's method.
+    centre_covariances : ndarray, shape (N, 3, 3), optional
+        Each measured centre's covariance (mm^2, sensor frame), e.g. from the stripe's fit
+        (an in-plane scan's: its in-plane part, anything along the normal). The default then
+        models each scan's noise as that covariance (relative to the median scan's) plus an
+        isotropic part (the robot's repeatability, what the fit does not see), the two in
+        a ratio estimated from the scans by restricted maximum likelihood together with
+        the robot error ratio (:class:`_CovarianceModel`). Ignored by the paper's method.
 
     Raises
     ------
@@ -210,7 +216,7 @@ def solve_flexible(
     if in_plane:
         if method != "default":
             raise InputError("the paper's method takes whole sphere centres only", "method")
-        return _solve_in_plane(T, x, list(motions), dict(in_plane), centre_variances)
+        return _solve_in_plane(T, x, list(motions), dict(in_plane), centre_covariances)
     R, t = T[:, :3, :3], T[:, :3, 3]
     warnings = duplicate_warnings(R, t, x)
     translation = [i for i, m in enumerate(motions) if m == "translation"]
@@ -220,16 +226,20 @@ def solve_flexible(
     pairs = pair_rotvecs(R)
     warnings += rotation_checks(R, rotation if method == "paper" else range(n), pairs)
     solution, note = "paper", ""
-    cov, robust, ratio = None, None, 0.0
-    prior = _prior_weights(centre_variances, n)
+    cov, robust, ratio, isotropic = None, None, 0.0, 0.0
+    model = (
+        None
+        if centre_covariances is None or method == "paper"
+        else _CovarianceModel(R, t, centre_covariances)
+    )
     try:
         if method == "paper":
             R_F, T_F, more = paper_solution(R, t, x, translation, rotation)
             C = np.mean(_mapped(R, t, x, R_F, T_F), axis=0)
             weights = np.eye(3 * n)
         else:
-            R_F, T_F, C, weights, robust, more, equal_fit, ratio = _default(
-                R, t, x, translation, prior
+            R_F, T_F, C, weights, robust, more, equal_fit, ratio, isotropic = _default(
+                R, t, x, translation, model
             )
             cov = _covariance(R, t, x, R_F, T_F, C, weights)
             paper, note = _versus_paper(
@@ -275,9 +285,12 @@ def solve_flexible(
         method=method,
         solution=solution,
         solution_note=note,
-        scan_weights=None if robust is None else robust * prior,
+        scan_weights=None
+        if robust is None
+        else robust * (1.0 if model is None else model.relative_weights),
         robot_error_ratio=ratio,
         centres_sensor_mm=x,
+        isotropic_ratio=isotropic,
     )
 
 
@@ -291,18 +304,128 @@ def relabel_scans(text: str, index: Sequence[int]) -> str:
     return re.sub(r"(\bscans?(?:\(s\))?(?: |\[))(\d+(?:(?:, | and )\d+)*)", numbers, text)
 
 
-def _prior_weights(variances: FloatArray | None, n: int) -> FloatArray:
-    """Relative scan weights ``median(v) / v_i`` from centre variances, held within
-    [1 / :data:`PRIOR_WEIGHT_RANGE`, :data:`PRIOR_WEIGHT_RANGE`] (a fit's own variance
-    leaves out what it does not model: no scan outweighs the typical one by more)."""
-    if variances is None:
-        return np.ones(n)
-    v = np.asarray(variances, dtype=float)
-    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
-        raise InputError("centre variances must be N positive numbers", "scans")
-    return np.asarray(
-        np.clip(np.median(v) / v, 1.0 / PRIOR_WEIGHT_RANGE, PRIOR_WEIGHT_RANGE), dtype=float
-    )
+#: Isotropic noise (relative to the median scan's own covariance) tried by
+#: :meth:`_CovarianceModel.reml` beside the scans' covariances: a cell's robot repeatability
+#: may dwarf a stripe's fit noise (the simulated cell: 20 um against 3 um), or be nil.
+ISOTROPIC_RATIOS = np.array([0.0, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0])
+
+
+class _CovarianceModel:
+    """The residual model of scans whose centres carry their own covariances.
+
+    Scan ``i``'s residual (base frame) has covariance ``s^2 (S_i / w_i + ratio' corr)``
+    blockwise, ``S_i = R_i R_F (Sigma_i / v + beta I) R_F^T R_i^T``: ``Sigma_i`` the
+    centre's covariance (sensor frame), ``v`` the median of ``trace(Sigma_i) / 3`` (over
+    ``reference_scans``: the whole-centre scans, when in-plane ones join them),
+    ``beta`` an isotropic part (the robot's repeatability and whatever else the fit does
+    not see), ``w_i`` the robust weight, ``ratio' = ratio (1 + beta)`` the robot's
+    correlated pose error (:func:`pose_correlation`) on the same scale as without
+    covariances. ``beta`` and ``ratio`` are estimated together by restricted maximum
+    likelihood over :data:`ISOTROPIC_RATIOS` x :data:`REML_RATIOS` (:meth:`reml`).
+    """
+
+    def __init__(
+        self,
+        R: FloatArray,
+        t: FloatArray,
+        covariances: FloatArray,
+        reference_scans: Sequence[int] | None = None,
+    ) -> None:
+        n = len(R)
+        S = np.asarray(covariances, dtype=float)
+        if S.shape != (n, 3, 3) or not np.all(np.isfinite(S)):
+            raise InputError("centre covariances must be N finite 3x3 matrices", "scans")
+        S = 0.5 * (S + np.transpose(S, (0, 2, 1)))
+        size = np.trace(S, axis1=1, axis2=2) / 3.0
+        if np.any(size <= 0.0):
+            raise InputError("centre covariances must be positive", "scans")
+        reference = float(
+            np.median(size if reference_scans is None else size[list(reference_scans)])
+        )
+        # Eigenvalues held within [1/range^2, range^2] of the median scan's: no direction of
+        # a scan outweighs the typical one by more than PRIOR_WEIGHT_RANGE^2 (numerically
+        # safe too; beta adds what the fit leaves out).
+        lam, V = np.linalg.eigh(S / reference)
+        lam = np.clip(lam, PRIOR_WEIGHT_RANGE**-2, PRIOR_WEIGHT_RANGE**2)
+        self.sigma = np.einsum("nij,nj,nkj->nik", V, lam, V)  # sensor frame, relative
+        #: Per scan ``median(size) / size_i`` within the weight range: what the answer
+        #: reports as the scan's relative weight.
+        self.relative_weights = np.clip(
+            reference / size, 1.0 / PRIOR_WEIGHT_RANGE, PRIOR_WEIGHT_RANGE
+        )
+        self.R, self.n = R, n
+        self.corr = np.kron(pose_correlation(R, t), np.eye(3))
+
+    def _parts(self, R_F: FloatArray, robust: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The block-diagonal ``S_i / w_i`` at ``beta = 0`` and ``I / w_i`` (3N, 3N)."""
+        n = self.n
+        M = np.einsum("nij,jk->nik", self.R, R_F)
+        w = np.asarray(robust, dtype=float)[:, None, None]
+        blocks = np.einsum("nij,njk,nlk->nil", M, self.sigma, M) / w
+        D, E = np.zeros((3 * n, 3 * n)), np.zeros((3 * n, 3 * n))
+        index = np.arange(n)
+        D.reshape(n, 3, n, 3)[index, :, index, :] = blocks
+        E.reshape(n, 3, n, 3)[index, :, index, :] = np.eye(3) / w
+        return D, E
+
+    def covariance(
+        self, R_F: FloatArray, ratio: float, beta: float, robust: FloatArray
+    ) -> FloatArray:
+        """The model (3N, 3N) without ``s^2``."""
+        D, E = self._parts(R_F, robust)
+        return np.asarray(D + beta * E + ratio * (1.0 + beta) * self.corr, dtype=float)
+
+    def inverse(self, R_F: FloatArray, ratio: float, beta: float, robust: FloatArray):
+        """The weight ``W`` (3N, 3N), the model's inverse."""
+        return np.asarray(np.linalg.inv(self.covariance(R_F, ratio, beta, robust)), dtype=float)
+
+    def reml(
+        self, x: FloatArray, t: FloatArray, R_F: FloatArray, robust: FloatArray
+    ) -> tuple[float, float]:
+        """``(ratio, beta)`` of restricted maximum likelihood at ``R_F`` (T_F and C
+        profiled out), over the grid."""
+        n = self.n
+        A = _linear_block(self.R).reshape(3 * n, 6)
+        b = -((self.R @ (x @ R_F.T)[:, :, None])[:, :, 0] + t).reshape(-1)
+        dof = 3 * n - 6
+        beta = np.repeat(ISOTROPIC_RATIOS, len(REML_RATIOS))
+        ratio = np.tile(REML_RATIOS, len(ISOTROPIC_RATIOS))
+        D, E = self._parts(R_F, robust)
+        V = (
+            D[None]
+            + beta[:, None, None] * E[None]
+            + (ratio * (1.0 + beta))[:, None, None] * self.corr[None]
+        )
+        try:
+            L = np.linalg.cholesky(V)
+        except np.linalg.LinAlgError:
+            return 0.0, 1.0
+        rhs = np.concatenate([A, b[:, None]], axis=1)
+        white = np.linalg.solve(L, np.broadcast_to(rhs, (len(beta), *rhs.shape)))
+        Aw, bw = white[:, :, :6], white[:, :, 6]
+        M = np.einsum("gki,gkj->gij", Aw, Aw)
+        sol = np.linalg.solve(M, np.einsum("gki,gk->gi", Aw, bw)[..., None])[..., 0]
+        r = bw - np.einsum("gki,gi->gk", Aw, sol)
+        s2 = np.einsum("gk,gk->g", r, r) / dof
+        if s2.min() <= 0.0:
+            return 0.0, 0.0
+        log_det_V = 2.0 * np.sum(np.log(np.diagonal(L, axis1=1, axis2=2)), axis=1)
+        nll = dof * np.log(s2) + log_det_V + np.linalg.slogdet(M)[1]
+        best = int(np.argmin(nll))
+        return float(ratio[best]), float(beta[best])
+
+
+def _outlier_weights_full(R, t, x, R_F, T_F, C, W) -> FloatArray:
+    """:func:`_outlier_weights` under a general inlier model's inverse ``W`` (3N, 3N):
+    scan ``i``'s conditional residual ``(W r)_i`` standardised by its block ``W_ii``."""
+    n = len(x)
+    r = (_mapped(R, t, x, R_F, T_F) - C).reshape(-1)
+    g = (W @ r).reshape(n, 3)
+    blocks = np.array([W[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(n)])
+    norms = np.sqrt(np.einsum("ni,ni->n", g, np.linalg.solve(blocks, g[..., None])[..., 0]))
+    sigma = _median(norms) / 1.5382 + 1e-12
+    u = norms / (OUTLIER_K * sigma)
+    return np.where(u <= 1.0, 1.0, np.maximum(1.0 / np.maximum(u, 1e-12) ** 2, 1e-9))
 
 
 def _solve_in_plane(
@@ -310,7 +433,7 @@ def _solve_in_plane(
     x: FloatArray,
     motions: list[str],
     in_plane: dict[int, FloatArray],
-    centre_variances: FloatArray | None = None,
+    centre_covariances: FloatArray | None = None,
 ) -> HandEyeResult:
     """The default with some scans fixing the centre only within their laser plane.
 
@@ -320,12 +443,16 @@ def _solve_in_plane(
     ``R_i (R_F (x_i + s_i n_i) + T_F) + t_i = C`` with its own unknown ``s_i``, so only the
     two in-plane directions of its centre count (the residual along ``R_i R_F n_i`` is
     absorbed by ``s_i``), weighted by the same residual model (robot error ratio of the
-    whole-centre scans, weight 1 for the in-plane ones). When the paper's solution is kept,
-    the in-plane scans are left out (it takes whole centres only) and the answer says so.
+    whole-centre scans, weight 1 for the in-plane ones; with ``centre_covariances`` each
+    scan's own, in-plane for these, and the whole-centre scans' isotropic part). When the
+    paper's solution is kept, the in-plane scans are left out (it takes whole centres only)
+    and the answer says so.
     """
     n = len(x)
     part = sorted(in_plane)
     full = [i for i in range(n) if i not in in_plane]
+    if centre_covariances is not None:
+        centre_covariances = np.asarray(centre_covariances, dtype=float)
     if len(full) < 4 or not all(0 <= i < n for i in part):
         raise InputError(
             f"only {len(full)} scan(s) fix the whole sphere centre (scan(s) "
@@ -345,7 +472,7 @@ def _solve_in_plane(
             x[full],
             [motions[i] for i in full],
             "default",
-            centre_variances=None if centre_variances is None else centre_variances[full],
+            centre_covariances=None if centre_covariances is None else centre_covariances[full],
         )
     except InputError as exc:
         raise InputError(
@@ -375,14 +502,36 @@ def _solve_in_plane(
         assert base.scan_weights is not None
         # The whole-centre scans' weights are relative to their median: so are these.
         robust = np.ones(n)
-        if centre_variances is not None:
-            v = np.asarray(centre_variances, dtype=float)
-            robust = np.clip(np.median(v[full]) / v, 1 / PRIOR_WEIGHT_RANGE, PRIOR_WEIGHT_RANGE)
-        robust[full] = base.scan_weights
-        weights_all = robust.copy()
-        corr = pose_correlation(R, t)
-        P = _model_inverse(corr, np.linalg.eigh(corr), base.robot_error_ratio, robust)
-        W = _kron_eye3(P)
+        model = None
+        if centre_covariances is None:
+            robust[full] = base.scan_weights
+            corr = pose_correlation(R, t)
+
+            def weight(robust: FloatArray) -> FloatArray:
+                P = _model_inverse(corr, np.linalg.eigh(corr), base.robot_error_ratio, robust)
+                return _kron_eye3(P)
+
+            shown = np.ones(n)  # the reported weight's factor besides the robust weight
+        else:
+            cov = np.array(centre_covariances, dtype=float)
+            for i in part:  # any variance along the normal: s_i absorbs that direction
+                cov[i] += np.trace(cov[i]) * np.outer(normals[i], normals[i])
+            model = _CovarianceModel(R, t, cov, full)
+            # The whole-centre scans' robust weights (base.scan_weights is robust x relative).
+            robust[full] = base.scan_weights / model.relative_weights[full]
+            R_F0 = base.T_flange_sensor[:3, :3]
+
+            def weight(robust: FloatArray) -> FloatArray:
+                assert model is not None
+                return model.inverse(R_F0, base.robot_error_ratio, base.isotropic_ratio, robust)
+
+            # An in-plane scan's reported weight: its in-plane variance against the median's.
+            size = np.trace(centre_covariances, axis1=1, axis2=2) / 3.0
+            size[part] = np.trace(centre_covariances[part], axis1=1, axis2=2) / 2.0
+            shown = np.clip(
+                np.median(size[full]) / size, 1.0 / PRIOR_WEIGHT_RANGE, PRIOR_WEIGHT_RANGE
+            )
+        W = weight(robust)
         R_F, T_F = base.T_flange_sensor[:3, :3], base.T_flange_sensor[:3, 3]
         C = base.sphere_centre_base_mm
         s = np.array([normals[i] @ (_unmapped(R[i], t[i], R_F, T_F, C) - x[i]) for i in part])
@@ -403,10 +552,9 @@ def _solve_in_plane(
                 break
             flagged |= u > 1.0
             robust[part] = new
-            P = _model_inverse(corr, np.linalg.eigh(corr), base.robot_error_ratio, robust)
-            W = _kron_eye3(P)
+            W = weight(robust)
             R_F, T_F, C, s, cov = _gauss_newton_in_plane(R, t, x, normals, part, R_F, T_F, C, s, W)
-        weights_all = robust.copy()
+        weights_all = robust * shown
         warnings += [
             f"scan {part[int(j)]} disagrees with the others (down-weighted as an outlier)"
             for j in np.flatnonzero(flagged & (robust[part] < 0.5 * prior_part))
@@ -545,11 +693,10 @@ def pose_correlation(R: FloatArray, t: FloatArray) -> FloatArray:
     return np.exp(-0.5 * (dt**2 + dr**2))
 
 
-def _default(R, t, x, translation: list[int], prior: FloatArray | None = None):
-    """The joint solution; ``prior`` (N,) the scans' relative weights from their own
-    measurement (1 / centre variance, normalised), multiplying the robust ones."""
+def _default(R, t, x, translation: list[int], model: _CovarianceModel | None = None):
+    """The joint solution; with ``model`` the scans' own covariances weight them
+    (:func:`_default_with_covariances`)."""
     n = len(x)
-    prior = np.ones(n) if prior is None else np.asarray(prior, dtype=float)
     warnings: list[str] = []
     start, R_translation = None, None
     if len(translation) >= 3:
@@ -579,19 +726,21 @@ def _default(R, t, x, translation: list[int], prior: FloatArray | None = None):
             )
         start = linear_fixed_point(R, t, x)
     R_F, T_F, C = start
+    if model is not None:
+        return _default_with_covariances(R, t, x, start, R_translation, model, warnings)
     corr = pose_correlation(R, t)
     corr_eig = np.linalg.eigh(corr)
     ratio, robust = 0.0, np.ones(n)
-    W = np.eye(3 * n) if np.all(prior == 1.0) else _kron_eye3(np.diag(prior))
+    W = np.eye(3 * n)
     R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     # The equal-weight fit (and the translation set's own R_F), for the robot error test.
     equal_fit = (R_F, T_F, C, R_translation)
     grid: _RemlGrid | None = None
     for _ in range(3):
-        P = _model_inverse(corr, corr_eig, ratio, prior)
+        P = _model_inverse(corr, corr_eig, ratio, np.ones(n))
         new_robust = _outlier_weights(R, t, x, R_F, T_F, C, P)
-        if grid is None or not np.array_equal(new_robust * prior, grid.robust):
-            grid = _RemlGrid(R, corr, new_robust * prior, corr_eig)
+        if grid is None or not np.array_equal(new_robust, grid.robust):
+            grid = _RemlGrid(R, corr, new_robust, corr_eig)
         new_ratio = grid.ratio(x, t, R_F)
         if new_ratio == ratio and bool(
             np.all(np.abs(new_robust - robust) <= 1e-8 + 1e-3 * np.abs(robust))  # np.allclose
@@ -599,11 +748,40 @@ def _default(R, t, x, translation: list[int], prior: FloatArray | None = None):
             break  # the weights are settled: W, and so the solution, would not change
         ratio, robust = new_ratio, new_robust
         # A down-weighted scan carries extra noise of its own, on top of the robot's.
-        W = _kron_eye3(_model_inverse(corr, corr_eig, ratio, robust * prior))
+        W = _kron_eye3(_model_inverse(corr, corr_eig, ratio, robust))
         R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
     for i in np.flatnonzero(robust < 0.5):
         warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
-    return R_F, T_F, C, W, robust, warnings, equal_fit, ratio
+    return R_F, T_F, C, W, robust, warnings, equal_fit, ratio, 0.0
+
+
+def _default_with_covariances(R, t, x, start, R_translation, model, warnings):
+    """:func:`_default` with each scan's noise its own covariance plus an isotropic part
+    (:class:`_CovarianceModel`): the same rounds of outlier weights and REML, over
+    (ratio, beta) here. The equal-weight fit is kept for the robot error test."""
+    n = len(x)
+    R_F, T_F, C = start
+    R_E, T_E, C_E = _gauss_newton(R, t, x, R_F, T_F, C, np.eye(3 * n))
+    equal_fit = (R_E, T_E, C_E, R_translation)
+    ones = np.ones(n)
+    ratio, beta = model.reml(x, t, R_E, ones)
+    robust = ones
+    W = model.inverse(R_E, ratio, beta, robust)
+    R_F, T_F, C = _gauss_newton(R, t, x, R_E, T_E, C_E, W)
+    for _ in range(3):
+        inlier = model.inverse(R_F, ratio, beta, ones)
+        new_robust = _outlier_weights_full(R, t, x, R_F, T_F, C, inlier)
+        new_ratio, new_beta = model.reml(x, t, R_F, new_robust)
+        if (new_ratio, new_beta) == (ratio, beta) and bool(
+            np.all(np.abs(new_robust - robust) <= 1e-8 + 1e-3 * np.abs(robust))
+        ):
+            break
+        ratio, beta, robust = new_ratio, new_beta, new_robust
+        W = model.inverse(R_F, ratio, beta, robust)
+        R_F, T_F, C = _gauss_newton(R, t, x, R_F, T_F, C, W)
+    for i in np.flatnonzero(robust < 0.5):
+        warnings.append(f"scan {i} disagrees with the others (down-weighted as an outlier)")
+    return R_F, T_F, C, W, robust, warnings, equal_fit, ratio, beta
 
 
 #: Index pattern of the cross-product matrix: ``[y]x[a, b] = sign * y[c]``.

@@ -107,6 +107,12 @@ class SphereFit:
         (from the circle fit's, ``s^2 (J^T J)^-1`` over centre and radius, the offset's
         through ``d sqrt(R^2 - r^2) / dr = -r / offset``) over 3; for an in-plane centre
         (``offset_determined`` False) the in-plane part's over 2.
+    centre_covariance_mm2 : ndarray, shape (3, 3)
+        The centre's full covariance, sensor frame, mm^2 (its trace over 3 is
+        ``centre_variance_mm2``): the circle fit's over (centre, radius) carried through
+        the offset, so a stripe's anisotropy (the offset along the normal the noisiest,
+        correlated with the circle's depth) is kept. For an in-plane centre the in-plane
+        part only (zero along the normal, which that stripe does not fix).
     offset_determined : bool
         False for a stripe near the equator taken with ``in_plane_near_equator``: the
         centre is known only within the laser plane, on the line through
@@ -125,6 +131,7 @@ class SphereFit:
     arc_span_deg: float
     offset_determined: bool = True
     centre_variance_mm2: float = 0.0
+    centre_covariance_mm2: FloatArray | None = None
 
     def centre_on_side(self, direction: FloatArray) -> FloatArray:
         """The sphere centre on the side of the plane that ``direction`` (3,) points to."""
@@ -243,20 +250,20 @@ def _circle_geometric(
     return c, r, residual, weights
 
 
-def _fit_variances(
+def _fit_covariance(
     xy: FloatArray, centre: FloatArray, radius: float, residual: FloatArray
-) -> tuple[float, float]:
-    """Variance of the circle centre (trace, mm^2) and of the radius from the geometric
-    fit's Jacobian at the solution, ``s^2 (J^T J)^-1``, ``s^2 = sum(res^2) / (m - 3)``."""
+) -> FloatArray:
+    """Covariance (3, 3) of the circle's (centre x, centre y, radius) in the plane from the
+    geometric fit's Jacobian at the solution, ``s^2 (J^T J)^-1``,
+    ``s^2 = sum(res^2) / (m - 3)`` (infinite where ``J`` is singular)."""
     delta = xy - centre
     dist = np.maximum(np.linalg.norm(delta, axis=1), 1e-12)
     J = np.column_stack([-delta / dist[:, None], -np.ones(len(xy))])
     s2 = float(residual @ residual) / max(len(xy) - 3, 1)
     try:
-        cov = s2 * np.linalg.inv(J.T @ J)
+        return np.asarray(s2 * np.linalg.inv(J.T @ J), dtype=float)
     except np.linalg.LinAlgError:
-        return math.inf, math.inf
-    return float(cov[0, 0] + cov[1, 1]), float(cov[2, 2])
+        return np.full((3, 3), math.inf)
 
 
 def _arc_span_deg(xy: FloatArray, centre: FloatArray) -> float:
@@ -370,7 +377,10 @@ def sphere_centre_from_profile(
     offset = float(np.sqrt(max(R * R - r * r, 0.0)))
     ratio = offset / R
     circle_centre = origin + c2[0] * e1 + c2[1] * e2
-    in_plane_var, offset_var = _fit_variances(used, c2, r, residual)
+    cov_circle = _fit_covariance(used, c2, r, residual)
+    in_plane_var = float(cov_circle[0, 0] + cov_circle[1, 1])
+    basis = np.column_stack([e1, e2])  # plane coordinates -> sensor frame
+    in_plane_cov = basis @ cov_circle[:2, :2] @ basis.T
     if ratio < opts.min_offset_ratio and in_plane_near_equator:
         return SphereFit(
             centre_mm=circle_centre,
@@ -384,6 +394,7 @@ def sphere_centre_from_profile(
             arc_span_deg=span,
             offset_determined=False,
             centre_variance_mm2=in_plane_var / 2.0,
+            centre_covariance_mm2=in_plane_cov,
         )
     if ratio < opts.min_offset_ratio:
         raise InputError(
@@ -423,5 +434,17 @@ def sphere_centre_from_profile(
         n_points_used=len(used),
         side_determined=side_determined,
         arc_span_deg=span,
-        centre_variance_mm2=(in_plane_var + offset_var * (r / offset) ** 2) / 3.0,
+        centre_variance_mm2=(in_plane_var + cov_circle[2, 2] * (r / offset) ** 2) / 3.0,
+        centre_covariance_mm2=_centre_covariance(cov_circle, e1, e2, side * n, r / offset),
     )
+
+
+def _centre_covariance(
+    cov_circle: FloatArray, e1: FloatArray, e2: FloatArray, towards: FloatArray, slope: float
+) -> FloatArray:
+    """The sphere centre's covariance (3, 3), sensor frame: the circle fit's (centre x, y,
+    radius) through ``centre = o + x e1 + y e2 + sqrt(R^2 - r^2) towards``, whose
+    derivative in ``r`` is ``-(r / offset) towards``, so the offset's error is correlated
+    with the circle centre's as the arc makes them (a short arc's strongly)."""
+    G = np.column_stack([e1, e2, -slope * towards])
+    return np.asarray(G @ cov_circle @ G.T, dtype=float)

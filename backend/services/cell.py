@@ -291,7 +291,9 @@ class Cell(Protocol):
     def move(self, T_base_flange: FloatArray) -> FloatArray: ...
     def start_robot_scans(self, joints_deg: Any, spheres: list[str]) -> RobotScanRun: ...
     def robot_scan_progress(self, run_id: int, since: int = 0) -> dict[str, Any]: ...
-    def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]: ...
+    def capture_profile(
+        self, sensor: str, sphere: str | None = None, in_plane: bool = False
+    ) -> dict[str, Any]: ...
     def capture_image(self, sensor: str) -> dict[str, Any]: ...
     def capture_target(self, sensor: str) -> dict[str, Any]: ...
     def target_drafts(self, ids: list[int]) -> list[TargetDraft]: ...
@@ -504,12 +506,20 @@ class CellService:
         return self.robot_scans(run_id).as_json(since)
 
     # --- captures --------------------------------------------------------------------
-    def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:
+    def capture_profile(
+        self, sensor: str, sphere: str | None = None, in_plane: bool = False
+    ) -> dict[str, Any]:
         """A stripe from ``sensor`` where the robot is, with its sphere fit.
 
         The fit (:func:`backend.engine.sphere_fit.sphere_centre_from_profile`) gives the
         circle of the laser plane on the sphere and the centre it implies (sensor frame);
-        ``bad`` says the scan should be retaken (no fit, few points or a poor fit).
+        ``bad`` says the scan should be retaken (no fit, few points or a poor fit). With
+        ``in_plane`` (the hand-eye's live scans, whose default solve uses each scan for
+        what it fixes) a stripe near the sphere's equator is not bad: ``use`` is
+        ``"in-plane centre"`` (``fit.centre_mm`` the circle's centre, the sphere's being
+        on the line through it along ``fit.plane_normal``) and ``advice`` says to retake
+        it towards the cap if one can. ``use`` is ``"centre"`` for a whole centre,
+        ``null`` for a bad scan (``advice``: retake it).
         """
         with self._lock:
             config = self.station.sensor(sensor)
@@ -526,13 +536,19 @@ class CellService:
             "fit": None,
             "problem": None,
             "bad": True,
+            "use": None,
+            "advice": None,
         }
         try:
             fit = sphere_centre_from_profile(
-                profile, radius, laser_plane=config.laser_plane.as_tuple()
+                profile,
+                radius,
+                laser_plane=config.laser_plane.as_tuple(),
+                in_plane_near_equator=in_plane,
             )
         except InputError as exc:
             answer["problem"] = exc.message
+            answer["advice"] = f"{exc.message}: retake it"
             return answer
         answer["fit"] = {
             "centre_mm": _vector(fit.centre_mm),
@@ -541,12 +557,24 @@ class CellService:
             "plane_normal": _vector(fit.plane_normal),
             "fit_rms_mm": float(fit.fit_rms_mm),
             "n_points_used": int(fit.n_points_used),
+            "offset_determined": bool(fit.offset_determined),
         }
         if fit.n_points_used < MIN_STRIPE_POINTS:
             answer["problem"] = f"only {fit.n_points_used} points on the circle"
         elif fit.fit_rms_mm > BAD_FIT_RMS_MM:
             answer["problem"] = f"the stripe fits its circle to {fit.fit_rms_mm:.3f} mm RMS"
         answer["bad"] = answer["problem"] is not None
+        if answer["bad"]:
+            answer["advice"] = f"{answer['problem']}: retake it"
+        elif not fit.offset_determined:
+            answer["use"] = "in-plane centre"
+            answer["advice"] = (
+                "retake it towards the sphere's cap if you can: the stripe is near the "
+                f"sphere's equator (plane {fit.offset_mm:.3f} mm from the centre), so it fixes "
+                "the centre only within its laser plane, and is used so"
+            )
+        else:
+            answer["use"] = "centre"
         return answer
 
     def capture_image(self, sensor: str) -> dict[str, Any]:

@@ -18,7 +18,7 @@ Kinds (``kinds[i]``):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from backend.engine.frames import (
     transform_from_rt,
 )
 from backend.sim.render import laser_stripe_on_sphere
+
+if TYPE_CHECKING:
+    from backend.sim.cell import SimulatedCell
 
 SPHERE_RADIUS_MM = 12.7
 K_LASER = np.array([[1200.0, 0.0, 640.0], [0.0, 1200.0, 512.0], [0.0, 0.0, 1.0]])
@@ -72,13 +75,14 @@ def _clutter(centre: FloatArray, rng: np.random.Generator, seed: int) -> FloatAr
 
 
 def flexible_scans(
-    kinds: Sequence[str], seed: int = 0, noise_mm: float = 0.01
+    kinds: Sequence[str], seed: int = 0, noise_mm: float = 0.01, noise_seed: int | None = None
 ) -> tuple[list[dict[str, Any]], FloatArray]:
     """Scans (contract dicts) of the given kinds and the true centres (sensor frame, mm).
 
-    The first 4 scans are ``translation`` (one flange orientation, the sphere 150 +- 15 mm
-    in front of the sensor), the rest ``rotation`` (tilts up to 20 deg about each axis,
-    150 +- 8 mm).
+    ``seed`` draws the poses and the centres, and the stripes' noise unless ``noise_seed``
+    is given (then the same poses with other noise). The first 4 scans are
+    ``translation`` (one flange orientation, the sphere 150 +- 15 mm in front of the
+    sensor), the rest ``rotation`` (tilts up to 20 deg about each axis, 150 +- 8 mm).
     """
     rng = np.random.default_rng(seed)
     R_fixed = rot_z(10.0) @ rot_x(170.0)
@@ -99,7 +103,7 @@ def flexible_scans(
         )
         T_base_sensor = transform_from_rt(R_base_sensor, SPHERE_BASE_MM - R_base_sensor @ c_sensor)
         T_base_flange = T_base_sensor @ invert(T_FLANGE_SENSOR)
-        stripe_seed = seed * 100 + k
+        stripe_seed = (seed if noise_seed is None else 7919 * (noise_seed + 1) + seed) * 100 + k
         if kind == "clutter":
             profile = _clutter(c_sensor, rng, stripe_seed)
         else:
@@ -128,3 +132,44 @@ def flexible_scans(
         )
         truth.append(c_sensor)
     return scans, np.array(truth)
+
+
+def aimed_flange_pose(
+    cell: SimulatedCell, T_base_flange: FloatArray, kind: str, sphere: str | None = None
+) -> FloatArray:
+    """``T_base_flange`` moved so that the flexible sensor's stripe on ``sphere`` is of
+    ``kind`` on the simulated cell, as an operator aiming the sensor would (the truth is
+    used to aim only; the stripe itself is the cell's own rendering):
+
+    - ``"cap"``: unchanged;
+    - ``"equator"``: the sensor moved along its laser plane's normal until the plane is
+      ``0.05 R`` from the centre (offset ratio 0.05, below the method's 0.1);
+    - ``"partial"``: the sensor moved across its view until the circle's centre sees from
+      8 mm inside the image's right border, so the border cuts the arc (the camera sees
+      roughly the part of it left of the centre's line of sight).
+    """
+    name = sphere or cell.station.spheres[0].name
+    sensor = cell.sensor(cell.station.flexible_sensor.name)
+    T_flange_sensor = cell.truth.T_flange_flex
+    n, d = sensor.laser_plane
+    cell.move_flange(T_base_flange)
+    T_base_sensor = cell.robot.true_flange_pose() @ T_flange_sensor
+    x = invert(T_base_sensor)[:3, :3] @ cell.truth.sphere_centres_base_mm[name]
+    x = x + invert(T_base_sensor)[:3, 3]
+    R = cell.sphere_radius_mm[name]
+    if kind == "cap":
+        return np.asarray(T_base_flange, dtype=float)
+    if kind == "equator":
+        h = float(n @ x - d)
+        move = (h - 0.05 * R * np.sign(h)) * n
+    elif kind == "partial":
+        K, width = sensor.K, sensor.image_size_wh[0]
+        along = np.array([1.0, 0.0, 0.0]) - n[0] * n  # the view's x axis, in the plane
+        along /= np.linalg.norm(along)
+        edge = (width - 1 - K[0, 2]) / K[0, 0] * x[2] - 8.0
+        move = (x[0] - edge) / along[0] * along
+    else:
+        raise ValueError(f"unknown kind {kind!r}")
+    # The sensor moved by ``move`` (its frame) sees the centre at ``x - move``.
+    shift = transform_from_rt(np.eye(3), move)
+    return np.asarray(T_base_flange @ T_flange_sensor @ shift @ invert(T_flange_sensor))

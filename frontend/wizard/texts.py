@@ -25,7 +25,9 @@ INSTRUCTIONS = {
     "Without a key the cell is shown read-only.",
     1: "Keep the workspace clear: the robot moves to each scan pose by itself. Press "
     "**Propose scan plan** (add extra scans if you like), then **Scan sphere** for each scan "
-    "or **Scan all**. A scan marked *bad* must be retaken before solving.",
+    "or **Scan all**. A scan marked *bad* must be retaken before solving; one near the "
+    "sphere's equator is best retaken towards the cap, else the solve uses it within its "
+    "laser plane only.",
     2: "Check the hand-eye result: the residual of each scan, the uncertainty and the "
     "change from the calibration in force. Go **Back** to retake scans if it looks wrong.",
     3: "**Mount the two-sided target** on the rod of the flexible sensor, tick *Target "
@@ -80,7 +82,12 @@ def scans_table(s: WizardState) -> str:
             rows.append(f"| {i + 1} | {scan.motion} | | | pending |")
             continue
         rms = f"{c['fit']['fit_rms_mm']:.4f}" if c["fit"] else "-"
-        verdict = f"bad: {c['problem']}" if c["bad"] else "ok"
+        if c["bad"]:
+            verdict = f"bad: {c['problem']}"
+        elif c.get("use") == "in-plane centre":
+            verdict = "retake it towards the cap if you can: near the equator, in-plane only"
+        else:
+            verdict = "ok"
         rows.append(f"| {i + 1} | {scan.motion} | {c['n_points']} | {rms} | {verdict} |")
     return "\n".join(rows)
 
@@ -213,10 +220,10 @@ def hand_eye_text(s: WizardState) -> str:
     usage = {u["scan"]: u for u in result.get("scans_used") or []}
     for i, (scan, r) in enumerate(zip(s.scans, result["residuals_mm"], strict=False)):
         use = usage.get(i, {})
-        if r is None:
-            rows.append(
-                f"| {i + 1} | {scan.motion} | retake it: left out ({use.get('reason', '')}) |"
-            )
+        reason = str(use.get("reason", ""))
+        if r is None or use.get("used") is False:
+            why = reason if reason.startswith("left out") else f"left out ({reason})"
+            rows.append(f"| {i + 1} | {scan.motion} | retake it: {why} |")
         elif use.get("fixes") == "in-plane centre":
             rows.append(f"| {i + 1} | {scan.motion} | {r:.4f} (retake it: in-plane only) |")
         else:

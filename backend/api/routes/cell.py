@@ -223,8 +223,10 @@ def capture_profile(
     request: Request, body: CaptureRequest, _caller: TechnicianCaller
 ) -> dict[str, Any]:
     """A laser stripe from ``sensor`` where the robot is, with its sphere fit (circle,
-    centre in the sensor frame, RMS) and whether the scan should be retaken."""
-    return cell_of(request).capture_profile(body.sensor, body.sphere)
+    centre in the sensor frame, RMS), whether the scan should be retaken (``bad``), how the
+    hand-eye's default uses it (``use``: ``"centre"``, ``"in-plane centre"`` for a stripe
+    near the sphere's equator, ``null`` when bad) and the ``advice`` (retake first)."""
+    return cell_of(request).capture_profile(body.sensor, body.sphere, in_plane=True)
 
 
 @router.post("/capture/image", responses=ERRORS)

@@ -113,6 +113,9 @@ class SphereScans:
         )
         if capture["bad"]:
             w.notify(f"Scan {index + 1} is bad", f"{capture['problem']}: retake it", "orange")
+        elif capture.get("use") == "in-plane centre":
+            # Usable (the solve takes its in-plane centre), but a retake is the first advice.
+            w.notify(f"Scan {index + 1} is near the sphere's equator", capture["advice"], "orange")
         w._render()
 
     def scan_next(self) -> None:

@@ -20,7 +20,9 @@ import numpy as np
 import pytest
 import viser
 
+from backend.engine.contract import solve
 from backend.sim.driver import SimDriver
+from backend.sim.stripes import aimed_flange_pose
 from backend.station.captures import capture_sphere_scans, capture_stationary
 from backend.station.file_driver import FileRecorder
 from frontend.wizard import texts
@@ -125,6 +127,71 @@ def test_scan_plan_a_bad_scan_retaken_and_the_hand_eye(
     assert calibration_history(station, "flex")["active_id"] == flex_before["active_id"]
     wizard.go(1)
     assert wizard.state.step == 1 and wizard.state.hand_eye is not None
+
+
+def test_a_scan_near_the_equator_is_used_in_plane_with_a_retake_advised_first(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, notes = connected_wizard(server, station)
+    wizard._action("Planning", wizard.sphere_scans.propose_plan)
+    scans = wizard.state.scans
+    sim = station.cell.driver
+    assert isinstance(sim, SimDriver)
+    # Scan 6 aimed so that the laser plane passes 0.05 R from the sphere's centre.
+    planned = np.asarray(scans[5].T_base_flange)
+    scans[5].T_base_flange = aimed_flange_pose(sim.cell, planned, "equator").tolist()
+    wizard._action("Scanning", wizard.sphere_scans.scan_all)
+    capture = scans[5].capture
+    assert capture is not None and not capture["bad"] and capture["use"] == "in-plane centre"
+    assert capture["fit"]["offset_determined"] is False
+    title, message = next((t, m) for t, m, *_ in notes if t.startswith("Scan 6"))
+    assert title == "Scan 6 is near the sphere's equator"
+    assert message.startswith("retake it towards the sphere's cap if you can")
+    assert all(s.capture is not None and s.capture["use"] == "centre" for s in scans[:5])
+    table = wizard.sphere_scans.gui.scans_md.content
+    assert "| 6 | rotation |" in table and "retake it towards the cap if you can" in table
+    assert table.count("| ok |") == 9
+    # Not bad: the hand-eye can be solved. On this cell the robot's pose error dominates,
+    # the default keeps the paper's solution (Eq. 9-14), which takes whole centres only:
+    # the scan is listed as left out, why, and the retake advised first.
+    assert not wizard.sphere_scans.gui.solve_btn.disabled
+    wizard._action("Solving", wizard.sphere_scans.solve_hand_eye)
+    assert wizard.state.step == 2, notes
+    he = wizard.state.hand_eye
+    assert he is not None
+    result = he["result"]
+    assert result["solution"] == "paper" and "dominates the noise" in result["solution_note"]
+    used = {u["scan"]: u for u in result["scans_used"]}
+    assert used[5] == {
+        "scan": 5,
+        "used": False,
+        "fixes": None,
+        "weight": 0.0,
+        "reason": "left out: the paper's solution takes whole sphere centres only",
+    }
+    assert all(used[i]["fixes"] == "centre" for i in range(10) if i != 5)
+    assert any(w.startswith("scan 5 used within its laser plane only") for w in result["warnings"])
+    assert result["residuals_mm"][5] is not None
+    text = wizard.hand_eye.gui.hand_eye_md.content
+    assert (
+        "| 6 | rotation | retake it: left out: the paper's solution takes whole sphere "
+        "centres only |" in text
+    )
+    # The scan cost itself only: the hand-eye is the one of the other nine.
+    others = {
+        "sphere_radius_mm": 25.0,
+        "scans": [
+            {
+                "T_base_flange": scan.capture["T_base_flange"],
+                "motion": scan.motion,
+                "profile_mm": scan.capture["profile_mm"],
+            }
+            for i, scan in enumerate(scans)
+            if i != 5 and scan.capture is not None
+        ],
+    }
+    alone = solve("flexible", others)
+    assert np.allclose(he["T"], alone["T_flange_sensor"], atol=1e-9)
 
 
 def _through_hand_eye(wizard: Wizard) -> None:
