@@ -565,3 +565,62 @@ def test_a_draft_without_holes_found_is_refused_naming_its_view(
     answer = client.post("/api/v1/cell/target-drafts/preview", json=body, headers=tech)
     assert answer.status_code == 422 and answer.json()["field"] == "drafts[0].stationary"
     assert "no holes found in S01's image: capture it again" in answer.json()["error"]
+
+
+POSE_FORMS = ("xyzabc", "xyzwpr", "xyzq", "4x4")
+
+
+def test_move_takes_every_makers_pose_form_to_the_same_pose(
+    client: TestClient, cell: CellService, keys: dict[str, str]
+) -> None:
+    from tests.api.test_pose_forms import _as_form
+
+    tech = auth(keys["technician"])
+    plan = client.get("/api/v1/cell/scan-plan", headers=tech).json()
+    sim = _sim(cell).cell
+    for k, scan in enumerate(plan["scans"][3:6]):
+        T = np.asarray(scan["T_base_flange"])
+        reached = {}
+        for form in POSE_FORMS:
+            pose = _as_form(T, form)
+            moved = client.post("/api/v1/cell/move", json={"T_base_flange": pose}, headers=tech)
+            assert moved.status_code == 200, (form, moved.text)
+            reached[form] = (
+                np.asarray(moved.json()["T_base_flange"]),
+                np.asarray(moved.json()["joints_deg"]),
+                sim.robot.true_flange_pose(),
+            )
+        reported, joints, true = reached["xyzabc"]
+        assert np.allclose(reported, T, atol=1e-6), k
+        for form in POSE_FORMS[1:]:
+            # The same command: the controller reports it, and the same joints were taken
+            # (the true flange differs by the robot's repeatability of each move only).
+            assert np.allclose(reached[form][0], reported, atol=1e-6), form
+            assert np.allclose(reached[form][1], joints, atol=1e-6), form
+            assert np.linalg.norm(reached[form][2][:3, 3] - true[:3, 3]) < 0.1, form
+    assert cell.moves == 3 * len(POSE_FORMS)
+
+
+@pytest.mark.parametrize(
+    ("pose", "field"),
+    [
+        ({"xyzwpr": [1000, 0, 800, 180, 0]}, "T_base_flange.xyzwpr[5]"),
+        ({"xyzwpr": [1000, 0, 800, 180, 0, 0, 0]}, "T_base_flange.xyzwpr"),
+        ({"xyzwpr": [1000, 0, 800, 180, 0, "0"]}, "T_base_flange.xyzwpr[5]"),
+        ({"xyzwpr": [5000, 0, 800, 180, 0, 0]}, "T_base_flange"),
+        ({"xyzq": [1000, 0, 800, 0, 1, 0]}, "T_base_flange.xyzq[6]"),
+        ({"xyzq": [1000, 0, 800, 0, 1, 1, 0]}, "T_base_flange.xyzq"),
+        ({"xyzq": [1000, 0, 800, 0, 0, 0, 0]}, "T_base_flange.xyzq"),
+        ({"xyzq": [1000, 0, 800, 0, 1, 0, None]}, "T_base_flange.xyzq[6]"),
+        ({"xyzq": [1000, 0, 800, 0, 1, 0, 0], "xyzwpr": [0] * 6}, "T_base_flange"),
+        ({"xyzwpr": [1000, 0, 800, 180, 0, 0], "q": 1}, "T_base_flange.q"),
+    ],
+)
+def test_move_refuses_bad_pose_forms_naming_the_field(
+    client: TestClient, cell: CellService, keys: dict[str, str], pose: Any, field: str
+) -> None:
+    tech = auth(keys["technician"])
+    answer = client.post("/api/v1/cell/move", json={"T_base_flange": pose}, headers=tech)
+    assert answer.status_code == 422, answer.text
+    assert answer.json()["field"] == field, answer.json()
+    assert cell.moves == 0

@@ -152,3 +152,33 @@ def test_a_station_in_fanuc_and_abb_forms_is_imported_over_rest(
     response = client.post("/api/v1/stations", content=yaml.safe_dump(bad), headers=admin)
     assert response.status_code == 422
     assert response.json()["field"] == f"points[{i}].taught_pose_xyzq"
+
+
+@pytest.mark.parametrize(
+    ("pose", "field"),
+    [
+        ({"xyzwpr": [900, 200, 800, 10, 170]}, "T_base_flange.xyzwpr[5]"),
+        ({"xyzq": [900, 200, 800, 1, 1, 0, 0]}, "T_base_flange.xyzq"),
+        ({"xyzq": [900, 200, 800, *UNIT_Q], "xyzabc": [0] * 6}, "T_base_flange"),
+    ],
+)
+def test_target_captures_refuse_bad_pose_forms_naming_the_field(
+    client: TestClient, keys: dict[str, str], station: str, pose: Any, field: str
+) -> None:
+    tech = auth(keys["technician"])
+    run = client.post(
+        f"/api/v1/stations/{station}/calibration-sessions",
+        json={"kind": "stationary"},
+        headers=tech,
+    )
+    url = f"/api/v1/calibration-sessions/{run.json()['id']}"
+    capture = {
+        "sensor": "S1",
+        "T_base_flange": pose,
+        "flex": {"hole_centres_px": [[1, 2]]},
+        "stationary": {"hole_centres_px": [[1, 2]]},
+    }
+    response = client.post(f"{url}/target-captures", json=capture, headers=tech)
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == field
+    assert client.get(url, headers=tech).json()["inputs"] == []
