@@ -212,3 +212,26 @@ def test_near_the_equator_the_in_plane_centre_is_returned_when_asked() -> None:
     np.testing.assert_allclose(fit.centre_mm[[0, 2]], centre[[0, 2]], atol=0.02)
     assert abs(fit.centre_mm[1]) < 1e-9
     np.testing.assert_allclose(np.abs(fit.plane_normal), [0.0, 1.0, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("partial", [False, True])
+def test_the_centre_covariance_describes_the_errors(partial: bool) -> None:
+    # Over 120 noisy stripes the errors' Mahalanobis distance under each fit's own full
+    # covariance averages 3 (one per direction), where the trace alone would not: a cap
+    # stripe's error is nearly one-dimensional (the offset against the circle's depth).
+    rng = np.random.default_rng(21 + partial)
+    squared, squared_trace = [], []
+    for k in range(120):
+        centre = np.array([rng.uniform(-6, 6), 6.0 + rng.uniform(-1, 1), rng.uniform(135, 165)])
+        profile = _stripe(centre, noise=0.01, outliers=0.01, seed=300 + k)
+        if partial:
+            profile[profile[:, 0] > centre[0] + 2.0] = np.nan
+        fit = sphere_centre_from_profile(profile, R, centre_side=SIDE)
+        e = fit.centre_mm - centre
+        assert fit.centre_covariance_mm2 is not None
+        assert np.trace(fit.centre_covariance_mm2) / 3.0 == pytest.approx(fit.centre_variance_mm2)
+        squared.append(e @ np.linalg.solve(fit.centre_covariance_mm2, e))
+        squared_trace.append(e @ e / fit.centre_variance_mm2)
+    assert 2.5 < np.mean(squared) < 3.5
+    # The trace's isotropic model misjudges most errors: its distances scatter far more.
+    assert np.var(squared_trace) > 2.0 * np.var(squared)
