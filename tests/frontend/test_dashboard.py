@@ -488,6 +488,14 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     with page.expect_download() as download:
         page.click("#export-csv")
     text = Path(download.value.path()).read_text(encoding="utf-8")
+    # its name carries the window, UTC to the minute
+    context = api.get(f"{base}/context").json()
+    bounds = [
+        params.get("start") or context["first_measured_at"],
+        params.get("end") or context["last_measured_at"],
+    ]
+    stamp = "_".join(b[:16].replace("-", "").replace(":", "") for b in bounds)
+    assert download.value.suggested_filename == f"{STATION}_{stamp}.csv"
     expected_csv = api.get(f"/api/v1/exports/{STATION}/products.csv", params=params).text
     assert text == expected_csv
     assert len(text.strip().splitlines()) == 1 + N_FIRST * len(POINTS)

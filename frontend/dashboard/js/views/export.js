@@ -18,7 +18,12 @@ export async function render(root, ctx) {
     return;
   }
   const status = el("p", { id: "export-result", role: "status" });
-  const stamp = (ctx.window.end || ctx.context.last_measured_at || "").slice(0, 10);
+  // The file's name carries its window: station_from_to (UTC, to the minute; the window's
+  // own bounds, else the first and last product stored).
+  const compact = (iso) => (iso ? iso.slice(0, 16).replace(/[-:]/g, "") : "");
+  const from = compact(ctx.window.start || ctx.context.first_measured_at);
+  const to = compact(ctx.window.end || ctx.context.last_measured_at);
+  const stamp = from || to ? `${from || "start"}_${to || "end"}` : "";
   const run = (kind) => async () => {
     status.className = "";
     status.textContent = `Exporting ${kind.toUpperCase()}…`;

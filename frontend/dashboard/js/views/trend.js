@@ -197,7 +197,12 @@ async function plotDaily(chart, days, d, events) {
   ], {
     ...PLOT_LAYOUT,
     title: { text: `${d.point} ${d.axis}: mean deviation per day over the window (${days.data.length} days)` },
-    xaxis: { title: { text: "day (UTC)" } },
+    // a window of a few days: one tick a day, and the axis a day wider than its points
+    // (a single day's point would otherwise get an axis of milliseconds)
+    xaxis: x.length <= 7
+      ? { title: { text: "day (UTC)" }, type: "date", dtick: 86400000, tickformat: "%Y-%m-%d",
+          range: [new Date(Date.parse(first) - 43200000).toISOString(), new Date(Date.parse(last) + 43200000).toISOString()] }
+      : { title: { text: "day (UTC)" } },
     yaxis: { title: { text: "mean deviation (mm)" } },
     shapes: marks.shapes,
     annotations: marks.annotations,
