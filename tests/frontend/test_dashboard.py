@@ -451,6 +451,41 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     assert shown_trend["run rules fired"] == (", ".join(ind["rule_points"]) or "none")
     shoot(page, "04_trend")
 
+    # --- Drill-down: a point of the trend opens its product, P02 marked; a row of the point
+    # table opens its trend; the chosen point is carried from view to view.
+    page.evaluate(
+        "() => document.getElementById('trend-chart')"
+        ".emit('plotly_click', {points: [{curveNumber: 0, pointIndex: 3}]})"
+    )
+    wait_view(page, "product")
+    (one,) = api.get(f"/api/v1/products/{ind['serials'][3]}", params={"station": STATION}).json()
+    shown_product = summary(page, "#product-summary")
+    assert shown_product["result"] == ("OK" if one["ok"] else "NOK")
+    nok = sum(not q["ok"] for q in one["points"])
+    assert shown_product["NOK points"] == f"{nok} of {len(POINTS)}"
+    assert shown_product["calibrations"] == ", ".join(
+        f"{k} #{v}" for k, v in one["calibration_ids"].items()
+    )
+    product_rows = cells(page, "#product-points")
+    assert [r[0] for r in product_rows] == [q["point"] for q in one["points"]]
+    for r, q in zip(product_rows, one["points"], strict=True):
+        assert all(same(t, v) for t, v in zip(r[1:4], q["deviation_mm"], strict=True))
+    assert page.text_content("#product-points tr.chosen td") == "P02"
+    shoot(page, "04b_product")
+    open_view(page, "points")
+    page.click('#point-table tbody tr:has(td[data-col="point"]:text-is("P03")) >> nth=0')
+    wait_view(page, "trend")
+    assert page.input_value("#v-point") == "P03"
+    page.wait_for_selector('#trend-chart[data-drawn^="P03."] .main-svg')
+    open_view(page, "correlation")
+    assert page.input_value("#v-point") == "P03"  # carried on
+    # The points filter is a searchable list.
+    page.fill("#f-points-search", "p0")
+    hidden = page.eval_on_selector_all("#f-points option", "os => os.map(o => [o.value, o.hidden])")
+    shown_points = {v for v, h in hidden if not h}
+    assert shown_points == {p[0] for p in POINTS if p[0].lower().startswith("p0")}
+    page.fill("#f-points-search", "")
+
     # --- Correlation of P01 x (Figure 6).
     histogram = '.columns[data-drawn="P01.x"] #histogram-chart .main-svg'
     show_vector(page, "correlation", "P01", "x", histogram)

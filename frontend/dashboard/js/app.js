@@ -10,12 +10,13 @@ import * as overview from "./views/overview.js";
 import * as points from "./views/points.js";
 import * as table1 from "./views/table1.js";
 import * as trend from "./views/trend.js";
+import * as product from "./views/product.js";
 import * as correlation from "./views/correlation.js";
 import * as map from "./views/map.js";
 import * as cmm from "./views/cmm.js";
 import * as exporter from "./views/export.js";
 
-const VIEWS = { overview, points, table1, trend, correlation, map, cmm, export: exporter };
+const VIEWS = { overview, points, table1, trend, correlation, map, cmm, export: exporter, product };
 const KEY_STORE = "hvi.dashboard.key";
 const $ = (id) => document.getElementById(id);
 
@@ -25,6 +26,8 @@ const state = {
   context: null,
   window: null,
   filters: {},
+  // The chosen point, axis and product, carried from view to view.
+  focus: {},
   renderToken: 0,
 };
 
@@ -32,9 +35,15 @@ function showError(error) {
   $("error").textContent = error ? String(error.message || error) : "";
 }
 
+// The address: #view, or #view?point=P01&axis=z&serial=SN0042 (what a drill-down carries).
 function currentTab() {
-  const name = location.hash.replace("#", "");
+  const name = location.hash.replace("#", "").split("?")[0];
   return name in VIEWS ? name : "overview";
+}
+
+function hashFocus() {
+  const query = location.hash.split("?")[1];
+  return query ? Object.fromEntries(new URLSearchParams(query)) : {};
 }
 
 // The time inputs are UTC: the page sends them with a Z.
@@ -66,6 +75,20 @@ function fillSelect(select, options, keep) {
   if ([...select.options].some((o) => o.value === previous)) select.value = previous;
 }
 
+// The points filter is a searchable list: the search hides the points whose name, sensor
+// or RPS role does not hold it (chosen ones stay chosen); below it, what is chosen.
+function filterPoints() {
+  const wanted = $("f-points-search").value.trim().toLowerCase();
+  for (const option of $("f-points").options) {
+    option.hidden = Boolean(wanted) && !option.dataset.search.includes(wanted) && !option.selected;
+  }
+}
+
+function showChosenPoints() {
+  const chosen = [...$("f-points").selectedOptions].map((o) => o.value);
+  $("f-points-chosen").textContent = chosen.length ? `${chosen.length} chosen: ${chosen.join(", ")}` : "all";
+}
+
 function fillFilterOptions() {
   const c = state.context;
   fillSelect(
@@ -92,8 +115,12 @@ function fillFilterOptions() {
   );
   const chosen = new Set([...$("f-points").selectedOptions].map((o) => o.value));
   $("f-points").replaceChildren(
-    ...c.points.map((p) => el("option", { value: p.name, selected: chosen.has(p.name) }, p.name)),
+    ...c.points.map((p) =>
+      el("option", { value: p.name, selected: chosen.has(p.name), dataset: { search: `${p.name} ${p.sensor} ${p.rps_role || ""}`.toLowerCase() } }, `${p.name} (${p.sensor})`),
+    ),
   );
+  filterPoints();
+  showChosenPoints();
 }
 
 async function loadContext() {
@@ -150,12 +177,21 @@ function viewContext() {
       await loadContext();
       await resolveWindow();
     },
+    // The point (and axis, and product) chosen in one view, carried to the others.
+    focus: state.focus,
+    choose: (focus) => Object.assign(state.focus, focus),
+    open: (view, focus = {}) => {
+      Object.assign(state.focus, focus);
+      const query = new URLSearchParams(Object.entries(state.focus).filter(([, v]) => v)).toString();
+      location.hash = query ? `${view}?${query}` : view;
+    },
   };
 }
 
 async function render() {
   const token = ++state.renderToken;
   const name = currentTab();
+  Object.assign(state.focus, hashFocus());
   for (const a of $("tabs").querySelectorAll("a")) {
     a.classList.toggle("active", a.dataset.tab === name);
   }
@@ -239,6 +275,9 @@ function reset() {
   for (const id of ["f-start", "f-end", "f-first", "f-last"]) $(id).value = "";
   for (const id of ["f-calibration", "f-offset-set", "f-axis"]) $(id).value = "";
   for (const option of $("f-points").options) option.selected = false;
+  $("f-points-search").value = "";
+  filterPoints();
+  showChosenPoints();
   apply();
 }
 
@@ -254,6 +293,8 @@ $("sign-in-form").addEventListener("submit", async (event) => {
   }
 });
 $("filters").addEventListener("submit", apply);
+$("f-points-search").addEventListener("input", filterPoints);
+$("f-points").addEventListener("change", showChosenPoints);
 $("reset").addEventListener("click", reset);
 $("sign-out").addEventListener("click", signOut);
 $("f-station").addEventListener("change", (event) => chooseStation(event.target.value));

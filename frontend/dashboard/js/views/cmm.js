@@ -120,19 +120,22 @@ function offsetTable(set) {
   );
 }
 
-async function fillSets(root, ctx) {
+// The offset sets and their activation; ``said`` is the last activation's outcome, shown
+// again after the list is redrawn.
+async function fillSets(root, ctx, said = null) {
   const sets = await ctx.api.get(ctx.stationPath("offset-sets"));
   if (!sets.data.length) {
     root.replaceChildren(note("No offset set yet."));
     return;
   }
   const why = el("input", { id: "activate-why", placeholder: "reason (audited)", size: "30" });
-  const status = el("p", { id: "activate-result", role: "status" });
+  const status = el("p", { id: "activate-result", role: "status", class: said ? said.cls : null }, said ? said.text : "");
   const confirmBox = el("div", { id: "activate-confirm", class: "confirm", hidden: true });
   // Putting a set in force changes every compensated value from the next product on: it
   // asks a reason (audited) and a confirmation, as the wizard's activations do.
   const ask = (id) => {
     status.textContent = "";
+    status.className = "";
     if (!why.value.trim()) {
       status.textContent = "Say why the offset set is put in force: the reason is audited.";
       status.className = "error";
@@ -152,10 +155,11 @@ async function fillSets(root, ctx) {
   const activate = async (id) => {
     try {
       const event = await ctx.api.post(`/offset-sets/${id}/activate`, { why: why.value.trim() });
-      status.textContent = `Offset set #${event.activated_id} is in force (by ${event.who}, ${when(event.at)}).`;
-      status.className = "ok-text";
+      const done = { text: `Offset set #${event.activated_id} is in force (by ${event.who}, ${when(event.at)}).`, cls: "ok-text" };
+      status.textContent = done.text;
+      status.className = done.cls;
       await ctx.reloadContext();
-      await fillSets(root, ctx);
+      await fillSets(root, ctx, done);
     } catch (error) {
       status.textContent = `Not activated: ${error.message}`;
       status.className = "error";

@@ -63,8 +63,17 @@ export async function render(root, ctx) {
     note(
       `${rows.length} vectors; deviations are compensated minus nominal; CMM columns over the ${correlation.products} products with a CMM result. ` +
         `Cpk ≥ ${c.cpk_capable} capable (green), ≥ ${c.cpk_minimum} watch (amber), below out of band (red). ` +
-        `"datum": an axis of a locating point that the 3-2-1 frame fixes, which does not vary and has no capability. Click a header to sort.`,
+        `"datum": an axis of a locating point that the 3-2-1 frame fixes, which does not vary and has no capability. Click a header to sort, a row to open its trend.`,
     ),
     table(columns, rows, { id: "point-table", rowClass: (r) => (r.datum ? "row-datum" : `row-${cpkBand(r.cpk, c)}`) }),
   );
+  // a row opens its trend (the point and axis carried there)
+  const body = root.querySelector("#point-table tbody");
+  body.addEventListener("click", (event) => {
+    const tr = event.target.closest("tr");
+    if (!tr) return;
+    const [point, axis] = [...tr.children].slice(0, 2).map((td) => td.textContent);
+    ctx.open("trend", { point, axis });
+  });
+  body.classList.add("clickable");
 }

@@ -5,12 +5,20 @@
 
 import { el, fmt, note, PLOT_CONFIG, PLOT_LAYOUT, plotly } from "../format.js";
 
+// The point and axis of a one-vector view: the chosen ones (ctx.focus, carried from the
+// other views) when the filters offer them; a change is carried on.
 export function pointAndAxis(root, ctx, onChange) {
   const point = el("select", { id: "v-point" }, ctx.points.map((p) => el("option", { value: p }, p)));
   const axis = el("select", { id: "v-axis" }, ctx.axes.map((a) => el("option", { value: a }, a)));
   if (ctx.axes.length === 3) axis.value = "z";
-  point.addEventListener("change", onChange);
-  axis.addEventListener("change", onChange);
+  if (ctx.points.includes(ctx.focus.point)) point.value = ctx.focus.point;
+  if (ctx.axes.includes(ctx.focus.axis)) axis.value = ctx.focus.axis;
+  const changed = () => {
+    ctx.choose({ point: point.value, axis: axis.value });
+    onChange();
+  };
+  point.addEventListener("change", changed);
+  axis.addEventListener("change", changed);
   root.append(el("div", { class: "inline" }, el("label", {}, "Point ", point), el("label", {}, "Axis ", axis)));
   return { point, axis };
 }
@@ -43,6 +51,15 @@ export async function render(root, ctx) {
     ]);
     body.replaceChildren(summary(data));
     await plot(chart, data, timeline.events);
+    // a point of the chart opens its product
+    if (chart.removeAllListeners) chart.removeAllListeners("plotly_click");
+    chart.on("plotly_click", (event) => {
+      const hit = event.points[0];
+      if (!hit || hit.curveNumber > 1) return;
+      // the deviation trace's point, or a run-rule ring ("serial: rules")
+      const serial = hit.curveNumber === 0 ? data.serials[hit.pointIndex] : String(hit.text).split(":")[0];
+      ctx.open("product", { serial, point: data.point, axis: data.axis });
+    });
     await plotRanges(ranges, data);
     await plotDaily(daily, days, data, timeline.events);
     chart.dataset.drawn = `${data.point}.${data.axis}`;
