@@ -1,7 +1,7 @@
 """The solver contract (``../shared/CONTRACT.md``): JSON bodies in, JSON-safe answers out.
 
 :func:`solve` reads a body of kind ``flexible``, ``stationary``, ``workpiece`` or
-``accuracy``, checks every field (an :class:`InputError` names the offending one), runs
+``accuracy`` or ``msa``, checks every field (an :class:`InputError` names the offending one), runs
 the engine's solver and returns a dict that ``json.dumps`` accepts with no NaN or infinity.
 It is the one place in the engine that reads files: images named in a body, relative to
 the body's own file (``base_dir``); over REST there is no ``base_dir`` and the bytes come
@@ -36,10 +36,11 @@ from backend.engine.accuracy import evaluate_accuracy
 from backend.engine.errors import InputError
 from backend.engine.frames import FloatArray, as_nested_list, parse_pose, parse_vector
 from backend.engine.handeye import HandEyeResult, relabel_scans, solve_flexible
+from backend.engine.msa import gauge_rr, type1_study
 from backend.engine.stationary import solve_stationary
 from backend.engine.workpiece import solve_321, solve_rps
 
-KINDS = ("flexible", "stationary", "workpiece", "accuracy")
+KINDS = ("flexible", "stationary", "workpiece", "accuracy", "msa")
 #: When both sides of the laser plane are tried, a side is "clearly" better only if its
 #: residual RMS is below this fraction of the other's; else the answer warns.
 SIDE_CLEAR_RATIO = 0.5
@@ -53,7 +54,7 @@ def solve(kind: str, body: Mapping[str, Any], base_dir: Path | None = None) -> d
 
     Parameters
     ----------
-    kind : {"flexible", "stationary", "workpiece", "accuracy"}
+    kind : {"flexible", "stationary", "workpiece", "accuracy", "msa"}
     body : mapping
         The command's JSON body (``CONTRACT.md``).
     base_dir : Path, optional
@@ -597,11 +598,25 @@ def _accuracy(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
     return evaluate_accuracy(points, hybrid, cmm, offsets).as_contract()
 
 
+def _msa(body: Mapping[str, Any], base_dir: Path | None) -> dict[str, Any]:
+    """A Type-1 study or a gauge R&R (``backend.engine.msa``), by the body's ``study``."""
+    study = _get(body, "study", "study")
+    if study not in ("type1", "grr"):
+        raise InputError(f"unknown study {study!r}; use 'type1' or 'grr'", "study")
+    values = _get(body, "values_mm", "values_mm")
+    tolerance = _get(body, "tolerance_mm", "tolerance_mm")
+    if study == "type1":
+        reference = _get(body, "reference_mm", "reference_mm")
+        return type1_study(values, reference, tolerance).as_contract()
+    return gauge_rr(values, tolerance).as_contract()
+
+
 _SOLVERS = {
     "flexible": _flexible,
     "stationary": _stationary,
     "workpiece": _workpiece,
     "accuracy": _accuracy,
+    "msa": _msa,
 }
 
 

@@ -15,7 +15,13 @@ from hypothesis import strategies as st
 
 from backend.engine.contract import solve
 from backend.engine.errors import InputError
-from tests.utils.bodies import accuracy_body, flexible_body, stationary_body, workpiece_body
+from tests.utils.bodies import (
+    accuracy_body,
+    flexible_body,
+    msa_body,
+    stationary_body,
+    workpiece_body,
+)
 
 
 def answer(kind: str, body: dict[str, Any], base_dir: Path | None = None) -> dict[str, Any]:
@@ -349,6 +355,8 @@ BASES = {
     "stationary": stationary_body(seed=1)[0],
     "workpiece": workpiece_body(seed=1)[0],
     "accuracy": accuracy_body(seed=1, n_products=6, n_points=4)[0],
+    "msa_type1": msa_body("type1", seed=1),
+    "msa_grr": msa_body("grr", seed=1),
 }
 
 
@@ -377,6 +385,6 @@ def test_mutated_bodies_get_an_answer_or_an_input_error(kind: str, data: st.Data
     else:
         target[path[-1]] = copy.deepcopy(data.draw(st.sampled_from(STRANGE_VALUES)))
     try:
-        json.dumps(solve(kind, body), allow_nan=False)
+        json.dumps(solve(kind.partition("_")[0], body), allow_nan=False)
     except InputError as exc:
         assert isinstance(exc.field, str) and exc.message

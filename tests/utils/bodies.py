@@ -101,6 +101,24 @@ def accuracy_body(
     return body, bias
 
 
+def msa_body(study: str, seed: int = 0) -> dict[str, Any]:
+    """A seeded MSA body: a Type-1 study of 50 repeats (s = 0.004 mm, bias 0.002 mm
+    against a 0.5 mm tolerance: capable), or a 10 x 3 R&R (part spread 0.05 mm,
+    repeatability 0.005 mm against 0.4 mm)."""
+    rng = np.random.default_rng(seed)
+    if study == "type1":
+        values = 12.502 + 0.004 * rng.standard_normal(50)
+        return {
+            "study": "type1",
+            "values_mm": values.tolist(),
+            "reference_mm": 12.5,
+            "tolerance_mm": 0.5,
+        }
+    parts = 25.0 + 0.05 * rng.standard_normal(10)
+    table = parts[:, None] + 0.005 * rng.standard_normal((10, 3))
+    return {"study": "grr", "values_mm": table.tolist(), "tolerance_mm": 0.4}
+
+
 #: A valid body of a kind and the check its answer must pass.
 Solve = tuple[str, dict[str, Any], Callable[[dict[str, Any]], None]]
 
@@ -151,6 +169,22 @@ def valid_solve(case: str) -> Solve:
             assert len(answer["offsets_mm"]) == 58
 
         return "accuracy", body, check
+    if case in ("msa_type1", "msa_grr"):
+        body = msa_body(case.removeprefix("msa_"), seed=3)
+
+        def check(answer: dict[str, Any]) -> None:
+            values = np.asarray(body["values_mm"])
+            if body["study"] == "type1":
+                assert answer["n"] == 50
+                assert np.isclose(answer["std_mm"], np.std(values, ddof=1))
+                assert answer["capable"] is True
+            else:
+                assert (answer["parts"], answer["repeats"]) == (10, 3)
+                ev = np.sqrt(np.var(values, axis=1, ddof=1).mean())
+                assert np.isclose(answer["ev_mm"], ev)
+                assert answer["verdict"] == "acceptable"  # 100 * 6 * 0.0049 / 0.4 = 7.4 %
+
+        return "msa", body, check
     raise KeyError(case)
 
 
@@ -162,4 +196,6 @@ VALID_SOLVES = (
     "stationary_noisy",
     "workpiece",
     "accuracy",
+    "msa_type1",
+    "msa_grr",
 )
