@@ -1,7 +1,8 @@
 """``hvi solve KIND FILE.json``: the solver contract on the command line.
 
-KIND is ``flexible``, ``stationary``, ``workpiece`` or ``accuracy``
-(``../shared/CONTRACT.md``). The answer is JSON on stdout, exit 0. Bad input prints the
+KIND is ``flexible``, ``stationary``, ``workpiece``, ``accuracy`` or ``msa``
+(``../shared/CONTRACT.md``; ``msa`` is the gauge's Type-1 study or gauge R&R,
+``backend.engine.msa``). The answer is JSON on stdout, exit 0. Bad input prints the
 contract's error ``{"error": ..., "field": ...}`` on stdout and exits 2, never with a
 traceback; paths inside FILE are relative to FILE's folder.
 """
@@ -17,7 +18,7 @@ import typer
 
 from backend.engine.errors import InputError
 
-KINDS = ("flexible", "stationary", "workpiece", "accuracy")
+KINDS = ("flexible", "stationary", "workpiece", "accuracy", "msa")
 
 
 def _non_finite_path(value: Any, path: str = "") -> str | None:

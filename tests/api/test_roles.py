@@ -39,6 +39,7 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     ("GET", "/health"): set(),
     # the contract's solve: stores nothing, but costs CPU (bounded per process)
     ("POST", "/solve/{kind}"): {*READERS, PLC},
+    ("POST", "/solve/msa"): {*READERS, PLC},
     # POST /stations (import the YAML); GET /stations, GET /stations/{s}
     ("POST", "/stations"): {ADMIN},
     ("GET", "/stations"): {*READERS, PLC},

@@ -58,6 +58,14 @@ def test_valid_bodies_are_solved(api: TestClient, case: str) -> None:
         ("stationary", {}, "T_base_flange"),
         ("workpiece", {"nominal_work_mm": [], "measured_base_mm": {}}, "nominal_work_mm"),
         ("accuracy", {"points": []}, "points"),
+        ("msa", {"study": "grr", "values_mm": [[1, 2], [3]], "tolerance_mm": 1}, "values_mm[1]"),
+        (
+            "msa",
+            {"study": "type1", "values_mm": [1, 2], "reference_mm": 0, "tolerance_mm": 1},
+            "values_mm",
+        ),
+        ("msa", {"study": "grr", "values_mm": [[1, 2], [3, 5]], "tolerance_mm": 0}, "tolerance_mm"),
+        ("msa", {"study": "rr"}, "study"),
         ("nonsense", {}, "kind"),
     ],
 )
@@ -116,6 +124,19 @@ def test_answers_carry_no_nan(api: TestClient) -> None:
     per_vector = response.json()["per_vector"]
     assert len(per_vector) == 2 * 3  # two points, three axes
     assert all(v["lilliefors_p"] is None for v in per_vector)
+
+
+def test_msa_is_documented_in_openapi(api: TestClient) -> None:
+    """``POST /solve/msa`` has its own operation, with the contract's two bodies and
+    answers as schemas."""
+    operation = api.get("/api/v1/openapi.json").json()["paths"]["/api/v1/solve/msa"]["post"]
+    body = operation["requestBody"]["content"]["application/json"]["schema"]["oneOf"]
+    assert [b["properties"]["study"]["const"] for b in body] == ["type1", "grr"]
+    assert body[0]["required"] == ["study", "values_mm", "reference_mm", "tolerance_mm"]
+    answer = operation["responses"]["200"]["content"]["application/json"]["schema"]["oneOf"]
+    assert {"cg", "cgk", "capable"} <= set(answer[0]["properties"])
+    assert {"ev_mm", "pv_mm", "ndc", "verdict"} <= set(answer[1]["properties"])
+    assert set(operation["responses"]) >= {"200", "422", "503"}
 
 
 def test_a_key_is_needed(api: TestClient) -> None:

@@ -55,6 +55,12 @@ def test_image_paths_are_relative_to_the_file(tmp_path: Path) -> None:
         ("stationary", {"T_base_flange": {"xyzabc": [0, 0, 0, 0, 0]}}, "T_base_flange.xyzabc"),
         ("workpiece", {"nominal_work_mm": {}}, "measured_base_mm"),
         ("accuracy", {"points": ["a"], "hybrid_mm": [[[0, 0]]], "cmm_mm": []}, "hybrid_mm"),
+        (
+            "msa",
+            {"study": "grr", "values_mm": [[1, 2], [3, "x"]], "tolerance_mm": 1},
+            "values_mm[1][1]",
+        ),
+        ("msa", '{"study": "type1", "values_mm": [NaN], "reference_mm": 0}', "values_mm[0]"),
         ("calibrate", {}, "kind"),
         ("workpiece", [1, 2, 3], ""),
         ("workpiece", '{"nominal_work_mm": {"A": [NaN, 0, 0]}}', "nominal_work_mm.A[0]"),
