@@ -49,6 +49,7 @@ __all__ = [
     "DriftCheckRow",
     "FeaturePoint",
     "IdempotencyRecord",
+    "MsaStudy",
     "OffsetSet",
     "OffsetValue",
     "PointDaily",
@@ -255,6 +256,36 @@ class DriftCheckRow(Base):
     )
     applied_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
     applied_at: Mapped[datetime | None] = mapped_column(Stamp, nullable=True)
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class MsaStudy(Base):
+    """A measurement system analysis over stored products (``backend.services.msa``): a
+    Type-1 study of one master part measured repeatedly, or a gauge R&R of p parts x r
+    repeats, computed per point and axis when it is created; products are write-once, so
+    the result is stored, never recomputed."""
+
+    __tablename__ = "msa_studies"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), index=True
+    )
+    #: "type1" or "grr".
+    study: Mapped[str] = mapped_column(String(10))
+    #: Type 1: the master part's products in order; R&R: one list per part (its repeats).
+    product_ids: Mapped[list[Any]] = mapped_column(JSON)
+    #: Type 1: the master part's reference per point ``{name: [x, y, z]}`` (work frame).
+    reference_mm: Mapped[dict[str, list[float]] | None] = mapped_column(JSON, nullable=True)
+    #: The whole tolerance width given for every vector; ``None``: each point's (2 x tol).
+    tolerance_mm: Mapped[float | None] = mapped_column(Float, nullable=True)
+    #: One entry per point and axis (``backend.services.msa``), the worst first.
+    result: Mapped[list[dict[str, Any]]] = mapped_column(JSON)
+    #: The worst verdict of the vectors studied ("acceptable", "conditional",
+    #: "unacceptable"; Type 1: "capable" or "not capable").
+    verdict: Mapped[str] = mapped_column(String(20))
+    note: Mapped[str] = mapped_column(Text, default="")
     created_by: Mapped[str] = mapped_column(String(100))
     created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
 

@@ -22,6 +22,7 @@ MODULES = {
     for name in (
         "stations", "products", "calibrations", "calibration_sessions", "cmm",
         "dashboards", "exports", "offsets", "robot_models", "drift_checks", "solve",
+        "msa",
     )
 }  # fmt: skip
 #: Routes open to every caller, with or without a key.
@@ -99,6 +100,10 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     ("GET", "/stations/{station}/drift-checks/{check_id}"): {*READERS, PLC},
     ("POST", "/stations/{station}/drift-checks/{check_id}/apply"): CALIBRATE,
     ("GET", "/offset-sets/{offset_set_id}"): READERS,
+    # MSA studies over stored products: create, list, read one
+    ("POST", "/stations/{station}/msa-studies"): READERS,
+    ("GET", "/stations/{station}/msa-studies"): READERS,
+    ("GET", "/stations/{station}/msa-studies/{study_id}"): READERS,
     # the cell
     ("GET", "/cell/state"): set(),
     **{

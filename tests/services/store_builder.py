@@ -38,10 +38,12 @@ def insert_products(
     work_dev_mm: np.ndarray,
     every: timedelta = timedelta(hours=6),
     comp_offset_mm: np.ndarray | None = None,
+    names: list[tuple[str, int]] | None = None,
 ) -> list[int]:
     """Products ``i`` at ``START + i * every`` whose work values are nominal + deviation.
 
     ``comp_offset_mm`` (P, 3) is added to give the compensated values (Eq. 25).
+    ``names``: product ``i``'s (serial, cycle), else ``(f"SN{i:05d}", 1)``.
     """
     nominal = np.array([[p.nominal_x, p.nominal_y, p.nominal_z] for p in points])
     tol = np.array([[p.tol_x, p.tol_y, p.tol_z] for p in points])
@@ -54,8 +56,8 @@ def insert_products(
         ok = np.all(np.abs(comp - nominal) <= tol, axis=1)
         product = Product(
             station_id=station.id,
-            serial=f"SN{i:05d}",
-            cycle=1,
+            serial=f"SN{i:05d}" if names is None else names[i][0],
+            cycle=1 if names is None else names[i][1],
             measured_at=moment,
             ok=bool(ok.all()),
             T_work_base=np.eye(4).tolist(),
