@@ -11,10 +11,19 @@ bridge runs a drift check between products: it reads the plan
 (``GET /stations/{s}/drift-checks/plan``), scans both spheres at the plan's joints on the
 cell as warm as that product's day, and posts the stripes (``POST .../drift-checks``); the
 station answers the verdict and, configured so, puts the update in force.
+
+With ``--study type1 --repeats 50`` or ``--study grr --parts 10 --repeats 3`` the bridge
+runs a measurement system analysis instead (:func:`run_study`): the cell measures the
+same part again and again (``SimulatedCell.measure_product(..., repeat=k)``: clamped
+anew, its own robot and sensor noise), posts each measurement as the next cycle of the
+part's serial, and asks the station for the study (``POST /stations/{s}/msa-studies``,
+with ``--cmm-key``, a quality key); a Type-1 study's master part gets its reference from
+the simulated CMM, as a plant's master part from its calibration certificate.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
@@ -119,6 +128,100 @@ def run_line(
     return answers
 
 
+def run_study(
+    client: httpx.Client,
+    key: str,
+    quality_key: str,
+    study: str,
+    *,
+    seed: int = 0,
+    parts: int = 10,
+    repeats: int = 3,
+    every_s: float = 60.0,
+    station_path: Path | None = None,
+    sleep: Callable[[float], None] = time.sleep,
+) -> dict[str, Any]:
+    """An MSA study on the simulated cell: ``type1``, one master part measured ``repeats``
+    times, or ``grr``, ``parts`` parts measured ``repeats`` times each; every measurement
+    posted as a cycle of its part's serial, then the study asked of the station. Its
+    answer (``docs/api.md``, MSA studies)."""
+    from backend.sim.cell import SimulatedCell
+    from backend.station.config import load_station
+
+    station = load_station(station_path) if station_path is not None else load_station()
+    cell = SimulatedCell(station, seed)
+    n_parts = 1 if study == "type1" else parts
+    serials = [
+        f"SIM{seed:03d}-MASTER" if study == "type1" else f"SIM{seed:03d}-GRR{k:02d}"
+        for k in range(n_parts)
+    ]
+    count = 0
+    for k, serial in enumerate(serials):
+        for repeat in range(repeats):
+            day = count * every_s / 86400.0
+            reading = cell.measure_product(serial, seed=k, day=day, repeat=repeat)
+            cycle = repeat + 1
+            response = _post(
+                client,
+                f"/api/v1/products/{serial}/measurements",
+                {"X-API-Key": key, "Idempotency-Key": f"{serial}-{cycle}"},
+                sleep,
+                json={
+                    "station": station.name,
+                    "cycle": cycle,
+                    "measured_at": datetime.now(UTC).isoformat(),
+                    "readings": reading.as_json()["readings"],
+                },
+            )
+            if response.status_code != 201:
+                typer.echo(
+                    f"{serial}#{cycle}: refused {response.status_code} {response.text}", err=True
+                )
+                raise typer.Exit(1)
+            count += 1
+            typer.echo(f"{serial}#{cycle}: measured")
+    body: dict[str, Any] = {"study": study, "note": f"hvi sim line --study {study}, seed {seed}"}
+    if study == "type1":
+        body["serial"] = serials[0]
+        body["reference_mm"] = {
+            name: [float(v) for v in xyz] for name, xyz in cell.cmm_measure(serials[0], 0).items()
+        }
+    else:
+        body["serials"] = serials
+    response = _post(
+        client,
+        f"/api/v1/stations/{station.name}/msa-studies",
+        {"X-API-Key": quality_key},
+        sleep,
+        json=body,
+    )
+    if response.status_code != 201:
+        typer.echo(f"study refused {response.status_code} {response.text}", err=True)
+        raise typer.Exit(1)
+    answer: dict[str, Any] = response.json()
+    typer.echo(_study_summary(answer))
+    return answer
+
+
+def _study_summary(study: dict[str, Any]) -> str:
+    """The study's verdict, its counts and its five worst vectors, for people."""
+    counts = ", ".join(f"{n} {what}" for what, n in study["counts"].items() if n)
+    lines = [f"MSA study {study['id']} ({study['study']}): {study['verdict']} ({counts})"]
+    for v in [v for v in study["vectors"] if v["verdict"] is not None][:5]:
+        if study["study"] == "grr":
+            lines.append(
+                f"  {v['point']}.{v['axis']}: %GRR {v['grr_percent_tolerance']:.1f} of "
+                f"{v['tolerance_mm']:g} mm, ndc {v['ndc']}, EV {v['ev_mm'] * 1000:.1f} um, "
+                f"PV {v['pv_mm'] * 1000:.1f} um: {v['verdict']}"
+            )
+        else:
+            lines.append(
+                f"  {v['point']}.{v['axis']}: Cg {v['cg']:.2f}, Cgk {v['cgk']:.2f}, "
+                f"s {v['std_mm'] * 1000:.1f} um, bias {v['bias_mm'] * 1000:.1f} um: {v['verdict']}"
+            )
+    return "\n".join(lines)
+
+
 def drift_check(
     client: httpx.Client,
     key: str,
@@ -204,8 +307,35 @@ def line(
             " drift_check.every_n_products; 0: never).",
         ),
     ] = None,
+    study: Annotated[
+        str | None,
+        typer.Option(
+            help="Run an MSA study instead: type1 (a master part measured --repeats times)"
+            " or grr (--parts parts x --repeats); needs --cmm-key (a quality key)."
+        ),
+    ] = None,
+    parts: Annotated[int, typer.Option(min=2, help="Parts of a grr study.")] = 10,
+    repeats: Annotated[
+        int | None, typer.Option(min=2, help="Measurements a part (type1: 50, grr: 3).")
+    ] = None,
 ) -> None:
     """Post the simulated cell's products to a station, as the line's PLC bridge does."""
+    if study is not None:
+        if study not in ("type1", "grr"):
+            typer.echo(json.dumps({"error": "use type1 or grr", "field": "study"}), err=True)
+            raise typer.Exit(2)
+        if cmm_key is None:
+            typer.echo(
+                json.dumps({"error": "a study needs a quality key", "field": "cmm_key"}), err=True
+            )
+            raise typer.Exit(2)
+        with httpx.Client(base_url=url.rstrip("/"), timeout=60) as client:
+            run_study(
+                client, key, cmm_key, study, seed=seed, parts=parts,
+                repeats=repeats if repeats is not None else 50 if study == "type1" else 3,
+                every_s=every, station_path=station,
+            )  # fmt: skip
+        return
     with httpx.Client(base_url=url.rstrip("/"), timeout=30) as client:
         run_line(
             client, key, seed=seed, count=count, first=first, every_s=every, cmm_key=cmm_key,

@@ -59,6 +59,8 @@ DEPTH_OF_FIELD_MM = 60.0
 _STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE, _STREAM_CMM = range(6)
 _STREAM_CERTIFICATE = 6
 _STREAM_SHOP = 7
+#: A repeated measurement of the same part (MSA studies): its own clamping and noise.
+_STREAM_REPEAT = 8
 
 #: Time a laser-line profile takes (a few frames averaged at the sensor's rate), s.
 PROFILE_TIME_S = 0.1
@@ -563,11 +565,16 @@ class SimulatedCell:
         rng = np.random.default_rng([self.seed, _STREAM_PART, *_product_key(serial, seed)])
         return self.panels.make_part(serial, rng)
 
-    def load_product(self, serial: str, seed: int, day: float | None = None) -> ClampedPart:
+    def load_product(
+        self, serial: str, seed: int, day: float | None = None, *, repeat: int = 0
+    ) -> ClampedPart:
         """Clamp part ``(serial, seed)`` in the fixture, ``day`` days after the calibration
         (its own temperature scatter); with no ``day``, at the shop time of :meth:`set_day`
-        (that day's temperature), else on day 0."""
-        rng = np.random.default_rng([self.seed, _STREAM_MEASURE, *_product_key(serial, seed)])
+        (that day's temperature), else on day 0. ``repeat`` k >= 1 loads the same physical
+        part again (an MSA study's repeat): clamping, temperature scatter, robot and sensor
+        noise of its own; ``repeat=0`` is the part's first (and usual) loading."""
+        key = [self.seed, _STREAM_MEASURE, *_product_key(serial, seed)]
+        rng = np.random.default_rng(key if repeat == 0 else [*key, _STREAM_REPEAT, repeat])
         if day is None and self._day is not None:
             delta_k = self.shop_delta_k_of_day(self._day)
         else:
@@ -612,13 +619,16 @@ class SimulatedCell:
             )
         return sensor.read_feature(p_sensor, self._measure_rng, self._delta_k)
 
-    def measure_product(self, serial: str, seed: int, day: float | None = None) -> ProductReading:
+    def measure_product(
+        self, serial: str, seed: int, day: float | None = None, *, repeat: int = 0
+    ) -> ProductReading:
         """Clamp part ``(serial, seed)`` and read every feature point, in station order.
 
         Flexible points are read from their taught poses (the reported flange pose goes
-        with each reading); the part is unloaded afterwards.
+        with each reading); the part is unloaded afterwards. ``repeat`` k >= 1 measures the
+        same part again (:meth:`load_product`).
         """
-        self.load_product(serial, seed, day)
+        self.load_product(serial, seed, day, repeat=repeat)
         readings = []
         try:
             for point in self.station.points:

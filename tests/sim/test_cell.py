@@ -261,3 +261,26 @@ def test_robot_has_a_transmission_error_by_default_and_not_when_noise_free() -> 
     np.testing.assert_array_equal(off.truth.T_flange_flex, default.truth.T_flange_flex)
     noise_free = SimulatedCell(STATION, 3, SimParams.noise_free())
     assert not np.any(noise_free.truth.robot.transmission_deg)
+
+
+def test_a_part_measured_again_is_the_same_part_with_new_noise() -> None:
+    """``repeat=k`` (MSA studies): the same physical part, clamped and read anew; repeat 0
+    is the usual measurement, and the same repeat is the same reading."""
+    cell = SimulatedCell(STATION, 5)
+    first = cell.measure_product("M-1", 0, day=1.0)
+    again = SimulatedCell(STATION, 5).measure_product("M-1", 0, day=1.0, repeat=0)
+    for x, y in zip(first.readings, again.readings, strict=True):
+        np.testing.assert_array_equal(x.p_sensor_mm, y.p_sensor_mm)
+    one = cell.measure_product("M-1", 0, day=1.0, repeat=1)
+    one_more = SimulatedCell(STATION, 5).measure_product("M-1", 0, day=1.0, repeat=1)
+    two = cell.measure_product("M-1", 0, day=1.0, repeat=2)
+    differences = []
+    for a, b, b2, c in zip(
+        first.readings, one.readings, one_more.readings, two.readings, strict=True
+    ):
+        np.testing.assert_array_equal(b.p_sensor_mm, b2.p_sensor_mm)
+        differences += [np.abs(a.p_sensor_mm - b.p_sensor_mm).max(),
+                        np.abs(b.p_sensor_mm - c.p_sensor_mm).max()]  # fmt: skip
+    # New noise on every point; the clamping places the part anew in the fixture (up to
+    # about a millimetre in the sensors' frames, which the 3-2-1 frame takes out).
+    assert min(differences) > 0.0 and max(differences) < 5.0
