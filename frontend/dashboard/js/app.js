@@ -14,8 +14,9 @@ import * as correlation from "./views/correlation.js";
 import * as map from "./views/map.js";
 import * as cmm from "./views/cmm.js";
 import * as exporter from "./views/export.js";
+import * as msa from "./views/msa.js";
 
-const VIEWS = { overview, points, table1, trend, correlation, map, cmm, export: exporter };
+const VIEWS = { overview, points, table1, trend, correlation, map, cmm, msa, export: exporter };
 const KEY_STORE = "hvi.dashboard.key";
 const $ = (id) => document.getElementById(id);
 
