@@ -345,6 +345,23 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     assert window["products"] == 20 and window["other"] == 0
     page.select_option("#f-calibration", "")
     apply(page, "overview")
+    # An activation made elsewhere (the wizard's) shows at the next Apply, no reload: S3's
+    # old calibration back in force, then the new one again.
+    label = f'#f-calibration option[value="{seeded.s3_old}"]'
+    assert "(active)" not in page.text_content(label)
+    with seeded.server.client(seeded.keys["technician"]) as tech:
+        back = tech.post(
+            f"/api/v1/calibrations/{seeded.s3_old}/activate", json={"why": "test: stale list"}
+        )
+        assert back.status_code == 200, back.text
+        apply(page, "overview")
+        expect(page.locator(label)).to_contain_text("(active)")
+        again = tech.post(
+            f"/api/v1/calibrations/{seeded.s3_new}/activate", json={"why": "test: stale list"}
+        )
+        assert again.status_code == 200, again.text
+    apply(page, "overview")
+    expect(page.locator(label)).not_to_contain_text("(active)")
 
     # --- Point table over the products before the offset set: every number equals the API's.
     last = serial(N_FIRST - 1)

@@ -219,9 +219,12 @@ async function render() {
 
 async function apply(event) {
   if (event) event.preventDefault();
-  state.filters = readFilters();
   $("view").dataset.ready = "false";
   try {
+    // Apply reads the store's calibrations and offset sets again (the filters keep what is
+    // chosen): an activation made elsewhere, in the wizard, shows without a reload.
+    if (event) await loadContext();
+    state.filters = readFilters();
     await resolveWindow();
   } catch (error) {
     showError(error);
