@@ -240,6 +240,16 @@ def resolve_window(
             ends.append(last_ + _TICK)
     lo = max(starts) if starts else None
     hi = min(ends) if ends else None
+    if hi is None and not empty:
+        # An open end is pinned to the latest product stored now, so that every view of
+        # one Apply reads the same products while the line goes on posting (else the
+        # window line, the overview and the point table count 154, 155 and 158).
+        latest = session.scalar(
+            select(func.max(Product.measured_at)).where(
+                Product.station_id == station.id, *time_range(Product.measured_at, lo, None)
+            )
+        )
+        hi = None if latest is None else utc(latest) + _TICK
     if lo is not None and hi is not None and hi <= lo:
         empty = True
     if empty:

@@ -6,10 +6,12 @@ from datetime import timedelta
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend.services import cmm, dashboard_views
 from backend.services.errors import InvalidError
+from db.models import Product
 from tests.services.store_builder import START, insert_products, stored_station
 
 N = 8
@@ -64,3 +66,25 @@ def test_individuals_and_vector(session: Session, dev: np.ndarray) -> None:
     with pytest.raises(InvalidError) as refused:
         dashboard_views.vector(session, "test_cell", "P99", "y", None, None)
     assert refused.value.field == "point"
+
+
+def test_an_open_window_is_pinned_to_the_latest_product(session: Session, dev: np.ndarray) -> None:
+    """Every view of one Apply reads the same products while the line goes on posting."""
+    found = dashboard_views.resolve_window(session, "test_cell", None, None, None, None, None, None)
+    assert found["end"] == START + (N - 1) * EVERY + timedelta(microseconds=1)
+    assert found["products"] == N
+    last = session.scalars(select(Product).order_by(Product.measured_at.desc())).first()
+    assert last is not None
+    session.add(
+        Product(
+            station_id=last.station_id, serial="SN-LATER", cycle=1,
+            measured_at=START + N * EVERY, ok=True, T_work_base=last.T_work_base,
+            rps_residuals=last.rps_residuals, calibration_ids=last.calibration_ids, raw={},
+            request_hash="later",
+        )
+    )  # fmt: skip
+    session.flush()
+    overview = dashboard_views.overview(
+        session, "test_cell", found["start"], found["end"], 90, 2, 5
+    )
+    assert overview["products"] == N  # the product posted after the Apply is not in it
