@@ -70,7 +70,9 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
         lifespan=_lifespan,
     )
     app.state.settings = settings
-    app.state.engine = make_engine(settings.database_url, checkpoint_in_background=True)
+    app.state.engine = make_engine(
+        settings.database_url, checkpoint_in_background=True, writer_gate=True
+    )
     app.state.sessionmaker = make_sessionmaker(app.state.engine)
     app.state.simulator = simulator
     install_error_handlers(app)

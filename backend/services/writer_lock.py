@@ -10,6 +10,10 @@ Other writers (imports, calibrations) still meet at the busy handler. An in-memo
 store has no file: its threads queue on the process's lock alone. PostgreSQL's writers
 overlap, and nothing here applies to them.
 
+A server's engine bounds the wait for the turn and SQLite's lock together by its
+:class:`~db.session.WriterGate` (about a second; 50 ms once a writer gave up, until one
+gets in): held by another process, the store answers 503 at once instead of queueing.
+
 Use: ``with writing(session):`` around an ingest and its commit, and
 :func:`hold_writer` just before its first write.
 """
@@ -39,6 +43,8 @@ WRITING = "hvi.ingest.writing"
 FILE_LOCK_POLL_S = 0.0001
 FILE_LOCK_FAST_S = 0.005
 FILE_LOCK_SLOW_POLL_S = 0.001
+#: A turn that took longer than this leaves SQLite only what is left of the writer's wait.
+TURN_SLACK_MS = 20
 
 
 @dataclass
@@ -124,18 +130,35 @@ def writing(session: Session) -> Iterator[None]:
 
 
 def hold_writer(session: Session) -> None:
-    """Inside :func:`writing` on SQLite: wait for the writer's turn, no longer than SQLite
-    itself would (then the store is busy: ``TimeoutError``, answered 503). Elsewhere, or
-    outside :func:`writing`, nothing."""
+    """Inside :func:`writing` on SQLite: wait for the writer's turn, then for SQLite's lock,
+    no longer than the wait in force for the two together (the store is busy: then a
+    ``TimeoutError`` or SQLite's "database is locked", each answered 503). A server's
+    engine has a :class:`~db.session.WriterGate`: its wait (about a second, 50 ms while
+    the gate is closed) bounds both, and a turn not come in time closes the gate; an
+    engine without one waits up to the busy timeout for each. Elsewhere, or outside
+    :func:`writing`, nothing."""
     waiting = WRITING in session.info and session.info[WRITING] is None
     if not waiting:
         return
-    engine = session.connection().engine
+    connection = session.connection()
+    engine = connection.engine
     if engine.dialect.name != "sqlite":
         return
     database = engine.url.database
     file = database if database and database != ":memory:" else None
     hold = WriterHold(writer_of(engine), os.path.abspath(file) if file else None)
-    if not hold.acquire(store.SQLITE_BUSY_TIMEOUT_MS / 1000):
+    gate = store.gate_of(engine)
+    wait_ms = gate.busy_timeout_ms() if gate is not None else store.SQLITE_BUSY_TIMEOUT_MS
+    started = time.monotonic()
+    if not hold.acquire(wait_ms / 1000):
+        if gate is not None:
+            gate.close()
         raise PoolTimeoutError("the store is busy with other writers")
     session.info[WRITING] = hold
+    if gate is not None:
+        # What is left of the wait is SQLite's to use (its busy timeout), when the turn
+        # took a noticeable part of it; the next checkout gives the connection the gate's.
+        left_ms = wait_ms - (time.monotonic() - started) * 1000
+        if left_ms < wait_ms - TURN_SLACK_MS:
+            pooled = connection.connection
+            store.set_busy_timeout(pooled.dbapi_connection, pooled.info, max(1, int(left_ms)))

@@ -78,19 +78,29 @@ def test_unreachable_database_is_503_with_retry_after() -> None:
 def test_locked_sqlite_is_503_with_retry_after(
     client: TestClient, keys: dict[str, str], settings: Settings, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(db.session, "SQLITE_BUSY_TIMEOUT_MS", 50)
+    """Every writer answers 503 while another process holds SQLite's lock (the first after
+    its wait, the others at once: the gate is closed); readers answer; once the lock is
+    let go the next write gets in."""
+    monkeypatch.setattr(db.session, "SERVER_BUSY_TIMEOUT_MS", 50)
     app = create_app(settings)
+    gate = db.session.gate_of(app.state.engine)
+    assert gate is not None
     blocker = sqlite3.connect(str(make_url(settings.database_url).database), timeout=0.05)
     blocker.execute("BEGIN EXCLUSIVE")  # another process holds the write lock
+    headers = {**auth(keys["admin"]), "Content-Type": "application/yaml"}
     try:
         with TestClient(app) as locked:
-            response = locked.post(
-                "/api/v1/stations",
-                content=station_yaml(),
-                headers={**auth(keys["admin"]), "Content-Type": "application/yaml"},
-            )
-        assert response.status_code == 503
-        assert response.headers["Retry-After"]
+            for _ in range(2):
+                response = locked.post("/api/v1/stations", content=station_yaml(), headers=headers)
+                assert response.status_code == 503
+                assert response.headers["Retry-After"]
+                assert gate.closed
+            listed = locked.get("/api/v1/stations", headers=auth(keys["admin"]))
+            assert listed.status_code == 200 and listed.json()["count"] == 0
+            blocker.rollback()
+            response = locked.post("/api/v1/stations", content=station_yaml(), headers=headers)
+            assert response.status_code == 201, response.text
+            assert not gate.closed
     finally:
         blocker.rollback()
         blocker.close()

@@ -266,7 +266,7 @@ def test_a_writer_queued_past_the_busy_timeout_is_503(
     import db.session
     from backend.services import writer_lock
 
-    monkeypatch.setattr(db.session, "SQLITE_BUSY_TIMEOUT_MS", 100)
+    monkeypatch.setattr(db.session, "SERVER_BUSY_TIMEOUT_MS", 100)
     app: Any = client.app
     writer = writer_lock.writer_of(app.state.engine).lock
     writer.acquire()  # another request of this process is writing, and stays
