@@ -46,6 +46,8 @@ SERVER_BUSY_TIMEOUT_MS = 1000
 GATE_CLOSED_BUSY_TIMEOUT_MS = 50
 #: ``connection_record.info`` key: the busy timeout a connection's SQLite has now (ms).
 BUSY_MS = "hvi.busy_timeout_ms"
+#: ``connection_record.info`` key: the connection's ``total_changes`` at its checkout.
+_CHANGES = "hvi.total_changes"
 #: A server engine's connections checkpoint themselves only past this many WAL pages.
 SERVER_AUTOCHECKPOINT_PAGES = 20000
 CHECKPOINT_EVERY_S = 0.5
@@ -78,7 +80,7 @@ def _is_busy(error: BaseException | None) -> bool:
 class WriterGate:
     """A server engine's SQLite writers, as one process sees them: open while they get in,
     closed from a writer giving up on SQLite's lock (or on its turn, ``close()``) until
-    a write gets in again (a commit of a write transaction).
+    a write gets in again (a connection that changed rows is given back to the pool).
 
     :meth:`busy_timeout_ms` is a writer's wait now: :data:`SERVER_BUSY_TIMEOUT_MS` open,
     :data:`GATE_CLOSED_BUSY_TIMEOUT_MS` closed; every connection checked out of the pool
@@ -101,27 +103,33 @@ class WriterGate:
         self.closed = False
 
     def install(self, engine: Engine) -> None:
-        """Listen to ``engine``: checkouts take the wait, errors close, commits open."""
+        """Listen to ``engine``'s pool and dialect: a checkout takes the wait, a busy error
+        closes, a connection given back after changing rows opens. (No connection events:
+        a listener of those puts every statement of the engine on SQLAlchemy's slower path,
+        some 0.3 ms a write transaction.)"""
         event.listen(engine, "connect", self._on_connect)
         event.listen(engine, "checkout", self._on_checkout)
+        event.listen(engine, "checkin", self._on_checkin)
         event.listen(engine, "handle_error", self._on_error)
-        event.listen(engine, "commit", self._on_commit)
 
     def _on_connect(self, dbapi_connection: Any, record: Any) -> None:
         set_busy_timeout(dbapi_connection, record.info, self.busy_timeout_ms())
 
     def _on_checkout(self, dbapi_connection: Any, record: Any, _proxy: Any) -> None:
         set_busy_timeout(dbapi_connection, record.info, self.busy_timeout_ms())
+        record.info[_CHANGES] = dbapi_connection.total_changes
+
+    def _on_checkin(self, dbapi_connection: Any, record: Any) -> None:
+        # Rows changed while it was out: a write of this connection got SQLite's lock.
+        changed = dbapi_connection is not None and (
+            dbapi_connection.total_changes != record.info.get(_CHANGES)
+        )
+        if self.closed and changed:
+            self.open()
 
     def _on_error(self, context: Any) -> None:
         if _is_busy(context.original_exception):
             self.close()
-
-    def _on_commit(self, connection: Any) -> None:
-        # Python's sqlite3 begins a transaction only before a write: one open here means
-        # this connection got SQLite's write lock.
-        if self.closed and connection.connection.dbapi_connection.in_transaction:
-            self.open()
 
 
 _GATES: weakref.WeakKeyDictionary[Engine, WriterGate] = weakref.WeakKeyDictionary()
