@@ -66,7 +66,7 @@ def test_a_whole_recalibration_in_the_browser(
     other = browser.new_context(viewport={"width": 1400, "height": 1000})
     tab = other.new_page()
     tab.goto(wizard_url)
-    expect(tab.get_by_text("Step 0 of 5: Start")).to_be_visible(timeout=30_000)
+    expect(tab.get_by_text("Step 0 of 5: Start")).to_be_visible()
     expect(tab.get_by_text("Read-only view: connect with a technician key.")).to_be_visible()
     other.close()
 
