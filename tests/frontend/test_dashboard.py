@@ -473,6 +473,57 @@ def test_dashboard_end_to_end(signed_in: Page, seeded: Seeded) -> None:
     api.close()
 
 
+def test_a_technician_reads_without_the_quality_actions(page: Page, seeded: Seeded) -> None:
+    """docs/api.md's role table admits technicians to the dashboards, not to CMM import,
+    offset sets' compute and activation, or exports: the page offers them none of those,
+    and none of their requests is refused (the export buttons answered 403, issue 16)."""
+    refused: list[str] = []
+    page.on(
+        "response",
+        lambda r: refused.append(f"{r.status} {r.url}") if r.status in {401, 403} else None,
+    )
+    # What the technician is to see: CMM results, and an offset set not in force.
+    with seeded.server.client(seeded.keys["quality"]) as quality:
+        imported = quality.post(
+            f"/api/v1/stations/{STATION}/cmm-results",
+            params={"format": "csv"},
+            content=seeded.cmm_csv.encode(),
+            headers={"Content-Type": "text/plain"},
+        )
+        assert imported.status_code == 201, imported.text
+        made = quality.post(
+            f"/api/v1/stations/{STATION}/offset-sets",
+            json={"serials": [serial(i) for i in range(0, N_FIRST, CMM_EVERY)], "note": "spare"},
+        )
+        assert made.status_code == 201, made.text
+    with seeded.server.client(seeded.keys["technician"]) as technician:
+        cmm_count = technician.get(
+            f"/api/v1/dashboards/{STATION}/products", params={"cmm_only": True, "limit": 5000}
+        ).json()["count"]
+        sets = technician.get(f"/api/v1/stations/{STATION}/offset-sets").json()["count"]
+
+    page.goto(f"{seeded.server.url}/dashboard")
+    page.fill("#key", seeded.keys["technician"])
+    page.click("#sign-in-button")
+    wait_view(page, "overview")
+    expect(page.locator("#who")).to_have_text("technician tester (technician)")
+    expect(page.locator('#tabs a[data-tab="export"]')).to_be_hidden()
+    for view in ("points", "table1", "trend", "correlation", "map", "cmm"):
+        open_view(page, view)
+    expect(page.locator(".cmm-read-only")).to_be_visible()
+    expect(page.locator("#cmm-products tbody tr")).to_have_count(cmm_count)
+    expect(page.locator("#offset-set-list tbody tr")).to_have_count(sets)
+    for offered in ("#cmm-import", "#offset-form", "#cmm-products input", "button.activate"):
+        expect(page.locator(offered)).to_have_count(0)
+    shoot(page, "09_cmm_technician")
+    # The export view, by its address: a note, no buttons.
+    page.evaluate("() => { location.hash = 'export'; }")
+    wait_view(page, "export")
+    expect(page.locator(".export-refused")).to_be_visible()
+    expect(page.locator("#export-csv, #export-dfq")).to_have_count(0)
+    assert refused == []
+
+
 def test_page_files(seeded: Seeded) -> None:
     with seeded.server.client("") as anonymous:
         page = anonymous.get("/dashboard", follow_redirects=True)

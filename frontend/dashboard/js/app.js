@@ -16,11 +16,15 @@ import * as cmm from "./views/cmm.js";
 import * as exporter from "./views/export.js";
 
 const VIEWS = { overview, points, table1, trend, correlation, map, cmm, export: exporter };
+// The roles docs/api.md's role table admits to "CMM import, offset sets (compute,
+// activate), exports": a technician reads the dashboard without those actions.
+const CHANGERS = ["admin", "quality"];
 const KEY_STORE = "hvi.dashboard.key";
 const $ = (id) => document.getElementById(id);
 
 const state = {
   api: null,
+  role: null,
   station: null,
   context: null,
   window: null,
@@ -141,6 +145,7 @@ function viewContext() {
     window: state.window,
     filters: f,
     range: { start: state.window.start, end: state.window.end },
+    mayChange: CHANGERS.includes(state.role),
     points: f.points.length ? f.points : names,
     axes: f.axis ? [f.axis] : AXES,
     reloadContext: async () => {
@@ -213,6 +218,8 @@ async function signIn(key) {
     throw error;
   }
   state.api = api;
+  state.role = me.role;
+  $("tabs").querySelector('[data-tab="export"]').hidden = !CHANGERS.includes(me.role);
   sessionStorage.setItem(KEY_STORE, key);
   $("who").textContent = `${me.name || "key"} (${me.role})`;
   $("sign-in").hidden = true;

@@ -1,13 +1,20 @@
 // CMM: import a CSV or DFQ file of CMM results; compute an offset set (Eq. 24) from
 // chosen products with CMM results; activate an offset set (audited, with a reason).
+// A key without those actions (a technician's) reads the CMM'd products and the offset
+// sets only.
 
 import { el, fmt, note, table, when } from "../format.js";
 
 export async function render(root, ctx) {
   root.append(el("h2", {}, "CMM results and offset sets"));
-  root.append(importForm(ctx), el("hr"));
+  if (ctx.mayChange) {
+    root.append(importForm(ctx), el("hr"));
+  } else {
+    root.append(note("Importing CMM results and computing or activating offset sets need a quality or admin key: this one reads them only.", "muted cmm-read-only"));
+  }
   const chooser = el("div", { id: "offset-chooser" });
-  root.append(el("h3", {}, "Compute an offset set (Eq. 24) from chosen products"), chooser);
+  const heading = ctx.mayChange ? "Compute an offset set (Eq. 24) from chosen products" : "Products with CMM results";
+  root.append(el("h3", {}, heading), chooser);
   await fillChooser(chooser, ctx);
   root.append(el("hr"), el("h3", {}, "Offset sets"));
   const sets = el("div", { id: "offset-sets" });
@@ -62,17 +69,18 @@ async function fillChooser(root, ctx) {
     return;
   }
   const boxes = new Map();
+  const use = {
+    key: "use", label: "Use",
+    cell: (p) => {
+      const box = el("input", { type: "checkbox", checked: true, value: String(p.id), dataset: { serial: p.serial } });
+      boxes.set(p.id, box);
+      return box;
+    },
+    sort: (p) => p.id,
+  };
   const rows = table(
     [
-      {
-        key: "use", label: "Use",
-        cell: (p) => {
-          const box = el("input", { type: "checkbox", checked: true, value: String(p.id), dataset: { serial: p.serial } });
-          boxes.set(p.id, box);
-          return box;
-        },
-        sort: (p) => p.id,
-      },
+      ...(ctx.mayChange ? [use] : []),
       { key: "serial", label: "Serial", cell: (p) => p.serial },
       { key: "cycle", label: "Cycle", cell: (p) => p.cycle },
       { key: "measured", label: "Measured", cell: (p) => when(p.measured_at), sort: (p) => p.measured_at },
@@ -95,8 +103,13 @@ async function fillChooser(root, ctx) {
       result.replaceChildren(note(`Not computed: ${error.message}`, "error"));
     }
   };
+  const listed = note(`${list.count} products of the window have CMM results${list.count > list.data.length ? ` (the latest ${list.data.length} listed)` : ""}.`);
+  if (!ctx.mayChange) {
+    root.replaceChildren(listed, el("div", { class: "scroll" }, rows));
+    return;
+  }
   root.replaceChildren(
-    note(`${list.count} products of the window have CMM results${list.count > list.data.length ? ` (the latest ${list.data.length} listed)` : ""}.`),
+    listed,
     el("div", { class: "scroll" }, rows),
     el("form", { id: "offset-form", class: "inline", onsubmit: compute },
       el("label", {}, "Note ", noteInput),
@@ -148,11 +161,11 @@ async function fillSets(root, ctx) {
       { key: "note", label: "Note", cell: (s) => s.note },
       {
         key: "state", label: "",
-        cell: (s) => (s.active ? el("strong", {}, "in force") : el("button", { type: "button", class: "activate", dataset: { id: String(s.id) }, onclick: () => activate(s.id) }, "Activate")),
+        cell: (s) => (s.active ? el("strong", {}, "in force") : ctx.mayChange ? el("button", { type: "button", class: "activate", dataset: { id: String(s.id) }, onclick: () => activate(s.id) }, "Activate") : ""),
       },
     ],
     sets.data,
     { id: "offset-set-list", rowClass: (s) => (s.active ? "band-ok" : "") },
   );
-  root.replaceChildren(el("label", {}, "Reason ", why), list, status);
+  root.replaceChildren(...(ctx.mayChange ? [el("label", {}, "Reason ", why), list, status] : [list]));
 }

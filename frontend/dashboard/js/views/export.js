@@ -13,6 +13,10 @@ function download(name, text, type) {
 
 export async function render(root, ctx) {
   root.append(el("h2", {}, "Export"));
+  if (!ctx.mayChange) {
+    root.append(note("Exports need a quality or admin key: this one reads the dashboard only.", "muted export-refused"));
+    return;
+  }
   if (ctx.window.empty) {
     root.append(note("No product matches the filters."));
     return;
