@@ -104,8 +104,11 @@ class Wizard:
     api_url : str
         The API's URL proposed in the start step.
     clear_warnings : callable, optional
-        Removes the warnings and errors shown so far; called as each action starts, so a
-        warning does not outlive the action that answers it (:class:`Notifications`).
+        ``clear_warnings(title=None)`` removes the warnings and errors shown so far (those
+        titled ``title`` only, if given); called as each action starts, as the target is
+        ticked mounted and as a confirmation opens with its reason given, and for the
+        "Busy" notes as the action they waited for ends, so a warning does not outlive
+        what answers it (:class:`Notifications`).
     """
 
     def __init__(
@@ -115,7 +118,7 @@ class Wizard:
         notify: Callable[[str, str, str], None],
         api_url: str,
         poll_s: float = 1.0,
-        clear_warnings: Callable[[], None] = lambda: None,
+        clear_warnings: Callable[..., None] = lambda title=None: None,
     ) -> None:
         self.gui = gui
         self.cell = CellScene(scene)
@@ -151,7 +154,7 @@ class Wizard:
     def _action(self, label: str, fn: Callable[[], None]) -> None:
         """Run ``fn`` unless another action of this browser runs; API errors notify."""
         if not self._busy.acquire(blocking=False):
-            self.notify("Busy", f"wait for the current action to finish ({label})", "yellow")
+            self.notify(BUSY, f"wait for the current action to finish ({label})", "yellow")
             return
         self.clear_warnings()
         self.shell.status.content = f"*{label}...*"
@@ -162,6 +165,7 @@ class Wizard:
             self._error(exc)
         finally:
             self._busy.release()
+            self.clear_warnings(BUSY)  # what the notes asked to wait for is done
             self.shell.status.content = self._status_text()
             self._render()
 
@@ -352,6 +356,8 @@ class Wizard:
 
 #: The colours of notes that warn: the next action removes them.
 WARNING_COLOURS = frozenset({"red", "orange", "yellow"})
+#: The title of the note a click gets while another action of its browser runs.
+BUSY = "Busy"
 
 
 class Notifications:
@@ -360,18 +366,26 @@ class Notifications:
 
     def __init__(self, client: Any) -> None:
         self.client = client
-        self.warnings: list[Any] = []
+        self.warnings: list[tuple[str, Any]] = []
+        self._lock = threading.Lock()  # an action's thread and the browser's both notify
 
     def __call__(self, title: str, body: str, color: str) -> None:
         tint: Any = color
         handle = self.client.add_notification(title, body, color=tint, with_close_button=True)
         if color in WARNING_COLOURS:
-            self.warnings.append(handle)
+            with self._lock:
+                self.warnings.append((title, handle))
 
-    def clear_warnings(self) -> None:
-        for handle in self.warnings:
+    def clear_warnings(self, title: str | None = None) -> None:
+        """Take down the warnings shown (those titled ``title``, if given)."""
+        kept: list[tuple[str, Any]] = []
+        gone: list[tuple[str, Any]] = []
+        with self._lock:
+            for warning in self.warnings:
+                (gone if title is None or warning[0] == title else kept).append(warning)
+            self.warnings = kept
+        for _, handle in gone:
             handle.remove()
-        self.warnings.clear()
 
 
 def serve(host: str, port: int, api_url: str) -> viser.ViserServer:

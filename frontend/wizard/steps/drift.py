@@ -128,6 +128,7 @@ class Drift:
         if not why:
             self.w.notify("A reason is needed", "say why the drift update goes in force", "red")
             return
+        self.w.clear_warnings()  # the reason is given now
         confirm(
             self.w.gui,
             "Apply the drift update?",

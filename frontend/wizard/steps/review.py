@@ -88,6 +88,7 @@ class Review:
         if not why:
             self.w.notify("A reason is needed", "say why these calibrations go in force", "red")
             return
+        self.w.clear_warnings()  # the reason is given now
         confirm(
             self.w.gui,
             "Activate the new calibrations?",

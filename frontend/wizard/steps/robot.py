@@ -197,6 +197,7 @@ class Robot:
                 "A reason is needed", "say why the robot calibration goes in force", "red"
             )
             return
+        self.w.clear_warnings()  # the reason is given now
         calibration = self.w.state.robot.calibration
         if calibration is None:
             return

@@ -132,8 +132,9 @@ class Start:
         w.cell.clear_new_frames()
         w.cell.clear_plan()
         w.robot.gui.plan_md.content = w.robot.gui.result_md.content = ""
-        # A new round gives its own reason.
-        w.review.gui.reason_in.value = ""  # type: ignore[misc]
+        # A new round gives its own reasons.
+        for reason in (w.review.gui.reason_in, w.robot.gui.reason_in, w.drift.gui.reason_in):
+            reason.value = ""  # type: ignore[misc]
         w.target.gui.mounted_in.value = False  # type: ignore[misc]
         w.target.mount_target(False)
         if w.api is not None:

@@ -78,7 +78,10 @@ class Target:
         g.targets_md.content = texts.targets_table(s)
 
     def mount_target(self, mounted: bool) -> None:
-        """The technician has mounted (or removed) the target: show it on the rod in 3D."""
+        """The technician has mounted (or removed) the target: show it on the rod in 3D
+        (mounted: the "mount the target first" refusal is answered, and taken down)."""
+        if mounted:
+            self.w.clear_warnings()
         self.w.cell.target_mounted = mounted
         self.w.cell.set_visible("/base/flange/sensor/target", mounted)
         self.w._render()

@@ -1,5 +1,6 @@
-"""The start step's key field shows dots, never the key; a new recalibration starts with an
-empty reason; the next action takes down the warnings shown before it."""
+"""The start step's key field shows dots, never the key; a new recalibration starts with
+empty reasons; a warning goes when what answers it comes: the next action, the target
+ticked mounted, the reason given, the end of the action a "Busy" note waited for."""
 
 from __future__ import annotations
 
@@ -46,9 +47,11 @@ def test_a_new_recalibration_asks_its_own_reason(
     server: viser.ViserServer, station: Station
 ) -> None:
     wizard, _ = connected_wizard(server, station)
-    wizard.review.gui.reason_in.value = "quarterly check"  # type: ignore[misc]
+    reasons = (wizard.review.gui.reason_in, wizard.robot.gui.reason_in, wizard.drift.gui.reason_in)
+    for reason, text in zip(reasons, ("quarterly check", "arm serviced", "drift"), strict=True):
+        reason.value = text  # type: ignore[misc]
     wizard._action("Restarting", wizard.start.restart)
-    assert wizard.review.gui.reason_in.value == ""
+    assert [reason.value for reason in reasons] == ["", "", ""]
 
 
 class _Note:
@@ -70,9 +73,7 @@ class _Client:
         return self.notes[-1]
 
 
-def test_the_next_action_takes_down_the_warnings(
-    server: viser.ViserServer, station: Station
-) -> None:
+def _noted_wizard(server: viser.ViserServer, station: Station) -> tuple[Wizard, _Client]:
     client = _Client()
     notes = Notifications(client)
     server.gui.reset()
@@ -81,6 +82,13 @@ def test_the_next_action_takes_down_the_warnings(
         server.gui, server.scene, notes, station.url, poll_s=3600.0,
         clear_warnings=notes.clear_warnings,
     )  # fmt: skip
+    return wizard, client
+
+
+def test_the_next_action_takes_down_the_warnings(
+    server: viser.ViserServer, station: Station
+) -> None:
+    wizard, client = _noted_wizard(server, station)
     wizard.start.gui.key_in.value = "hvi_0_wrong"  # type: ignore[misc]
     wizard._action("Connecting", wizard.start.connect)
     (refused,) = client.notes
@@ -91,4 +99,40 @@ def test_the_next_action_takes_down_the_warnings(
     assert [(n.title, n.removed) for n in client.notes[1:]] == [("Connected", False)]
     wizard._action("Restarting", wizard.start.restart)
     assert not client.notes[1].removed  # a green note stays until it is closed
+    wizard.close()
+
+
+def test_a_warning_goes_with_what_answers_it(server: viser.ViserServer, station: Station) -> None:
+    wizard, client = _noted_wizard(server, station)
+    wizard.start.gui.key_in.value = station.keys["technician"]  # type: ignore[misc]
+    wizard._action("Connecting", wizard.start.connect)
+    assert [n.title for n in client.notes] == ["Connected"]
+
+    # The reason: asked for, then given (the confirmation opens without the warning).
+    wizard.review.ask_activation()
+    asked = client.notes[-1]
+    assert asked.title == "A reason is needed" and not asked.removed
+    wizard.review.gui.reason_in.value = "quarterly check"  # type: ignore[misc]
+    wizard.review.ask_activation()
+    assert asked.removed
+
+    # The target: a capture refused until it is mounted, then ticked mounted.
+    wizard._action("Capturing", lambda: wizard.target.capture_target("S01"))
+    refused = client.notes[-1]
+    assert refused.title == "The station refused" and not refused.removed
+    wizard.target.gui.mounted_in.value = True  # type: ignore[misc]
+    assert refused.removed
+
+    # A click while an action runs: its "Busy" goes when that action ends, the action's
+    # own warning stays.
+    def clicked_meanwhile() -> None:
+        wizard._action("Scanning", lambda: None)
+        assert client.notes[-1].title == "Busy" and not client.notes[-1].removed
+        wizard.notify("Scan 3 is bad", "no stripe: retake it", "orange")
+
+    wizard._action("Planning", clicked_meanwhile)
+    busy, bad = client.notes[-2:]
+    assert (busy.title, busy.removed) == ("Busy", True)
+    assert (bad.title, bad.removed) == ("Scan 3 is bad", False)
+    assert not client.notes[0].removed  # "Connected" (green) stays until it is closed
     wizard.close()
