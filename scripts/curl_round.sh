@@ -26,7 +26,14 @@ PLC=$(hvi keys create --role plc 2>/dev/null);     QUAL=$(hvi keys create --role
 hvi serve --port "$PORT" > "$W/serve.log" 2>&1 &
 SERVER=$!
 trap 'kill $SERVER 2>/dev/null || true' EXIT
-for _ in $(seq 900); do curl -sf "$API/health" > /dev/null && break; sleep 0.2; done
+# Ready when it answers health: at most 180 s (a loaded machine imports slowly), and not
+# past the server's exit.
+READY_BY=$((SECONDS + 180))
+until curl -sf --max-time 10 "$API/health" > /dev/null; do
+  kill -0 $SERVER 2>/dev/null || { echo "hvi serve exited: see $W/serve.log" >&2; exit 1; }
+  [ $SECONDS -lt $READY_BY ] || { echo "no health answer within 180 s" >&2; exit 1; }
+  sleep 0.2
+done
 curl -sf "$API/health" | jq -c .
 
 say "the station"

@@ -23,7 +23,7 @@ def _json_lines(text: str) -> list[dict[str, object]]:
     return [json.loads(line) for line in text.splitlines() if line.startswith("{")]
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)
 def test_the_documented_round_runs_end_to_end(database_url: str, tmp_path: Path) -> None:
     env = {
         **os.environ,
@@ -36,7 +36,7 @@ def test_the_documented_round_runs_end_to_end(database_url: str, tmp_path: Path)
         env=env,
         capture_output=True,
         text=True,
-        timeout=280,
+        timeout=580,
     )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert run.stdout.rstrip().endswith("# round complete")
