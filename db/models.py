@@ -49,6 +49,8 @@ __all__ = [
     "DriftCheckRow",
     "FeaturePoint",
     "IdempotencyRecord",
+    "MasterCheckRow",
+    "MasterReference",
     "OffsetSet",
     "OffsetValue",
     "PointDaily",
@@ -253,6 +255,62 @@ class DriftCheckRow(Base):
     applied_calibration_id: Mapped[int | None] = mapped_column(
         ForeignKey("calibrations.id"), nullable=True
     )
+    applied_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    applied_at: Mapped[datetime | None] = mapped_column(Stamp, nullable=True)
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class MasterReference(Base):
+    """A master part's reference: its points in the base frame as the calibrations then in
+    force measured them (``points``: name to [x, y, z] mm), recorded once after
+    commissioning; the latest of a station is the one its checks compare against."""
+
+    __tablename__ = "master_references"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), index=True
+    )
+    serial: Mapped[str] = mapped_column(String(100))
+    loads: Mapped[int] = mapped_column(Integer)
+    points: Mapped[dict[str, Any]] = mapped_column(JSON)
+    #: Sensor name to the calibration in force when it was recorded; the robot model's id.
+    calibration_ids: Mapped[dict[str, Any]] = mapped_column(JSON)
+    robot_model_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    why: Mapped[str] = mapped_column(Text, default="")
+    created_by: Mapped[str] = mapped_column(String(100))
+    created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+
+class MasterCheckRow(Base):
+    """One master-part check against a reference: per stationary sensor its motion, the
+    residuals, the verdict against the limit and the proposed update; ``applied_*`` set
+    once, when the update is put in force (``applied_calibration_ids``: sensor name to the
+    new stationary calibration)."""
+
+    __tablename__ = "master_checks"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    station_id: Mapped[int] = mapped_column(
+        ForeignKey("stations.id", ondelete="CASCADE"), index=True
+    )
+    reference_id: Mapped[int] = mapped_column(ForeignKey("master_references.id"))
+    loads: Mapped[int] = mapped_column(Integer)
+    calibration_ids: Mapped[dict[str, Any]] = mapped_column(JSON)
+    limit_mm: Mapped[float] = mapped_column(Float)
+    #: "ok" or "out".
+    verdict: Mapped[str] = mapped_column(String(10))
+    shift_max_mm: Mapped[float] = mapped_column(Float)
+    flexible_residual_rms_mm: Mapped[float] = mapped_column(Float)
+    plausible: Mapped[bool] = mapped_column(Boolean)
+    #: Raised when (part of) the update is not plausible: its reason (empty: no alarm).
+    alarm: Mapped[str] = mapped_column(Text, default="")
+    #: :meth:`~backend.engine.master_check.MasterCheck.as_json`.
+    result: Mapped[dict[str, Any]] = mapped_column(JSON)
+    #: Sensor name to its proposed ``T_base_sensor`` (the sensors out and plausible).
+    proposed: Mapped[dict[str, Any]] = mapped_column(JSON)
+    applied_calibration_ids: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     applied_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
     applied_at: Mapped[datetime | None] = mapped_column(Stamp, nullable=True)
     created_by: Mapped[str] = mapped_column(String(100))

@@ -28,7 +28,11 @@ Only the watched station runs the watch: a drift check at the start of every day
 day 1 (:func:`drift_check`, put in force by itself when it is out and plausible: the
 station's ``drift_check.auto_apply``), the change-point test every
 :data:`CHANGE_POINT_EVERY` products (:func:`changed_sensors`), and a technician's answer
-to a stationary sensor's change point (:func:`stationary_recalibration`). :class:`Watch`
+to a stationary sensor's change point (:func:`stationary_recalibration`), and a master-part
+check every ``master_every_days`` at the day's start after the drift check
+(:func:`master_check` against the reference of :func:`master_reference`, recorded right
+after commissioning; a plausible update of a stationary sensor out of its limit put in
+force by itself: ``master_check.auto_apply``). :class:`Watch`
 keeps its alarms and what each is put down to (the knock, the swap, or nothing: a false
 alarm).
 
@@ -65,6 +69,7 @@ from backend.services import (
     demo,
     drift_checks,
     inspection,
+    master_checks,
     sessions,
     stations,
 )
@@ -120,6 +125,8 @@ class MonthPlan:
     knock_translation_mm: tuple[float, float, float] = (0.3, 0.4, 0.0)
     knock_rotation_deg: tuple[float, float, float] = (0.0, 0.1, 0.0)
     reference_products: int = DEFAULT_PARAMS.reference_products
+    #: The watched station checks its master part every this many days (0: never).
+    master_every_days: int = 1
 
     @property
     def cusum(self) -> CusumParams:
@@ -136,6 +143,8 @@ class MonthPlan:
             raise InputError("a month has at least one day", "days")
         if self.per_day < 1:
             raise InputError("a day has at least one product", "per_day")
+        if self.master_every_days < 0:
+            raise InputError("master_every_days is a whole number >= 0", "master_every_days")
         if self.reference_products < 10:
             raise InputError("the reference window needs at least 10 products",
                              "reference_products")  # fmt: skip
@@ -439,6 +448,65 @@ def drift_check(station: MonthStation, cell: SimulatedCell, day: float) -> dict[
     return summary
 
 
+def _master_loads(cell: SimulatedCell, serial: str, first: int, count: int) -> list[dict[str, Any]]:
+    """``count`` loads of the master part (the same part measured again, re-seated:
+    :meth:`SimulatedCell.remeasure_product`), repeats ``first`` on, as a check posts them."""
+    return [
+        {"readings": cell.remeasure_product(serial, 0, first + k).as_json()["readings"]}
+        for k in range(count)
+    ]
+
+
+def master_reference(station: MonthStation, cell: SimulatedCell) -> dict[str, Any]:
+    """The master part's reference, right after commissioning: the station's
+    ``master_check.reference_loads`` loads recorded (:func:`~backend.services.
+    master_checks.record_reference`); its summary with the robot's time."""
+    settings = station.config.master_check
+    started = cell.robot_time_s
+    loads = _master_loads(cell, settings.serial, 0, settings.reference_loads)
+    robot_s = cell.robot_time_s - started
+    with transaction(station.factory) as session:
+        row = master_checks.record_reference(
+            session, station.station_id, loads, WHO, "the master's reference after commissioning"
+        )
+        return {"id": row.id, "loads": row.loads, "robot_s": round(robot_s, 1)}
+
+
+def master_check(
+    station: MonthStation, cell: SimulatedCell, day: float, repeat: int
+) -> dict[str, Any]:
+    """A master-part check at the day's start: the station's ``master_check.loads`` loads
+    of the master (repeats from ``repeat``) to :func:`~backend.services.master_checks.
+    run_master_check`, which stores it and, the watched station being configured so, puts
+    a plausible update of a sensor that is out in force. Its summary with the robot's time."""
+    settings = station.config.master_check
+    started = cell.robot_time_s
+    loads = _master_loads(cell, settings.serial, repeat, settings.loads)
+    robot_s = cell.robot_time_s - started
+    solve_started = time.perf_counter()
+    with transaction(station.factory) as session:
+        row = master_checks.run_master_check(session, station.station_id, loads, WHO)
+        sensors = row.result["sensors"]
+        summary = {
+            "day": round(day, 4),
+            "id": row.id,
+            "loads": row.loads,
+            "verdict": row.verdict,
+            "shift_max_mm": round(row.shift_max_mm, 4),
+            "flexible_residual_rms_mm": round(row.flexible_residual_rms_mm, 4),
+            "limit_mm": row.limit_mm,
+            "plausible": row.plausible,
+            "alarm": row.alarm,
+            "out": [s["sensor"] for s in sensors if s["verdict"] == "out"],
+            "refused": [s["sensor"] for s in sensors if not s["plausible"]],
+            "applied": sorted(row.applied_calibration_ids or {}),
+            "shift_mm": {s["sensor"]: [round(v, 4) for v in s["translation_mm"]] for s in sensors},
+            "robot_s": round(robot_s, 1),
+        }
+    summary["solve_s"] = round(time.perf_counter() - solve_started, 2)
+    return summary
+
+
 def changed_sensors(station: MonthStation, params: CusumParams) -> list[change_points.SensorChange]:
     """The sensors the change-point test says have moved
     (:func:`backend.services.change_points.change_points` on the stored products)."""
@@ -499,8 +567,9 @@ def run_month(
         driver = SimDriver(station, plan.seed)
         # The watched station puts a plausible drift update in force by itself.
         auto = station.drift_check.model_copy(update={"auto_apply": True})
+        master = station.master_check.model_copy(update={"auto_apply": True})
         watched = _named(station, f"month-{plan.seed}-watch").model_copy(
-            update={"drift_check": auto}
+            update={"drift_check": auto, "master_check": master}
         )
         month = [
             MonthStation(factory, watched, driver, True),
@@ -553,6 +622,7 @@ class Watch:
 
     plan: MonthPlan
     checks: list[dict[str, Any]] = field(default_factory=list)
+    master_checks: list[dict[str, Any]] = field(default_factory=list)
     alarms: list[dict[str, Any]] = field(default_factory=list)
     seen: set[tuple[str, int | None]] = field(default_factory=set)
     knocked_at: float | None = None
@@ -566,6 +636,24 @@ class Watch:
         reason = check["alarm"] or f"out of its {check['limit_mm']} mm limit, not applied"
         self.alarms.append({"kind": "drift check", "day": check["day"], "check": check["id"],
                             "reason": reason, "explained_by": explained})  # fmt: skip
+
+    def check_master(self, check: dict[str, Any]) -> None:
+        """A master check's alarm (a sensor's motion beyond the bounds, or a master that
+        does not seat) is explained by the knock when it names the knocked sensor alone,
+        from the knock on."""
+        self.master_checks.append(check)
+        if not check["alarm"]:
+            return
+        knocked = (
+            self.knocked_at is not None
+            and check["day"] >= self.knocked_at
+            and check["refused"] == [self.plan.knock_sensor]
+            and check["plausible"] is False
+            and "after its seating" not in check["alarm"]
+        )
+        self.alarms.append({"kind": "master check", "day": check["day"], "check": check["id"],
+                            "reason": check["alarm"],
+                            "explained_by": "knock" if knocked else None})  # fmt: skip
 
     def change_point(self, change: change_points.SensorChange) -> dict[str, Any] | None:
         """A new change point as an alarm (``None``: one already raised)."""
@@ -646,6 +734,13 @@ def _run(
     for station in month:
         station.events.append({"day": 0, "event": "commissioned"})
     say(f"day 0: both stations commissioned ({time.perf_counter() - started:.0f} s)")
+    reference = None
+    if plan.master_every_days:
+        reference = master_reference(watched, cell)
+        watched.events.append({"day": 0, "event": "master reference recorded", **reference})
+        say(f"day 0: master reference, {reference['loads']} loads ({reference['robot_s']} s "
+            "of robot time)")  # fmt: skip
+    master_repeat = reference["loads"] if reference else 0
     for day in range(plan.days):
         cell.set_day(day)
         if day == plan.swap_day:
@@ -668,6 +763,13 @@ def _run(
             say(f"day {day}: drift check {check['verdict']}, {check['residual_rms_mm']} mm RMS "
                 f"-> {check['residual_rms_after_mm']} mm, applied {check['applied']}"
                 f"{', alarm: ' + check['alarm'] if check['alarm'] else ''}")  # fmt: skip
+        if plan.master_every_days and day >= 1 and day % plan.master_every_days == 0:
+            mc = master_check(watched, cell, float(day), master_repeat)
+            master_repeat += mc["loads"]
+            watch.check_master(mc)
+            alarm = f", alarm: {mc['alarm']}" if mc["alarm"] else ""
+            say(f"day {day}: master check {mc['verdict']}, largest shift {mc['shift_max_mm']} "
+                f"mm, applied {mc['applied']}{alarm}")  # fmt: skip
         for k in range(plan.per_day):
             moment = day + k / plan.per_day
             if day == plan.knock_day and k == plan.per_day // 2:
@@ -692,6 +794,7 @@ def _run(
                 _watch_sensors(watched, watch, moment, say)
         say(f"day {day}: {plan.per_day} products ({time.perf_counter() - started:.0f} s)")
     robot_s = [c["robot_s"] for c in watch.checks]
+    master_s = [c["robot_s"] for c in watch.master_checks]
     return {
         "seed": plan.seed,
         "days": plan.days,
@@ -709,6 +812,10 @@ def _run(
         "alarms": watch.alarms,
         "drift_checks": watch.checks,
         "drift_check_robot_s_max": max(robot_s) if robot_s else None,
+        "master_reference": reference,
+        "master_checks": watch.master_checks,
+        "master_check_robot_s_max": max(master_s) if master_s else None,
+        "wall_s": round(time.perf_counter() - started, 1),
         "events": watched.events,
         "baseline_no_watch": {
             "weeks": baseline.grades.weeks(names),
@@ -753,6 +860,16 @@ def format_month(report: dict[str, Any]) -> str:
         lines.append(
             f"drift checks: {len(checks)}, {out} out of their limit, {applied} put in force; "
             f"robot time at most {report['drift_check_robot_s_max']:.1f} s"
+        )
+    masters = report["master_checks"]
+    if masters:
+        out = sum(c["verdict"] == "out" for c in masters)
+        applied = sum(len(c["applied"]) for c in masters)
+        refused = sum(len(c["refused"]) for c in masters)
+        lines.append(
+            f"master checks: {len(masters)}, {out} out of their limit, {applied} sensor updates "
+            f"put in force, {refused} refused; robot time at most "
+            f"{report['master_check_robot_s_max']:.1f} s"
         )
     lines.append(f"false alarms: {len(report['false_alarms'])}")
     return "\n".join(lines)

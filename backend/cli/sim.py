@@ -112,6 +112,14 @@ def month(
         int,
         typer.Option(min=10, help="The change-point test's reference window, products."),
     ] = 200,
+    master_every: Annotated[
+        int,
+        typer.Option(
+            min=0,
+            help="The watched station checks its master part every this many "
+            "days, at the day's start (0: never).",
+        ),
+    ] = 1,
     station: StationOption = None,
     image_scale: ScaleOption = 0.5,
 ) -> None:
@@ -129,6 +137,7 @@ def month(
         knock_day=knock_day or None,
         knock_sensor=knock_sensor,
         reference_products=reference_products,
+        master_every_days=master_every,
     )
     try:
         report = run_month(

@@ -13,7 +13,8 @@ is the deviation of the points from their baseline.
 
 Only the products judged under the sensor's calibration in force count, from the first
 product after the last change of its ``calibration_id`` (a recalibration, or a rollback,
-is a known change and restarts the baseline, never an alarm), and of those the latest
+is a known change and restarts the baseline, never an alarm; a master check's small
+correction of a slow drift continues its parent's test), and of those the latest
 ``window`` (:data:`WINDOW_PRODUCTS`): the reads are index ranges whose cost does not grow
 with the store; of a sensor with many points, :data:`POINTS_PER_SENSOR` of them. The
 points' positions are averaged per product and the engine's closed-form CUSUM runs over
@@ -42,7 +43,7 @@ from backend.engine.frames import AXES
 from backend.services.errors import InvalidError
 from backend.services.stations import get_station, sensors_of
 from backend.services.times import utc
-from db.models import FeaturePoint, PointMeasurement, Product
+from db.models import Calibration, FeaturePoint, PointMeasurement, Product
 
 #: By default, how many of the latest products of its calibration a sensor is tested on:
 #: 18 days of the simulated line's 100 a day past the reference window. A store's raw rows
@@ -152,7 +153,8 @@ def _sensor_rows(
     if not latest:
         return [], None, np.empty((0, 3))
     calibration_id = int(latest[0][0])
-    same = next((i for i, row in enumerate(latest) if row[0] != calibration_id), len(latest))
+    lineage = _lineage(session, calibration_id, {int(row[0]) for row in latest})
+    same = next((i for i, row in enumerate(latest) if row[0] not in lineage), len(latest))
     start = latest[same - 1][1]
     order = np.array([int(r[2]) for r in reversed(latest[:same])], dtype=np.int64)
     sorted_ids = np.argsort(order)
@@ -164,7 +166,7 @@ def _sensor_rows(
         rows = connection.execute(
             select(pm.product_id, pm.base_x, pm.base_y, pm.base_z).where(
                 pm.point_id == point_id,
-                pm.calibration_id == calibration_id,
+                pm.calibration_id.in_(lineage),
                 pm.measured_at >= start,
             )
         ).all()
@@ -179,6 +181,24 @@ def _sensor_rows(
         counts[k] += 1
     complete = counts == len(point_ids)
     return [int(v) for v in order[complete]], calibration_id, sums[complete] / len(point_ids)
+
+
+def _lineage(session: Session, calibration_id: int, seen: set[int]) -> set[int]:
+    """``calibration_id`` and the calibrations it continues: a master check's correction
+    (``inputs.master_check_id``, :mod:`backend.services.master_checks`) continues its
+    parent's test (a small correction of a slow drift, not a move), any other calibration
+    starts a new one. Only the ids among ``seen`` (the window's) are followed."""
+    lineage = {calibration_id}
+    current = calibration_id
+    while True:
+        inputs = session.scalar(select(Calibration.inputs).where(Calibration.id == current))
+        parent = (inputs or {}).get("parent_calibration_id")
+        if (inputs or {}).get("master_check_id") is None or parent is None:
+            return lineage
+        if int(parent) not in seen or int(parent) in lineage:
+            return lineage
+        lineage.add(int(parent))
+        current = int(parent)
 
 
 def _refs(session: Session, ids: set[int]) -> dict[int, ProductRef]:

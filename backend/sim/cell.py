@@ -59,6 +59,8 @@ DEPTH_OF_FIELD_MM = 60.0
 _STREAM_CELL, _STREAM_ROBOT, _STREAM_CAPTURE, _STREAM_PART, _STREAM_MEASURE, _STREAM_CMM = range(6)
 _STREAM_CERTIFICATE = 6
 _STREAM_SHOP = 7
+#: A part's loads after its first (:meth:`SimulatedCell.remeasure_product`).
+_STREAM_REMEASURE = 8
 
 #: Time a laser-line profile takes (a few frames averaged at the sensor's rate), s.
 PROFILE_TIME_S = 0.1
@@ -619,6 +621,10 @@ class SimulatedCell:
         with each reading); the part is unloaded afterwards.
         """
         self.load_product(serial, seed, day)
+        return self._read_product(serial)
+
+    def _read_product(self, serial: str) -> ProductReading:
+        """Read every feature point of the part in the fixture, in station order; unload."""
         readings = []
         try:
             for point in self.station.points:
@@ -633,6 +639,43 @@ class SimulatedCell:
         finally:
             self.unload_product()
         return ProductReading(serial, tuple(readings))
+
+    def remeasure_product(
+        self, serial: str, seed: int, repeat: int, *, fresh_deformation: bool = False
+    ) -> ProductReading:
+        """Measure the same physical part ``(serial, seed)`` again: its ``repeat``-th load
+        (a master part, or a part measured twice). The geometry is the part's own (the same
+        :meth:`part`); the fixture seats it afresh (``seat_shift_sigma_mm``,
+        ``seat_rotation_sigma_deg``), and the readings and the robot's joint noise are new
+        draws for ``(serial, seed, repeat)``. The clamps' elastic deformation is the part's
+        own (the same clamps on the same part bend it the same way: the draw of its first
+        load) unless ``fresh_deformation``. At the shop time of :meth:`set_day` (else day
+        0); the part is unloaded afterwards. Deterministic for ``(serial, seed, repeat)``."""
+        if repeat < 0:
+            raise InputError("repeat is a whole number >= 0", "repeat")
+        key = [self.seed, _STREAM_MEASURE, *_product_key(serial, seed)]
+        first = self.load_product(serial, seed)
+        rng = np.random.default_rng([*key, _STREAM_REMEASURE, int(repeat)])
+        delta_k = self._delta_k
+        v = self.panels.variation
+        seat = transform_from_rt(
+            rotation_from_rotvec(np.radians(rng.normal(0.0, v.seat_rotation_sigma_deg, 3))),
+            rng.normal(0.0, v.seat_shift_sigma_mm, 3),
+        )
+        if fresh_deformation:
+            clamped = self.panels.clamp(first.part, self.T_base_work_fixture, delta_k, rng)
+        else:
+            T_base_work = self.T_base_work_fixture @ seat
+            p_work = (
+                invert(first.T_base_work)
+                @ np.column_stack([first.points_base_mm, np.ones(len(first.points_base_mm))]).T
+            )
+            points = (T_base_work @ p_work).T[:, :3]
+            clamped = ClampedPart(first.part, T_base_work, points)
+        self.robot.set_rng(rng)
+        self._measure_rng = rng
+        self._product = clamped
+        return self._read_product(serial)
 
     def cmm_measure(self, serial: str, seed: int) -> dict[str, FloatArray]:
         """The CMM's reading of part ``(serial, seed)``: point name to work-frame mm (3,)."""

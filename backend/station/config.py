@@ -333,6 +333,23 @@ class DriftCheckConfig(_Model):
     offset_bound_mm: float = Field(default=1.0, gt=0)
 
 
+class MasterCheckConfig(_Model):
+    """How the station watches its stationary sensors with a master part
+    (``docs/robot_calibration.md``, Master-part check): the master's serial, how many loads
+    its reference and each check take, the verdict's limit, whether a plausible update of a
+    check that is out is put in force by itself, how often the simulated line checks, and
+    the bounds of a plausible update."""
+
+    serial: Annotated[str, StringConstraints(min_length=1, max_length=100)] = "MASTER"
+    reference_loads: int = Field(default=5, ge=1, le=20)
+    loads: int = Field(default=2, ge=1, le=10)
+    limit_mm: float = Field(default=0.05, gt=0)
+    auto_apply: bool = False
+    shift_bound_mm: float = Field(default=0.25, gt=0)
+    rotation_bound_deg: float = Field(default=0.05, gt=0)
+    fit_limit_mm: float = Field(default=0.15, gt=0)
+
+
 class StationConfig(_Model):
     """A whole cell, as the station YAML describes it."""
 
@@ -345,6 +362,7 @@ class StationConfig(_Model):
     panel: PanelConfig
     points: tuple[PointConfig, ...] = Field(min_length=3)
     drift_check: DriftCheckConfig = DriftCheckConfig()
+    master_check: MasterCheckConfig = MasterCheckConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> StationConfig:

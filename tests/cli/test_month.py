@@ -28,12 +28,13 @@ SHORT = ["--days", "3", "--per-day", "40", "--swap-day", "1", "--knock-day", "2"
          "--reference-products", "20"]  # fmt: skip
 
 
-#: Flexible points kept (each is a robot move of every product's simulation).
-FLEXIBLE_POINTS = 6
+#: Flexible points kept (each is a robot move of every product's simulation): every 8th,
+#: spread over the part (the master check's seating needs points not on a line).
+FLEXIBLE_EVERY = 8
 
 
 def reduced() -> StationConfig:
-    flexible = [p for p in FULL.points if p.sensor == "flex"][:FLEXIBLE_POINTS]
+    flexible = [p for p in FULL.points if p.sensor == "flex"][::FLEXIBLE_EVERY]
     return FULL.model_copy(
         update={
             "sensors": tuple(s for s in FULL.sensors if s.kind == "flexible" or s.name in KEPT),

@@ -16,7 +16,7 @@ from db.session import make_engine, make_sessionmaker, transaction
 
 def test_migration_creates_every_table(migrated_url: str) -> None:
     engine = make_engine(migrated_url)
-    assert current_revision(engine) == head_revision() == "0006_drift_checks"
+    assert current_revision(engine) == head_revision() == "0007_master_checks"
     tables = set(inspect(engine).get_table_names())
     assert {
         "stations",
