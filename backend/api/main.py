@@ -22,6 +22,7 @@ from backend.api.routes import (
     drift_checks,
     exports,
     health,
+    master_checks,
     offsets,
     products,
     robot_models,
@@ -79,7 +80,7 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
     api = APIRouter(prefix=API_PREFIX)
     for routes in (
         health, stations, products, calibrations, calibration_sessions, cmm, dashboards,
-        exports, offsets, robot_models, solve, cell, drift_checks,
+        exports, offsets, robot_models, solve, cell, drift_checks, master_checks,
     ):  # fmt: skip
         api.include_router(routes.router)
     app.include_router(api)

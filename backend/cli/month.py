@@ -78,7 +78,7 @@ from backend.services.times import utc
 from backend.settings import Settings
 from backend.sim.cell import ProductReading, SimulatedCell
 from backend.sim.driver import SimDriver
-from backend.station.config import StationConfig
+from backend.station.config import MasterCheckConfig, StationConfig
 from backend.station.driver import DriverProxy, StationDriver
 from db.migrate import upgrade
 from db.models import Station
@@ -448,11 +448,18 @@ def drift_check(station: MonthStation, cell: SimulatedCell, day: float) -> dict[
     return summary
 
 
-def _master_loads(cell: SimulatedCell, serial: str, first: int, count: int) -> list[dict[str, Any]]:
+def _master_loads(
+    cell: SimulatedCell, settings: MasterCheckConfig, first: int, count: int
+) -> list[dict[str, Any]]:
     """``count`` loads of the master part (the same part measured again, re-seated:
-    :meth:`SimulatedCell.remeasure_product`), repeats ``first`` on, as a check posts them."""
+    :meth:`SimulatedCell.remeasure_product`, each stationary sensor averaging the station's
+    ``master_check.stationary_reads``), repeats ``first`` on, as a check posts them."""
     return [
-        {"readings": cell.remeasure_product(serial, 0, first + k).as_json()["readings"]}
+        {
+            "readings": cell.remeasure_product(
+                settings.serial, 0, first + k, stationary_reads=settings.stationary_reads
+            ).as_json()["readings"]
+        }
         for k in range(count)
     ]
 
@@ -463,7 +470,7 @@ def master_reference(station: MonthStation, cell: SimulatedCell) -> dict[str, An
     master_checks.record_reference`); its summary with the robot's time."""
     settings = station.config.master_check
     started = cell.robot_time_s
-    loads = _master_loads(cell, settings.serial, 0, settings.reference_loads)
+    loads = _master_loads(cell, settings, 0, settings.reference_loads)
     robot_s = cell.robot_time_s - started
     with transaction(station.factory) as session:
         row = master_checks.record_reference(
@@ -481,7 +488,7 @@ def master_check(
     a plausible update of a sensor that is out in force. Its summary with the robot's time."""
     settings = station.config.master_check
     started = cell.robot_time_s
-    loads = _master_loads(cell, settings.serial, repeat, settings.loads)
+    loads = _master_loads(cell, settings, repeat, settings.loads)
     robot_s = cell.robot_time_s - started
     solve_started = time.perf_counter()
     with transaction(station.factory) as session:

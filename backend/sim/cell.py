@@ -623,8 +623,9 @@ class SimulatedCell:
         self.load_product(serial, seed, day)
         return self._read_product(serial)
 
-    def _read_product(self, serial: str) -> ProductReading:
-        """Read every feature point of the part in the fixture, in station order; unload."""
+    def _read_product(self, serial: str, stationary_reads: int = 1) -> ProductReading:
+        """Read every feature point of the part in the fixture, in station order (a
+        stationary point: the mean of ``stationary_reads`` readings); unload."""
         readings = []
         try:
             for point in self.station.points:
@@ -632,7 +633,8 @@ class SimulatedCell:
                 if point.taught_pose_xyzabc is not None:
                     self.move_flange(transform_from_xyzabc(point.taught_pose_xyzabc))
                     T_reported, joints = self.reported_flange_pose(), self.robot.joints_deg
-                p_sensor = self.measure_feature(point.name)
+                reads = 1 if point.taught_pose_xyzabc is not None else stationary_reads
+                p_sensor = np.mean([self.measure_feature(point.name) for _ in range(reads)], 0)
                 readings.append(
                     PointReading(point.name, point.sensor, p_sensor, T_reported, joints)
                 )
@@ -641,7 +643,13 @@ class SimulatedCell:
         return ProductReading(serial, tuple(readings))
 
     def remeasure_product(
-        self, serial: str, seed: int, repeat: int, *, fresh_deformation: bool = False
+        self,
+        serial: str,
+        seed: int,
+        repeat: int,
+        *,
+        fresh_deformation: bool = False,
+        stationary_reads: int = 1,
     ) -> ProductReading:
         """Measure the same physical part ``(serial, seed)`` again: its ``repeat``-th load
         (a master part, or a part measured twice). The geometry is the part's own (the same
@@ -649,10 +657,14 @@ class SimulatedCell:
         ``seat_rotation_sigma_deg``), and the readings and the robot's joint noise are new
         draws for ``(serial, seed, repeat)``. The clamps' elastic deformation is the part's
         own (the same clamps on the same part bend it the same way: the draw of its first
-        load) unless ``fresh_deformation``. At the shop time of :meth:`set_day` (else day
-        0); the part is unloaded afterwards. Deterministic for ``(serial, seed, repeat)``."""
+        load) unless ``fresh_deformation``. Each stationary sensor gives the mean of
+        ``stationary_reads`` readings of its point (it reads while the robot moves: no robot
+        time). At the shop time of :meth:`set_day` (else day 0); the part is unloaded
+        afterwards. Deterministic for ``(serial, seed, repeat)``."""
         if repeat < 0:
             raise InputError("repeat is a whole number >= 0", "repeat")
+        if stationary_reads < 1:
+            raise InputError("stationary_reads is a whole number >= 1", "stationary_reads")
         key = [self.seed, _STREAM_MEASURE, *_product_key(serial, seed)]
         first = self.load_product(serial, seed)
         rng = np.random.default_rng([*key, _STREAM_REMEASURE, int(repeat)])
@@ -675,7 +687,7 @@ class SimulatedCell:
         self.robot.set_rng(rng)
         self._measure_rng = rng
         self._product = clamped
-        return self._read_product(serial)
+        return self._read_product(serial, stationary_reads)
 
     def cmm_measure(self, serial: str, seed: int) -> dict[str, FloatArray]:
         """The CMM's reading of part ``(serial, seed)``: point name to work-frame mm (3,)."""

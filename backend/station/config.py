@@ -336,13 +336,17 @@ class DriftCheckConfig(_Model):
 class MasterCheckConfig(_Model):
     """How the station watches its stationary sensors with a master part
     (``docs/robot_calibration.md``, Master-part check): the master's serial, how many loads
-    its reference and each check take, the verdict's limit, whether a plausible update of a
+    its reference and each check take and how many readings a stationary sensor averages
+    per load, the verdict's limit, whether a plausible update of a
     check that is out is put in force by itself, how often the simulated line checks, and
     the bounds of a plausible update."""
 
     serial: Annotated[str, StringConstraints(min_length=1, max_length=100)] = "MASTER"
     reference_loads: int = Field(default=5, ge=1, le=20)
     loads: int = Field(default=2, ge=1, le=10)
+    #: Readings each stationary sensor averages per load (the cell's program for the
+    #: master: the sensors read while the robot moves to the flexible points).
+    stationary_reads: int = Field(default=8, ge=1, le=100)
     limit_mm: float = Field(default=0.05, gt=0)
     auto_apply: bool = False
     shift_bound_mm: float = Field(default=0.25, gt=0)

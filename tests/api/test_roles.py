@@ -21,7 +21,8 @@ MODULES = {
     f"backend.api.routes.{name}"
     for name in (
         "stations", "products", "calibrations", "calibration_sessions", "cmm",
-        "dashboards", "exports", "offsets", "robot_models", "drift_checks", "solve",
+        "dashboards", "exports", "offsets", "robot_models", "drift_checks", "master_checks",
+        "solve",
     )
 }  # fmt: skip
 #: Routes open to every caller, with or without a key.
@@ -97,6 +98,14 @@ ROLE_TABLE: dict[tuple[str, str], set[str]] = {
     ("GET", "/stations/{station}/drift-checks"): {*READERS, PLC},
     ("GET", "/stations/{station}/drift-checks/{check_id}"): {*READERS, PLC},
     ("POST", "/stations/{station}/drift-checks/{check_id}/apply"): CALIBRATE,
+    # master-part checks: the technician records the reference; the PLC bridge and the
+    # technician check, the technician applies
+    ("POST", "/stations/{station}/master-checks/reference"): CALIBRATE,
+    ("GET", "/stations/{station}/master-checks/reference"): {*READERS, PLC},
+    ("POST", "/stations/{station}/master-checks"): {*CALIBRATE, PLC},
+    ("GET", "/stations/{station}/master-checks"): {*READERS, PLC},
+    ("GET", "/stations/{station}/master-checks/{check_id}"): {*READERS, PLC},
+    ("POST", "/stations/{station}/master-checks/{check_id}/apply"): CALIBRATE,
     ("GET", "/offset-sets/{offset_set_id}"): READERS,
     # the cell
     ("GET", "/cell/state"): set(),
