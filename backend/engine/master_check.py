@@ -52,6 +52,7 @@ from backend.engine.frames import (
     as_nested_list,
     invert,
     rotation_from_rotvec,
+    rotvec_from_rotation,
     transform_from_rt,
 )
 
@@ -90,25 +91,29 @@ def _check_shapes(reference_mm: FloatArray, loads_mm: FloatArray, flexible: Floa
 
 @dataclass(frozen=True)
 class Seating:
-    """One load's seating against the reference (about the flexible points' centroid)."""
+    """One load's seating against the reference: the similarity ``q = s R p + t`` that
+    takes the reference's flexible points onto the load's (Umeyama's closed form), reported
+    as its displacement at the flexible points' centroid, its turn and its scale."""
 
-    translation_mm: FloatArray
-    rotation_deg: FloatArray
-    scale_ppm: float
+    R: FloatArray
+    scale: float
+    t: FloatArray
+    centre_mm: FloatArray
     residual_rms_mm: float
 
-    def at(self, q: FloatArray) -> FloatArray:
-        """The seating's displacement at offsets ``q`` (n, 3) from the centroid."""
-        x = np.concatenate(
-            [self.translation_mm, np.radians(self.rotation_deg), [self.scale_ppm * 1e-6]]
-        )
-        return (_seat_jacobian(q) @ x).reshape(-1, 3)
+    @property
+    def translation_mm(self) -> FloatArray:
+        return self.scale * self.R @ self.centre_mm + self.t - self.centre_mm
+
+    def back(self, measured_mm: FloatArray) -> FloatArray:
+        """Measured points (n, 3) brought back onto the reference's seating."""
+        return ((np.asarray(measured_mm) - self.t) @ self.R) / self.scale
 
     def as_json(self) -> dict[str, Any]:
         return {
             "translation_mm": [float(v) for v in self.translation_mm],
-            "rotation_deg": [float(v) for v in self.rotation_deg],
-            "scale_ppm": float(self.scale_ppm),
+            "rotation_deg": [float(v) for v in np.degrees(rotvec_from_rotation(self.R))],
+            "scale_ppm": float((self.scale - 1.0) * 1e6),
             "flexible_residual_rms_mm": float(self.residual_rms_mm),
         }
 
@@ -116,8 +121,9 @@ class Seating:
 def fit_seating(
     reference_mm: FloatArray, measured_mm: FloatArray, flexible: FloatArray
 ) -> tuple[Seating, FloatArray]:
-    """The load's seating from its flexible points (least squares) and the deviations of
-    every point once it is taken out (n, 3).
+    """The load's seating from its flexible points (least squares: a similarity, so the
+    part's thermal growth is in it) and every point's deviation from the seated reference,
+    base frame (n, 3).
 
     Raises
     ------
@@ -126,7 +132,7 @@ def fit_seating(
         the seating.
     """
     ref = np.asarray(reference_mm, dtype=float)
-    d = np.asarray(measured_mm, dtype=float) - ref
+    measured = np.asarray(measured_mm, dtype=float)
     mask = np.asarray(flexible, dtype=bool)
     centre = ref[mask].mean(axis=0) if mask.any() else np.zeros(3)
     J = _seat_jacobian(ref[mask] - centre)
@@ -139,11 +145,19 @@ def fit_seating(
             "least three points, not on a line, spread over the part",
             "flexible",
         )
-    x, *_ = np.linalg.lstsq(J, d[mask].reshape(-1), rcond=None)
-    fitted = (J @ x).reshape(-1, 3)
-    rms = float(np.sqrt(np.mean(np.sum((d[mask] - fitted) ** 2, axis=1))))
-    seat = Seating(x[:3].copy(), np.degrees(x[3:6]), float(x[6] * 1e6), rms)
-    return seat, d - seat.at(ref - centre)
+    P, Q = ref[mask], measured[mask]
+    mq = Q.mean(axis=0)
+    X, Y = P - centre, Q - mq
+    U, sv, Vt = np.linalg.svd(Y.T @ X)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    R = U @ D @ Vt
+    scale = float(np.trace(np.diag(sv) @ D) / np.sum(X**2))
+    t = mq - scale * R @ centre
+    fitted = P @ (scale * R).T + t
+    rms = float(np.sqrt(np.mean(np.sum((Q - fitted) ** 2, axis=1))))
+    seat = Seating(R, scale, t, centre, rms)
+    # a sensor moves in the base frame: what the seated reference does not explain
+    return seat, measured - (ref @ (scale * R).T + t)
 
 
 def reference_from_loads(loads_mm: FloatArray, flexible: FloatArray) -> FloatArray:
@@ -155,8 +169,8 @@ def reference_from_loads(loads_mm: FloatArray, flexible: FloatArray) -> FloatArr
     first = loads[0]
     aligned = [first]
     for load in loads[1:]:
-        _, d = fit_seating(first, load, mask)
-        aligned.append(first + d)
+        seat, _ = fit_seating(first, load, mask)
+        aligned.append(seat.back(load))
     return np.mean(aligned, axis=0)
 
 
