@@ -78,7 +78,7 @@ def test_the_reference_a_check_its_update_and_a_knock_refused(
     assert answer.status_code == 201, answer.text
     check = answer.json()
     by = {s["sensor"]: s for s in check["sensors"]}
-    # the cell's calibration does not know the motion: its points read -moved in base 
+    # the cell's calibration does not know the motion: its points read -moved in base
     np.testing.assert_allclose(by["S07"]["translation_mm"], -moved, atol=1e-6)
     assert by["S07"]["fixed"] == ["tx", "ty", "tz"] and by["S07"]["dropped"] == ["rx", "ry", "rz"]
     assert by["S07"]["verdict"] == "out" and by["S07"]["plausible"]
