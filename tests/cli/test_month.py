@@ -91,7 +91,19 @@ def test_a_short_month_reports_every_field(
     assert not any("change point" in e["event"] for e in report["baseline_no_watch"]["events"])
     assert [c["day"] for c in report["drift_checks"]] == [1.0, 2.0]
     assert all(c["scans"] == 10 and 0 < c["robot_s"] < 60 for c in report["drift_checks"])
+    # the watched station's master part: its reference after commissioning, a check at the
+    # start of each day from day 1, every stationary sensor's motion estimated; the
+    # baseline runs none
+    assert report["master_reference"]["loads"] == 5 and report["master_reference"]["robot_s"] > 0
+    masters = report["master_checks"]
+    assert [c["day"] for c in masters] == [1.0, 2.0]
+    kept = sorted(KEPT)
+    assert all(c["loads"] == 2 and sorted(c["shift_mm"]) == kept for c in masters)
+    assert all(c["plausible"] and c["refused"] == [] for c in masters)
+    assert all(c["flexible_residual_rms_mm"] < 0.15 for c in masters)
+    assert not any("master" in e["event"] for e in report["baseline_no_watch"]["events"])
     text = format_month(report)
+    assert "master checks: 2," in text
     assert f"knocked: {KNOCKED} on day 2.5; flagged: {KNOCKED}" in text
     assert "drift checks: 2," in text and "false alarms: 0" in text
     assert len([line for line in text.splitlines() if line.startswith("   1 ")]) == 1

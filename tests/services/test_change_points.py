@@ -18,10 +18,10 @@ import pytest
 from sqlalchemy.orm import Session
 
 from backend.engine.change_point import DEFAULT_PARAMS, CusumParams
-from backend.services import inspection
+from backend.services import calibrations, inspection
 from backend.services.change_points import change_points, station_change_points
 from backend.services.errors import InvalidError, NotFoundError
-from backend.services.stations import get_station, import_station, spec_from_config
+from backend.services.stations import get_sensor, get_station, import_station, spec_from_config
 from backend.sim.cell import ProductReading, SimulatedCell
 from backend.station.config import StationConfig, load_station
 from tests.utils.seed import put_all_in_force, put_in_force
@@ -55,10 +55,15 @@ def simulated_line() -> tuple[list[ProductReading], dict[str, np.ndarray], np.nd
     return products, truth, knocked
 
 
-def run_line(session: Session, recalibrate_at_knock: bool) -> int:
+def run_line(
+    session: Session, recalibrate_at_knock: bool, correction: tuple[int, bool] | None = None
+) -> int:
     """Import the line's station, put its truth in force, ingest the products; the
     station's id. With ``recalibrate_at_knock`` the knocked mount is put in force for S05
-    at product ``P``, as a technician's recalibration would."""
+    at product ``P``, as a technician's recalibration would. ``correction`` ``(i, master)``:
+    before product ``i`` S05's pose moved by 0.02 mm along base x and put in force, as a
+    master check's update (``master``: its ``inputs`` name the check and the parent) or as
+    a plain recalibration."""
     config = line_station()
     products, truth, knocked = simulated_line()
     station = import_station(session, spec_from_config(config))
@@ -66,6 +71,19 @@ def run_line(session: Session, recalibrate_at_knock: bool) -> int:
     for i, product in enumerate(products):
         if i == P and recalibrate_at_knock:
             put_in_force(session, config.name, KNOCKED, knocked, who="t", reason="knocked")
+        if correction is not None and i == correction[0]:
+            sensor = get_sensor(session, station.id, KNOCKED)
+            parent = calibrations.active_calibration_id(session, sensor.id)
+            T = truth[KNOCKED].copy()
+            T[0, 3] += 0.02
+            inputs = (
+                {"master_check_id": 1, "parent_calibration_id": parent} if correction[1] else {}
+            )
+            made = calibrations.record_calibration(
+                session, sensor, T.tolist(), inputs=inputs, result={}, residuals=[],
+                residual_rms=None, warnings=[], who="t",
+            )  # fmt: skip
+            calibrations.activate(session, made.id, "t", "master check")
         inspection.ingest_product(
             session,
             config.name,
@@ -145,6 +163,21 @@ def test_a_recalibration_restarts_the_baseline(session: Session) -> None:
     assert again[KNOCKED].status == "in control"
     assert again[KNOCKED].calibration_id != found["S04"].calibration_id
     assert all(s.status == "in control" for s in again.values())
+
+
+@pytest.mark.parametrize("master", [True, False])
+def test_a_master_checks_correction_continues_the_test(session: Session, master: bool) -> None:
+    """A master check's small correction (its calibration names the check and its parent)
+    continues the sensor's test, so the knock 100 products later is still named; a plain
+    recalibration at the same product restarts it, too late to have its reference."""
+    station_id = run_line(session, recalibrate_at_knock=False, correction=(P - 100, master))
+    knocked = {s.sensor: s for s in change_points(session, station_id)}[KNOCKED]
+    if not master:
+        assert knocked.status == "not enough products" and knocked.products == 200
+        return
+    assert knocked.status == "changed" and knocked.products == PRODUCTS
+    assert knocked.changed_from is not None and abs(int(knocked.changed_from.serial[1:]) - P) <= 5
+    assert knocked.alarm_at is not None and int(knocked.alarm_at.serial[1:]) < P + PER_DAY
 
 
 def test_the_station_answer_and_its_refusals(session: Session) -> None:
