@@ -138,7 +138,11 @@ def fit_seating(
     J = _seat_jacobian(ref[mask] - centre)
     # scaled: rotation in mrad and scale in 1000 ppm (a column's displacement per unit at
     # a point 1 m away: 1 mm), so the cut compares like with like
-    S = np.linalg.svd(J * np.array([1.0] * 3 + [1e-3] * 4), compute_uv=False) if len(J) else []
+    S: FloatArray = (
+        np.linalg.svd(J * np.array([1.0] * 3 + [1e-3] * 4), compute_uv=False)
+        if len(J)
+        else np.empty(0)
+    )
     if mask.sum() < 3 or len(S) < 7 or S[-1] < RCOND * S[0]:
         raise InputError(
             "the master's flexible points do not fix its seating (a turn and a scale): at "

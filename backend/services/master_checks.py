@@ -103,7 +103,7 @@ def _base_points(
     index = {n: k for k, n in enumerate(names)}
     order: list[int] = [-1] * len(names)
     for i, r in enumerate(readings):
-        k = index.get(r.get("point")) if isinstance(r, Mapping) else None
+        k = index.get(str(r.get("point"))) if isinstance(r, Mapping) else None
         if k is None:
             raise InvalidError("unknown point", f"{field}.readings[{i}].point")
         if order[k] >= 0:
@@ -113,7 +113,9 @@ def _base_points(
     if missing:
         raise InvalidError(f"readings missing for points {', '.join(missing)}", f"{field}.readings")
     p = np.empty((len(names), 3))
-    flexible, flanges, joints = [], [], []
+    flexible: list[int] = []
+    flanges: list[np.ndarray] = []
+    joints: list[list[float] | None] = []
     for k, point in enumerate(config.points):
         i = order[k]
         r = readings[i]
@@ -129,7 +131,7 @@ def _base_points(
             except InputError as exc:
                 raise InvalidError(exc.message, exc.field) from exc
             q = r.get("joints_deg")
-            joints.append(None if q is None else _vector(q, 6, f"{where}.joints_deg"))
+            joints.append(None if q is None else _vector(q, 6, f"{where}.joints_deg").tolist())
             flexible.append(k)
         elif r.get("T_base_flange") is not None:
             raise InvalidError("a stationary-sensor reading has no flange pose",
