@@ -22,6 +22,7 @@ from backend.api.routes import (
     drift_checks,
     exports,
     health,
+    master_checks,
     msa,
     offsets,
     products,
@@ -82,7 +83,7 @@ def create_app(settings: Settings | None = None, simulator: Simulator = SimDrive
     api = APIRouter(prefix=API_PREFIX)
     for routes in (
         health, stations, products, calibrations, calibration_sessions, cmm, dashboards,
-        exports, offsets, robot_models, solve, cell, drift_checks, msa,
+        exports, offsets, robot_models, solve, cell, drift_checks, master_checks, msa,
     ):  # fmt: skip
         api.include_router(routes.router)
     app.include_router(api)

@@ -28,12 +28,13 @@ SHORT = ["--days", "3", "--per-day", "40", "--swap-day", "1", "--knock-day", "2"
          "--reference-products", "20"]  # fmt: skip
 
 
-#: Flexible points kept (each is a robot move of every product's simulation).
-FLEXIBLE_POINTS = 6
+#: Flexible points kept (each is a robot move of every product's simulation): every 8th,
+#: spread over the part (the master check's seating needs points not on a line).
+FLEXIBLE_EVERY = 8
 
 
 def reduced() -> StationConfig:
-    flexible = [p for p in FULL.points if p.sensor == "flex"][:FLEXIBLE_POINTS]
+    flexible = [p for p in FULL.points if p.sensor == "flex"][::FLEXIBLE_EVERY]
     return FULL.model_copy(
         update={
             "sensors": tuple(s for s in FULL.sensors if s.kind == "flexible" or s.name in KEPT),
@@ -90,7 +91,19 @@ def test_a_short_month_reports_every_field(
     assert not any("change point" in e["event"] for e in report["baseline_no_watch"]["events"])
     assert [c["day"] for c in report["drift_checks"]] == [1.0, 2.0]
     assert all(c["scans"] == 10 and 0 < c["robot_s"] < 60 for c in report["drift_checks"])
+    # the watched station's master part: its reference after commissioning, a check at the
+    # start of each day from day 1, every stationary sensor's motion estimated; the
+    # baseline runs none
+    assert report["master_reference"]["loads"] == 5 and report["master_reference"]["robot_s"] > 0
+    masters = report["master_checks"]
+    assert [c["day"] for c in masters] == [1.0, 2.0]
+    kept = sorted(KEPT)
+    assert all(c["loads"] == 2 and sorted(c["shift_mm"]) == kept for c in masters)
+    assert all(c["plausible"] and c["refused"] == [] for c in masters)
+    assert all(c["flexible_residual_rms_mm"] < 0.15 for c in masters)
+    assert not any("master" in e["event"] for e in report["baseline_no_watch"]["events"])
     text = format_month(report)
+    assert "master checks: 2," in text
     assert f"knocked: {KNOCKED} on day 2.5; flagged: {KNOCKED}" in text
     assert "drift checks: 2," in text and "false alarms: 0" in text
     assert len([line for line in text.splitlines() if line.startswith("   1 ")]) == 1
