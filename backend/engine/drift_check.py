@@ -60,8 +60,6 @@ from backend.engine.kinematics import SerialChain
 from backend.engine.robot_calibration import (
     RobotCalibration,
     RobotScan,
-    gravity_terms,
-    transmission_error_rad,
 )
 from backend.engine.robot_scan_plan import scan_candidates
 
@@ -127,22 +125,13 @@ class _Problem:
         self, robot: RobotCalibration, Q: FloatArray, C: FloatArray, c: FloatArray
     ) -> None:
         self.robot, self.Q, self.C, self.c = robot, Q, C, c
-        # The joint corrections of the model in force, once: its periodic transmission
-        # error and its gravity deflection (the robot model's rule,
-        # RobotCalibration.flange_poses_from_joints, with the chain drifted).
-        dq = np.zeros_like(Q)
-        transmission = np.radians(np.asarray(robot.transmission_deg, dtype=float))
-        if np.any(transmission):
-            dq = dq + transmission_error_rad(Q, transmission)
-        if np.any(robot.compliance):
-            G = gravity_terms(robot.nominal, np.radians(Q + robot.nominal.zero_offsets_deg))
-            dq = dq + 1e-6 * np.einsum("njk,jk->nj", G, robot.compliance)
-        self.dq = dq
+        # The joint corrections of the model in force (its transmission error and gravity
+        # deflection), once: the drift moves the chain, not them.
+        self.dq = robot.joint_corrections_rad(Q)
 
     def points(self, u: FloatArray) -> FloatArray:
         chain, T_fs = _drifted(self.robot, u)
-        q = np.radians(self.Q + chain.zero_offsets_deg) + self.dq
-        T = chain.chain_poses(q) @ T_fs
+        T = self.robot.flange_poses_of(chain, self.Q, self.dq) @ T_fs
         return np.asarray(np.einsum("nij,nj->ni", T[:, :3, :3], self.c) + T[:, :3, 3])
 
     def residual(self, u: FloatArray) -> FloatArray:

@@ -58,6 +58,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import qr
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
@@ -107,6 +108,11 @@ MIN_HELD_OUT_GAIN = 0.02
 #: ``sqrt(3) noise_mm sqrt(1 + rank / dof)`` (the RMS length of an isotropic centre error,
 #: inflated by predicting from a fit of ``rank`` parameters to ``dof + rank`` rows).
 MISMATCH_FACTOR = 1.5
+#: The identification's and the plan's matrices are small (a few hundred rows, about 110
+#: columns): BLAS threads only contend with each other and with the machine's other work
+#: (120 scans took 7-10 s with OpenBLAS's 2 threads on the loaded 2-core machine, 1.1-1.7 s
+#: with one), so these calls run BLAS single-threaded.
+small_blas = threadpool_limits.wrap(limits=1, user_api="blas")
 NDArrayInt = Any
 BoolArray = npt.NDArray[np.bool_]
 _XYZ = ("x", "y", "z")
@@ -273,6 +279,27 @@ class IdentificationModel:
         return np.array([n.startswith(prefix) for n in self.names])
 
 
+def joint_corrections_rad(
+    Q_deg: FloatArray,
+    kappa: FloatArray,
+    G: FloatArray | None,
+    transmission: FloatArray | None = None,
+) -> FloatArray:
+    """The robot model's non-geometric joint corrections ``dq`` (N, 6), rad, at the
+    controller's joints ``Q_deg`` (N, 6): the periodic transmission error (coefficients
+    (6, 4), rad; :func:`transmission_error_rad`) plus the gravity deflection
+    ``1e-6 sum_k kappa_jk G_jk`` (``G`` the :func:`gravity_terms` of the nominal chain at
+    the joints, ``None`` without compliance). The one rule of the identification, of
+    :meth:`RobotCalibration.flange_poses_from_joints` and of the drift check."""
+    Q = np.asarray(Q_deg, dtype=float)
+    dq = np.zeros_like(Q)
+    if transmission is not None and np.any(transmission):
+        dq = dq + transmission_error_rad(Q, transmission)
+    if G is not None and np.any(kappa):
+        dq = dq + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
+    return dq
+
+
 def _deflected_poses(
     chain: SerialChain,
     kappa: FloatArray,
@@ -283,11 +310,7 @@ def _deflected_poses(
     """``T_base_flange`` (N, 4, 4) of the calibrated chain with the gravity deflection and
     the periodic transmission error (coefficients (6, 4), rad)."""
     q = np.radians(Q_deg + chain.zero_offsets_deg)
-    if transmission is not None and np.any(transmission):
-        q = q + transmission_error_rad(Q_deg, transmission)
-    if G is not None and np.any(kappa):
-        q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
-    return chain.chain_poses(q)
+    return chain.chain_poses(q + joint_corrections_rad(Q_deg, kappa, G, transmission))
 
 
 def point_jacobian(
@@ -311,11 +334,7 @@ def point_jacobian(
     tr = model.transmission_coefficients(u)
     Q = np.asarray(Q_deg, dtype=float)
     n = len(Q)
-    q = np.radians(Q + chain.zero_offsets_deg)
-    if np.any(tr):
-        q = q + transmission_error_rad(Q, tr)
-    if G is not None and np.any(kappa):
-        q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
+    q = np.radians(Q + chain.zero_offsets_deg) + joint_corrections_rad(Q, kappa, G, tr)
     T = np.broadcast_to(np.eye(4), (n, 4, 4))
     before, at = [], []
     for i in range(6):
@@ -562,7 +581,12 @@ def position_std(
 ) -> FloatArray:
     """Position standard deviation (N,) of the flange (or a sensor-frame point) at
     ``Q_eval``, for parameter covariance ``sigma^2 basis info_inv basis^T``."""
-    G = gravity_terms(model.nominal, np.radians(Q_eval)) if model.compliance else None
+    nominal = model.nominal
+    G = (
+        gravity_terms(nominal, np.radians(Q_eval + nominal.zero_offsets_deg))
+        if model.compliance
+        else None
+    )
     c = None if tool_sensor is None else np.broadcast_to(tool_sensor, (len(Q_eval), 3))
     _, D_full = point_jacobian(model, u, Q_eval, G, c)
     D = D_full @ basis  # (N, 3, r)
@@ -663,6 +687,13 @@ class RobotCalibration:
 
     def flange_poses_from_joints(self, Q_deg: FloatArray) -> FloatArray:
         """Calibrated ``T_base_flange`` (N, 4, 4) of joint angles (N, 6), deg."""
+        return self.flange_poses_of(self.chain, Q_deg)
+
+    def joint_corrections_rad(self, Q_deg: FloatArray) -> FloatArray:
+        """This model's non-geometric joint corrections ``dq`` (N, 6), rad, at the
+        controller's joints ``Q_deg`` (N, 6), deg: its periodic transmission error and its
+        gravity deflection (:func:`joint_corrections_rad`). The joint the model puts at
+        ``Q`` turns ``radians(Q + chain.zero_offsets_deg) + dq``."""
         Q = np.asarray(Q_deg, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != 6 or not np.all(np.isfinite(Q)):
             raise InputError("joint angles must be a finite (N, 6) array", "joints_deg")
@@ -670,7 +701,18 @@ class RobotCalibration:
         if np.any(self.compliance):
             G = gravity_terms(self.nominal, np.radians(Q + self.nominal.zero_offsets_deg))
         tr = np.radians(np.asarray(self.transmission_deg, dtype=float))
-        return _deflected_poses(self.chain, self.compliance, Q, G, tr)
+        return joint_corrections_rad(Q, self.compliance, G, tr)
+
+    def flange_poses_of(
+        self, chain: SerialChain, Q_deg: FloatArray, dq: FloatArray | None = None
+    ) -> FloatArray:
+        """``T_base_flange`` (N, 4, 4) of ``chain`` (this model's, or one derived from it,
+        e.g. a drift check's) at the controller's joints ``Q_deg`` with this model's joint
+        corrections (``dq`` if already computed by :meth:`joint_corrections_rad`)."""
+        Q = np.asarray(Q_deg, dtype=float)
+        if dq is None:
+            dq = self.joint_corrections_rad(Q)
+        return chain.chain_poses(np.radians(Q + chain.zero_offsets_deg) + dq)
 
     def corrected_flange_poses(
         self, T_reported: FloatArray, near_deg: FloatArray | None = None
@@ -997,6 +1039,7 @@ def _fit(
     return _Fit(active, s, V, rank, basis, u, J, held)
 
 
+@small_blas
 def identify_robot(
     nominal: SerialChain,
     scans: Sequence[RobotScan],
@@ -1237,6 +1280,7 @@ __all__ = [
     "gravity_terms",
     "identifiable_subspace",
     "identify_robot",
+    "joint_corrections_rad",
     "point_jacobian",
     "position_std",
     "random_work_joints",

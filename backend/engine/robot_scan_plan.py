@@ -40,6 +40,7 @@ from backend.engine.robot_calibration import (
     identifiable_subspace,
     position_std,
     random_work_joints,
+    small_blas,
 )
 
 #: Half-width (mm) of the region of the laser plane, about the stand-off, where a planned
@@ -173,6 +174,7 @@ def scan_candidates(
     return Q[exact][:n], C[exact][:n]
 
 
+@small_blas
 def plan_scans(
     nominal: SerialChain,
     T_flange_sensor: FloatArray,
