@@ -6,6 +6,7 @@ The scans are the 40-scan plan of the station (``robot_plan``, tests/engine/conf
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -468,3 +469,92 @@ def test_bad_transmission_harmonic_names_its_field() -> None:
     with pytest.raises(InputError) as info:
         IdentificationModel(NOMINAL, X0, PAIR, centres0, True, (3,))
     assert info.value.field == "transmission"
+
+
+def test_one_rule_for_the_joint_corrections() -> None:
+    """The robot model's transmission error and gravity deflection are one method
+    (``joint_corrections_rad``): the flange poses and the drift check's scan points are the
+    calibrated chain at ``Q + zero + dq`` with that ``dq``, and ``dq`` is the two terms."""
+    from backend.engine.drift_check import _Problem
+    from backend.engine.robot_calibration import gravity_terms, transmission_error_rad
+
+    chain = replace(NOMINAL, zero_offsets_deg=NOMINAL.zero_offsets_deg + 0.05)
+    kappa = np.zeros((6, 3))
+    kappa[1] = [40.0, 25.0, 10.0]
+    kappa[2] = [0.0, 30.0, 12.0]
+    kappa[4, 2] = 20.0
+    k = np.zeros((6, 4))
+    k[0] = [0.004, -0.002, 0.0, 0.003]
+    k[3] = [-0.001, 0.005, 0.002, 0.0]
+    robot = replace(known_robot(NOMINAL, chain, X0, kept=[]), compliance=kappa, transmission_deg=k)
+    Q = random_work_joints(NOMINAL, 20, 4)
+    dq = robot.joint_corrections_rad(Q)
+    G = gravity_terms(NOMINAL, np.radians(Q))
+    np.testing.assert_allclose(
+        dq,
+        transmission_error_rad(Q, np.radians(k)) + 1e-6 * np.einsum("njk,jk->nj", G, kappa),
+        rtol=0,
+        atol=1e-15,
+    )
+    assert np.max(np.abs(dq)) > np.radians(0.004)
+    T = robot.flange_poses_from_joints(Q)
+    np.testing.assert_array_equal(T, chain.chain_poses(np.radians(Q + 0.05) + dq))
+    # The drift check's residual at zero drift is the model's own flange pose rule.
+    c = np.tile([1.0, -2.0, 300.0], (len(Q), 1))
+    seen = T @ X0
+    expected = np.einsum("nij,nj->ni", seen[:, :3, :3], c) + seen[:, :3, 3]
+    points = _Problem(robot, Q, np.zeros((len(Q), 3)), c).points(np.zeros(10))
+    np.testing.assert_allclose(points, expected, rtol=0, atol=1e-9)
+    with pytest.raises(InputError) as err:
+        robot.joint_corrections_rad(Q[:, :5])
+    assert err.value.field == "joints_deg"
+
+
+def _bench_scans(seed: int, robot_plan: ScanPlan, amplitude_deg: tuple[float, float]) -> Any:
+    """The simulated cell's robot of ``seed`` (with gear trains of ``amplitude_deg``)
+    scanning the plan, each centre with ``python -m bench robot``'s extra 0.03 mm RMS of
+    noise (its draw 0)."""
+    params = replace(
+        SimParams(), robot=replace(RobotErrors(), transmission_amplitude_deg=amplitude_deg)
+    )
+    driver = SimDriver(STATION, seed, params)
+    rng = np.random.default_rng([seed, 77])
+    scans = [
+        replace(s, centre_sensor_mm=s.centre_sensor_mm + rng.normal(0.0, 0.03 / np.sqrt(3), 3))
+        for s in capture_robot_scans(driver, robot_plan)
+    ]
+    return driver, scans, driver.cell.certified_sphere_distance_mm(*PAIR)
+
+
+def test_seed_4_takes_the_transmission_terms_only_when_its_gears_have_them(
+    robot_plan: ScanPlan,
+) -> None:
+    """Cell seed 4 (the bench's robot whose geometry-only answer was worst): the same arm
+    with the simulator's default gear error takes both families, each lowering the held-out
+    error by more than 2 %; with perfect gears it takes neither, and its answer is then
+    exactly the geometry-and-compliance model (``transmission=False``)."""
+    driver, scans, distance = _bench_scans(4, robot_plan, (0.002, 0.006))
+    k = driver.cell.truth.robot.transmission_deg
+    amplitudes = np.hypot(k[:, 0::2], k[:, 1::2])
+    assert np.all((amplitudes >= 0.002 - 1e-12) & (amplitudes <= 0.006 + 1e-12))
+    geared = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR, noise_mm=0.02)
+    assert geared.terms == ["geometry", "compliance", "transmission.1", "transmission.2"]
+    for e in geared.model_selection:
+        assert e["taken"] and e["held_out_rms_mm_with"] < 0.98 * e["held_out_rms_mm_without"]
+    assert np.any(geared.transmission_deg)
+    driver, scans, distance = _bench_scans(4, robot_plan, (0.0, 0.0))
+    assert not np.any(driver.cell.truth.robot.transmission_deg)
+    plain = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR, noise_mm=0.02)
+    assert plain.terms == ["geometry", "compliance"]
+    assert [e["taken"] for e in plain.model_selection] == [False, False]
+    assert not np.any(plain.transmission_deg) and not plain.model_mismatch
+    today = identify_robot(
+        NOMINAL, scans, X0, distance, sphere_pair=PAIR, noise_mm=0.02, transmission=False
+    )
+    # The same fit (the refused families' prior rows are zero rows: rounding only).
+    np.testing.assert_allclose(plain.T_flange_sensor, today.T_flange_sensor, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(
+        plain.chain.T_parent_joint, today.chain.T_parent_joint, rtol=0, atol=1e-8
+    )
+    np.testing.assert_allclose(plain.compliance, today.compliance, rtol=0, atol=1e-6)
+    assert plain.held_out_rms_mm == pytest.approx(today.held_out_rms_mm, abs=1e-9)
