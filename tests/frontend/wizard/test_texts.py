@@ -155,3 +155,45 @@ def test_the_hand_eye_table_says_which_scans_were_left_out_and_advises_a_retake(
         "| 2 | rotation | retake it: left out (arc too short) |",
         "| 3 | rotation | 0.0080 (retake it: in-plane only) |",
     ]
+
+
+def _robot_answer(held: float, mismatch: bool) -> dict[str, object]:
+    return {
+        "id": 12,
+        "session_id": 3,
+        "T": np.eye(4).tolist(),
+        "result": {
+            "residuals_mm": [0.03, 0.05],
+            "residual_rms_mm": 0.0412,
+            "condition_number": 55.0,
+            "expected_flange_error_mm": 0.031,
+            "kept": ["A1.x"],
+            "dropped": [],
+            "terms": ["geometry", "compliance"],
+            "model_selection": [
+                {"family": "transmission.1", "taken": False,
+                 "reason": "held-out RMS 0.0700 -> 0.0698 mm: not lower by more than 2%"},
+            ],
+            "held_out_rms_mm": held,
+            "held_out_folds": 5,
+            "mismatch_threshold_mm": 0.0612,
+            "model_mismatch": mismatch,
+        },
+    }  # fmt: skip
+
+
+def test_the_robot_result_shows_the_model_mismatch_verdict_with_its_figures() -> None:
+    """Issue 20: the robot step states the held-out error and its limit, and in bold when
+    the model does not describe the arm; a calibration solved before it shows neither."""
+    bad = texts.robot_text(_robot_answer(0.0812, True), None)
+    assert "Model: **geometry + compliance**" in bad
+    assert "- transmission.1: not taken (held-out RMS 0.0700 -> 0.0698 mm" in bad
+    assert "Held-out scan RMS **0.0812 mm** (5-fold cross-validation), limit 0.0612 mm" in bad
+    assert "**Model mismatch**: the held-out error 0.0812 mm stays above the limit" in bad
+    good = texts.robot_text(_robot_answer(0.0401, False), None)
+    assert "Held-out scan RMS **0.0401 mm**" in good and "Model mismatch" not in good
+    old = _robot_answer(0.0401, False)
+    result = old["result"]
+    assert isinstance(result, dict)
+    result["held_out_rms_mm"] = None
+    assert "Held-out" not in texts.robot_text(old, None)
