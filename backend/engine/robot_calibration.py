@@ -104,6 +104,11 @@ FOLDS = 5
 #: A family is taken only when it lowers the held-out RMS by more than this fraction (and
 #: by more than ``1e-3 noise_mm``, so rounding never takes one on noise-free scans).
 MIN_HELD_OUT_GAIN = 0.02
+#: ... and only when that gain stands out of the folds' own scatter: the mean over the
+#: scans of the paired difference of squared held-out residuals (without minus with the
+#: family) must exceed this many of its standard errors (the one-standard-error rule of
+#: cross-validation, paired: both models are scored on the same held-out scans).
+MIN_HELD_OUT_SE = 1.0
 #: Model-mismatch rule: held-out RMS above this many times what a correct model's would be,
 #: ``sqrt(3) noise_mm sqrt(1 + rank / dof)`` (the RMS length of an isotropic centre error,
 #: inflated by predicting from a fit of ``rank`` parameters to ``dof + rank`` rows).
@@ -1176,6 +1181,7 @@ def identify_robot(
             "taken": False,
             "held_out_rms_mm_without": best.held_out_rms,
             "held_out_rms_mm_with": None,
+            "held_out_gain_se": None,
         }
         if added <= 0:
             entry["reason"] = "not identifiable from these scans (no singular value above rcond)"
@@ -1184,13 +1190,26 @@ def identify_robot(
         candidate = _fit(problem, J0, trial, best.u, rcond, folds, subspace=sub)
         entry["held_out_rms_mm_with"] = candidate.held_out_rms
         gain = best.held_out_rms - candidate.held_out_rms
-        if gain > max(MIN_HELD_OUT_GAIN * best.held_out_rms, 1e-3 * noise_mm):
+        d = best.held_out**2 - candidate.held_out**2
+        se = float(np.std(d, ddof=1) / np.sqrt(len(d)))
+        # None: no scatter at all (noise-free scans), the gain alone decides.
+        gain_se = float(np.mean(d)) / se if se > 0 else None
+        entry["held_out_gain_se"] = gain_se
+        lower = gain > max(MIN_HELD_OUT_GAIN * best.held_out_rms, 1e-3 * noise_mm)
+        if lower and (gain_se is None or gain_se > MIN_HELD_OUT_SE):
             entry["taken"] = True
             entry["reason"] = (
                 f"{added} identifiable combinations; held-out RMS "
                 f"{best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm"
+                + ("" if gain_se is None else f" ({gain_se:.1f} standard errors)")
             )
             best = candidate
+        elif lower:
+            entry["reason"] = (
+                f"held-out RMS {best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm: "
+                f"{gain_se:.1f} standard errors of the paired per-scan difference, not more "
+                f"than {MIN_HELD_OUT_SE:g} (within the folds' scatter)"
+            )
         else:
             entry["reason"] = (
                 f"held-out RMS {best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm: "

@@ -541,6 +541,7 @@ def test_seed_4_takes_the_transmission_terms_only_when_its_gears_have_them(
     assert geared.terms == ["geometry", "compliance", "transmission.1", "transmission.2"]
     for e in geared.model_selection:
         assert e["taken"] and e["held_out_rms_mm_with"] < 0.98 * e["held_out_rms_mm_without"]
+        assert e["held_out_gain_se"] > 1.0 and "standard errors" in e["reason"]
     assert np.any(geared.transmission_deg)
     driver, scans, distance = _bench_scans(4, robot_plan, (0.0, 0.0))
     assert not np.any(driver.cell.truth.robot.transmission_deg)
@@ -558,3 +559,28 @@ def test_seed_4_takes_the_transmission_terms_only_when_its_gears_have_them(
     )
     np.testing.assert_allclose(plain.compliance, today.compliance, rtol=0, atol=1e-6)
     assert plain.held_out_rms_mm == pytest.approx(today.held_out_rms_mm, abs=1e-9)
+
+
+def test_a_gain_within_the_folds_scatter_takes_no_transmission_terms(
+    robot_plan: ScanPlan,
+) -> None:
+    """Cell seed 5 with perfect gears, one draw of the bench's extra noise: one-cycle terms
+    lower the held-out RMS by more than 2 % (0.0457 -> 0.0445 mm), which took them before
+    the paired standard-error rule; the per-scan gain is within its standard error, so
+    they are refused and the answer is the geometry-and-compliance model."""
+    params = replace(SimParams(), robot=replace(RobotErrors(), transmission_amplitude_deg=(0, 0)))
+    driver = SimDriver(STATION, 5, params)
+    assert not np.any(driver.cell.truth.robot.transmission_deg)
+    rng = np.random.default_rng([5, 77, 5])
+    scans = [
+        replace(s, centre_sensor_mm=s.centre_sensor_mm + rng.normal(0.0, 0.03 / np.sqrt(3), 3))
+        for s in capture_robot_scans(driver, robot_plan)
+    ]
+    distance = driver.cell.certified_sphere_distance_mm(*PAIR)
+    cal = identify_robot(NOMINAL, scans, X0, distance, sphere_pair=PAIR, noise_mm=0.02)
+    one = cal.model_selection[0]
+    assert one["family"] == "transmission.1" and not one["taken"]
+    assert one["held_out_rms_mm_with"] < 0.98 * one["held_out_rms_mm_without"]
+    assert 0.0 < one["held_out_gain_se"] < 1.0
+    assert "standard errors" in one["reason"] and "within the folds' scatter" in one["reason"]
+    assert cal.terms == ["geometry", "compliance"] and not np.any(cal.transmission_deg)
