@@ -30,7 +30,8 @@ Parameters (scaled: 1 unit = 1 mm, 1 mrad, or about 1 mm of flange motion):
   error ``dq_j = a1 sin q_j + b1 cos q_j + a2 sin 2q_j + b2 cos 2q_j`` (families
   ``transmission.1`` and ``transmission.2``, parameters ``t<h>.A<j>.sin .cos``), each taken
   only when it adds identifiable combinations and lowers the 5-fold cross-validated RMS of
-  the scan residuals (never by its fit alone); the answer states which and why
+  the scan residuals by more than 2 % and by more than one standard error of the paired
+  per-scan gain (never by its fit alone); the answer states which and why
   (``model_selection``), the held-out RMS, and a model-mismatch verdict when that stays
   above :data:`MISMATCH_FACTOR` times what a correct model would leave.
 
@@ -1067,7 +1068,8 @@ def identify_robot(
     (:data:`TRANSMISSION_HARMONICS`: one, then two cycles a joint turn, every joint) is a
     candidate: it is taken only when it adds identifiable combinations (SVD above
     ``rcond``) and lowers the ``folds``-fold cross-validated RMS of the scan residuals by
-    more than :data:`MIN_HELD_OUT_GAIN`; never on its fit alone
+    more than :data:`MIN_HELD_OUT_GAIN` and by more than :data:`MIN_HELD_OUT_SE` standard
+    errors of the paired per-scan gain; never on its fit alone
     (``RobotCalibration.model_selection`` says which and why). The chosen model's held-out
     RMS is compared with the expected centre noise (model-mismatch verdict).
 
@@ -1289,6 +1291,7 @@ def identify_robot(
 __all__ = [
     "FOLDS",
     "MIN_HELD_OUT_GAIN",
+    "MIN_HELD_OUT_SE",
     "MISMATCH_FACTOR",
     "TRANSMISSION_HARMONICS",
     "IdentificationModel",
