@@ -30,7 +30,8 @@ Parameters (scaled: 1 unit = 1 mm, 1 mrad, or about 1 mm of flange motion):
   error ``dq_j = a1 sin q_j + b1 cos q_j + a2 sin 2q_j + b2 cos 2q_j`` (families
   ``transmission.1`` and ``transmission.2``, parameters ``t<h>.A<j>.sin .cos``), each taken
   only when it adds identifiable combinations and lowers the 5-fold cross-validated RMS of
-  the scan residuals (never by its fit alone); the answer states which and why
+  the scan residuals by more than 2 % and by more than one standard error of the paired
+  per-scan gain (never by its fit alone); the answer states which and why
   (``model_selection``), the held-out RMS, and a model-mismatch verdict when that stays
   above :data:`MISMATCH_FACTOR` times what a correct model would leave.
 
@@ -58,6 +59,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.linalg import qr
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from backend.engine.errors import InputError
 from backend.engine.frames import (
@@ -103,10 +105,20 @@ FOLDS = 5
 #: A family is taken only when it lowers the held-out RMS by more than this fraction (and
 #: by more than ``1e-3 noise_mm``, so rounding never takes one on noise-free scans).
 MIN_HELD_OUT_GAIN = 0.02
+#: ... and only when that gain stands out of the folds' own scatter: the mean over the
+#: scans of the paired difference of squared held-out residuals (without minus with the
+#: family) must exceed this many of its standard errors (the one-standard-error rule of
+#: cross-validation, paired: both models are scored on the same held-out scans).
+MIN_HELD_OUT_SE = 1.0
 #: Model-mismatch rule: held-out RMS above this many times what a correct model's would be,
 #: ``sqrt(3) noise_mm sqrt(1 + rank / dof)`` (the RMS length of an isotropic centre error,
 #: inflated by predicting from a fit of ``rank`` parameters to ``dof + rank`` rows).
 MISMATCH_FACTOR = 1.5
+#: The identification's and the plan's matrices are small (a few hundred rows, about 110
+#: columns): BLAS threads only contend with each other and with the machine's other work
+#: (120 scans took 7-10 s with OpenBLAS's 2 threads on the loaded 2-core machine, 1.1-1.7 s
+#: with one), so these calls run BLAS single-threaded.
+small_blas = threadpool_limits.wrap(limits=1, user_api="blas")
 NDArrayInt = Any
 BoolArray = npt.NDArray[np.bool_]
 _XYZ = ("x", "y", "z")
@@ -273,6 +285,27 @@ class IdentificationModel:
         return np.array([n.startswith(prefix) for n in self.names])
 
 
+def joint_corrections_rad(
+    Q_deg: FloatArray,
+    kappa: FloatArray,
+    G: FloatArray | None,
+    transmission: FloatArray | None = None,
+) -> FloatArray:
+    """The robot model's non-geometric joint corrections ``dq`` (N, 6), rad, at the
+    controller's joints ``Q_deg`` (N, 6): the periodic transmission error (coefficients
+    (6, 4), rad; :func:`transmission_error_rad`) plus the gravity deflection
+    ``1e-6 sum_k kappa_jk G_jk`` (``G`` the :func:`gravity_terms` of the nominal chain at
+    the joints, ``None`` without compliance). The one rule of the identification, of
+    :meth:`RobotCalibration.flange_poses_from_joints` and of the drift check."""
+    Q = np.asarray(Q_deg, dtype=float)
+    dq = np.zeros_like(Q)
+    if transmission is not None and np.any(transmission):
+        dq = dq + transmission_error_rad(Q, transmission)
+    if G is not None and np.any(kappa):
+        dq = dq + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
+    return dq
+
+
 def _deflected_poses(
     chain: SerialChain,
     kappa: FloatArray,
@@ -283,11 +316,7 @@ def _deflected_poses(
     """``T_base_flange`` (N, 4, 4) of the calibrated chain with the gravity deflection and
     the periodic transmission error (coefficients (6, 4), rad)."""
     q = np.radians(Q_deg + chain.zero_offsets_deg)
-    if transmission is not None and np.any(transmission):
-        q = q + transmission_error_rad(Q_deg, transmission)
-    if G is not None and np.any(kappa):
-        q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
-    return chain.chain_poses(q)
+    return chain.chain_poses(q + joint_corrections_rad(Q_deg, kappa, G, transmission))
 
 
 def point_jacobian(
@@ -311,11 +340,7 @@ def point_jacobian(
     tr = model.transmission_coefficients(u)
     Q = np.asarray(Q_deg, dtype=float)
     n = len(Q)
-    q = np.radians(Q + chain.zero_offsets_deg)
-    if np.any(tr):
-        q = q + transmission_error_rad(Q, tr)
-    if G is not None and np.any(kappa):
-        q = q + 1e-6 * np.einsum("njk,jk->nj", G, kappa)
+    q = np.radians(Q + chain.zero_offsets_deg) + joint_corrections_rad(Q, kappa, G, tr)
     T = np.broadcast_to(np.eye(4), (n, 4, 4))
     before, at = [], []
     for i in range(6):
@@ -562,7 +587,12 @@ def position_std(
 ) -> FloatArray:
     """Position standard deviation (N,) of the flange (or a sensor-frame point) at
     ``Q_eval``, for parameter covariance ``sigma^2 basis info_inv basis^T``."""
-    G = gravity_terms(model.nominal, np.radians(Q_eval)) if model.compliance else None
+    nominal = model.nominal
+    G = (
+        gravity_terms(nominal, np.radians(Q_eval + nominal.zero_offsets_deg))
+        if model.compliance
+        else None
+    )
     c = None if tool_sensor is None else np.broadcast_to(tool_sensor, (len(Q_eval), 3))
     _, D_full = point_jacobian(model, u, Q_eval, G, c)
     D = D_full @ basis  # (N, 3, r)
@@ -663,6 +693,13 @@ class RobotCalibration:
 
     def flange_poses_from_joints(self, Q_deg: FloatArray) -> FloatArray:
         """Calibrated ``T_base_flange`` (N, 4, 4) of joint angles (N, 6), deg."""
+        return self.flange_poses_of(self.chain, Q_deg)
+
+    def joint_corrections_rad(self, Q_deg: FloatArray) -> FloatArray:
+        """This model's non-geometric joint corrections ``dq`` (N, 6), rad, at the
+        controller's joints ``Q_deg`` (N, 6), deg: its periodic transmission error and its
+        gravity deflection (:func:`joint_corrections_rad`). The joint the model puts at
+        ``Q`` turns ``radians(Q + chain.zero_offsets_deg) + dq``."""
         Q = np.asarray(Q_deg, dtype=float)
         if Q.ndim != 2 or Q.shape[1] != 6 or not np.all(np.isfinite(Q)):
             raise InputError("joint angles must be a finite (N, 6) array", "joints_deg")
@@ -670,7 +707,18 @@ class RobotCalibration:
         if np.any(self.compliance):
             G = gravity_terms(self.nominal, np.radians(Q + self.nominal.zero_offsets_deg))
         tr = np.radians(np.asarray(self.transmission_deg, dtype=float))
-        return _deflected_poses(self.chain, self.compliance, Q, G, tr)
+        return joint_corrections_rad(Q, self.compliance, G, tr)
+
+    def flange_poses_of(
+        self, chain: SerialChain, Q_deg: FloatArray, dq: FloatArray | None = None
+    ) -> FloatArray:
+        """``T_base_flange`` (N, 4, 4) of ``chain`` (this model's, or one derived from it,
+        e.g. a drift check's) at the controller's joints ``Q_deg`` with this model's joint
+        corrections (``dq`` if already computed by :meth:`joint_corrections_rad`)."""
+        Q = np.asarray(Q_deg, dtype=float)
+        if dq is None:
+            dq = self.joint_corrections_rad(Q)
+        return chain.chain_poses(np.radians(Q + chain.zero_offsets_deg) + dq)
 
     def corrected_flange_poses(
         self, T_reported: FloatArray, near_deg: FloatArray | None = None
@@ -997,6 +1045,7 @@ def _fit(
     return _Fit(active, s, V, rank, basis, u, J, held)
 
 
+@small_blas
 def identify_robot(
     nominal: SerialChain,
     scans: Sequence[RobotScan],
@@ -1019,7 +1068,8 @@ def identify_robot(
     (:data:`TRANSMISSION_HARMONICS`: one, then two cycles a joint turn, every joint) is a
     candidate: it is taken only when it adds identifiable combinations (SVD above
     ``rcond``) and lowers the ``folds``-fold cross-validated RMS of the scan residuals by
-    more than :data:`MIN_HELD_OUT_GAIN`; never on its fit alone
+    more than :data:`MIN_HELD_OUT_GAIN` and by more than :data:`MIN_HELD_OUT_SE` standard
+    errors of the paired per-scan gain; never on its fit alone
     (``RobotCalibration.model_selection`` says which and why). The chosen model's held-out
     RMS is compared with the expected centre noise (model-mismatch verdict).
 
@@ -1133,6 +1183,7 @@ def identify_robot(
             "taken": False,
             "held_out_rms_mm_without": best.held_out_rms,
             "held_out_rms_mm_with": None,
+            "held_out_gain_se": None,
         }
         if added <= 0:
             entry["reason"] = "not identifiable from these scans (no singular value above rcond)"
@@ -1141,13 +1192,26 @@ def identify_robot(
         candidate = _fit(problem, J0, trial, best.u, rcond, folds, subspace=sub)
         entry["held_out_rms_mm_with"] = candidate.held_out_rms
         gain = best.held_out_rms - candidate.held_out_rms
-        if gain > max(MIN_HELD_OUT_GAIN * best.held_out_rms, 1e-3 * noise_mm):
+        d = best.held_out**2 - candidate.held_out**2
+        se = float(np.std(d, ddof=1) / np.sqrt(len(d)))
+        # None: no scatter at all (noise-free scans), the gain alone decides.
+        gain_se = float(np.mean(d)) / se if se > 0 else None
+        entry["held_out_gain_se"] = gain_se
+        lower = gain > max(MIN_HELD_OUT_GAIN * best.held_out_rms, 1e-3 * noise_mm)
+        if lower and (gain_se is None or gain_se > MIN_HELD_OUT_SE):
             entry["taken"] = True
             entry["reason"] = (
                 f"{added} identifiable combinations; held-out RMS "
                 f"{best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm"
+                + ("" if gain_se is None else f" ({gain_se:.1f} standard errors)")
             )
             best = candidate
+        elif lower:
+            entry["reason"] = (
+                f"held-out RMS {best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm: "
+                f"{gain_se:.1f} standard errors of the paired per-scan difference, not more "
+                f"than {MIN_HELD_OUT_SE:g} (within the folds' scatter)"
+            )
         else:
             entry["reason"] = (
                 f"held-out RMS {best.held_out_rms:.4f} -> {candidate.held_out_rms:.4f} mm: "
@@ -1227,6 +1291,7 @@ def identify_robot(
 __all__ = [
     "FOLDS",
     "MIN_HELD_OUT_GAIN",
+    "MIN_HELD_OUT_SE",
     "MISMATCH_FACTOR",
     "TRANSMISSION_HARMONICS",
     "IdentificationModel",
@@ -1237,6 +1302,7 @@ __all__ = [
     "gravity_terms",
     "identifiable_subspace",
     "identify_robot",
+    "joint_corrections_rad",
     "point_jacobian",
     "position_std",
     "random_work_joints",
