@@ -4,46 +4,16 @@ stored at 0007 go with the tables on the way down, the calibrations they made st
 
 from __future__ import annotations
 
-import sqlalchemy as sa
-from sqlalchemy import inspect
-
 from db.migrate import downgrade, upgrade
-from db.session import make_engine
+from tests.db.raw_sql import columns, execute, rows
 
 BEFORE, HEAD = "0007_msa_studies", "0008_master_checks"
 NOW = "2026-12-17 10:00:00+00:00"
 
 
-def _rows(url: str, table: str) -> list[tuple]:
-    engine = make_engine(url)
-    try:
-        with engine.connect() as c:
-            return [tuple(r) for r in c.execute(sa.text(f"SELECT * FROM {table} ORDER BY 1"))]
-    finally:
-        engine.dispose()
-
-
-def _execute(url: str, *statements: str) -> None:
-    engine = make_engine(url)
-    try:
-        with engine.begin() as c:
-            for statement in statements:
-                c.execute(sa.text(statement))
-    finally:
-        engine.dispose()
-
-
-def _tables(url: str) -> set[str]:
-    engine = make_engine(url)
-    try:
-        return set(inspect(engine).get_table_names())
-    finally:
-        engine.dispose()
-
-
 def test_master_checks_come_and_go_keeping_the_calibrations(database_url: str) -> None:
     upgrade(database_url, BEFORE)
-    _execute(
+    execute(
         database_url,
         f"INSERT INTO stations (id, name, config, created_at) VALUES (1, 'c', '{{}}', '{NOW}')",
         "INSERT INTO sensors (id, station_id, name, kind, params) VALUES (1, 1, 'S01',"
@@ -53,19 +23,16 @@ def test_master_checks_come_and_go_keeping_the_calibrations(database_url: str) -
         f" '{{}}', '{{}}', '[]', '[]', 't', '{NOW}')",
         "INSERT INTO active_calibrations (sensor_id, calibration_id) VALUES (1, 1)",
     )
-    calibrations = _rows(database_url, "calibrations")
+    calibrations = rows(database_url, "calibrations")
     upgrade(database_url, HEAD)
-    engine = make_engine(database_url)
-    try:
-        columns = {c["name"] for c in inspect(engine).get_columns("master_checks")}
-        reference_columns = {c["name"] for c in inspect(engine).get_columns("master_references")}
-    finally:
-        engine.dispose()
-    assert {"verdict", "limit_mm", "shift_max_mm", "proposed", "alarm", "result"} <= columns
-    assert {"points", "loads", "calibration_ids", "why"} <= reference_columns
-    assert _rows(database_url, "master_checks") == _rows(database_url, "master_references") == []
-    assert _rows(database_url, "calibrations") == calibrations
-    _execute(
+    made = columns(database_url)
+    assert {"verdict", "limit_mm", "shift_max_mm", "proposed", "alarm", "result"} <= made[
+        "master_checks"
+    ]
+    assert {"points", "loads", "calibration_ids", "why"} <= made["master_references"]
+    assert rows(database_url, "master_checks") == rows(database_url, "master_references") == []
+    assert rows(database_url, "calibrations") == calibrations
+    execute(
         database_url,
         "INSERT INTO master_references (id, station_id, serial, loads, points, calibration_ids,"
         f" why, created_by, created_at) VALUES (1, 1, 'MASTER', 5, '{{}}', '{{}}', 'day 0', 't',"
@@ -78,10 +45,10 @@ def test_master_checks_come_and_go_keeping_the_calibrations(database_url: str) -
         " residuals, warnings, created_by, created_at) VALUES (2, 1, 1, 'stationary', '[]',"
         f" '{{\"master_check_id\": 1}}', '{{}}', '[]', '[]', 'plc', '{NOW}')",
     )
-    assert len(_rows(database_url, "master_checks")) == 1
-    made = _rows(database_url, "calibrations")
+    assert len(rows(database_url, "master_checks")) == 1
+    made = rows(database_url, "calibrations")
     downgrade(database_url, BEFORE)
-    assert not {"master_checks", "master_references"} & _tables(database_url)
-    assert _rows(database_url, "calibrations") == made
+    assert not {"master_checks", "master_references"} & set(columns(database_url))
+    assert rows(database_url, "calibrations") == made
     upgrade(database_url, HEAD)
-    assert _rows(database_url, "master_checks") == []
+    assert rows(database_url, "master_checks") == []
