@@ -31,7 +31,8 @@ from sqlalchemy import (
     UniqueConstraint,
     text,
 )
-from sqlalchemy.orm import Mapped, mapped_column
+from sqlalchemy.ext.associationproxy import AssociationProxy, association_proxy
+from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from db.base import Base
 
@@ -43,6 +44,7 @@ __all__ = [
     "ApiKey",
     "Base",
     "Calibration",
+    "CalibrationInputs",
     "CalibrationSession",
     "CmmDaily",
     "CmmResult",
@@ -145,11 +147,34 @@ class SessionInput(Base):
     created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
 
 
+class CalibrationInputs(Base):
+    """A calibration's inputs, in their own table: a stationary calibration's carry both
+    target images (base64, about 1.5 MB), which in the calibration's row made every read
+    of the row's later columns walk them (SQLite keeps a row's columns in order, the large
+    ones in overflow pages): ingest's "what is in force" read 11 such rows a product.
+    Read only where the inputs are asked for (a calibration's review, a sensor's history,
+    a session's review, a re-solve of its scans); written once, with the calibration."""
+
+    __tablename__ = "calibration_inputs"
+
+    calibration_id: Mapped[int] = mapped_column(
+        ForeignKey("calibrations.id", ondelete="CASCADE"), primary_key=True
+    )
+    inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+def _calibration_inputs(inputs: dict[str, Any]) -> CalibrationInputs:
+    return CalibrationInputs(inputs=inputs)
+
+
 class Calibration(Base):
     """One solve's outcome, immutable: inputs, contract answer, residuals and warnings.
 
     ``T`` is the pose the calibration gives its sensor: ``T_flange_sensor`` for the
     flexible sensor, ``T_base_sensor`` for a stationary one (4x4 nested lists, mm).
+    ``inputs`` live in :class:`CalibrationInputs` (loaded when first read, not with the
+    row: ``inputs_row`` is a lazy relationship; ``selectinload(Calibration.inputs_row)``
+    loads a list's in one query).
     """
 
     __tablename__ = "calibrations"
@@ -162,13 +187,20 @@ class Calibration(Base):
     )
     kind: Mapped[str] = mapped_column(String(20))
     T: Mapped[list[list[float]]] = mapped_column(JSON)
-    inputs: Mapped[dict[str, Any]] = mapped_column(JSON)
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
     residuals: Mapped[Any] = mapped_column(JSON)
     residual_rms: Mapped[float | None] = mapped_column(Float, nullable=True)
     warnings: Mapped[list[str]] = mapped_column(JSON)
     created_by: Mapped[str] = mapped_column(String(100))
     created_at: Mapped[datetime] = mapped_column(Stamp, default=utcnow)
+
+    inputs_row: Mapped[CalibrationInputs] = relationship(
+        lazy="select", cascade="all, delete-orphan", passive_deletes=True
+    )
+    #: The solve's inputs (``inputs_row.inputs``); setting them makes the row.
+    inputs: AssociationProxy[dict[str, Any]] = association_proxy(
+        "inputs_row", "inputs", creator=_calibration_inputs
+    )
 
 
 class ActiveCalibration(Base):

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from backend.engine.frames import (
     as_nested_list,
@@ -178,11 +178,17 @@ def rollback(session: Session, sensor: Sensor, who: str, why: str) -> Activation
     )
 
 
-def history(session: Session, sensor: Sensor) -> tuple[list[Calibration], list[ActivationEvent]]:
-    """Every calibration of ``sensor`` and every activation event, oldest first."""
-    calibrations = session.scalars(
-        select(Calibration).where(Calibration.sensor_id == sensor.id).order_by(Calibration.id)
-    )
+def history(
+    session: Session, sensor: Sensor, *, with_inputs: bool = False
+) -> tuple[list[Calibration], list[ActivationEvent]]:
+    """Every calibration of ``sensor`` and every activation event, oldest first.
+
+    ``with_inputs``: the calibrations' inputs loaded too, in one more query (else each is
+    read when first asked for; the dashboards never ask)."""
+    query = select(Calibration).where(Calibration.sensor_id == sensor.id)
+    if with_inputs:
+        query = query.options(selectinload(Calibration.inputs_row))
+    calibrations = session.scalars(query.order_by(Calibration.id))
     events = session.scalars(
         select(ActivationEvent)
         .where(ActivationEvent.subject == "calibration", ActivationEvent.sensor_id == sensor.id)

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 
 from backend.engine.contract import solve
 from backend.engine.errors import InputError
@@ -130,12 +130,15 @@ def inputs_of(session: Session, session_id: int, kind: str | None = None) -> lis
     return list(session.scalars(query.order_by(SessionInput.id)))
 
 
-def calibrations_of(session: Session, session_id: int) -> list[Calibration]:
-    return list(
-        session.scalars(
-            select(Calibration).where(Calibration.session_id == session_id).order_by(Calibration.id)
-        )
-    )
+def calibrations_of(
+    session: Session, session_id: int, *, with_inputs: bool = False
+) -> list[Calibration]:
+    """The calibrations a session's solves made, oldest first (``with_inputs``: their
+    inputs loaded too, in one more query)."""
+    query = select(Calibration).where(Calibration.session_id == session_id)
+    if with_inputs:
+        query = query.options(selectinload(Calibration.inputs_row))
+    return list(session.scalars(query.order_by(Calibration.id)))
 
 
 def _prefixed(exc: InputError, prefix: str) -> InputError:

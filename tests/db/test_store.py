@@ -16,7 +16,7 @@ from db.session import make_engine, make_sessionmaker, transaction
 
 def test_migration_creates_every_table(migrated_url: str) -> None:
     engine = make_engine(migrated_url)
-    assert current_revision(engine) == head_revision() == "0006_drift_checks"
+    assert current_revision(engine) == head_revision() == "0007_calibration_inputs"
     tables = set(inspect(engine).get_table_names())
     assert {
         "stations",
@@ -25,6 +25,7 @@ def test_migration_creates_every_table(migrated_url: str) -> None:
         "calibration_sessions",
         "session_inputs",
         "calibrations",
+        "calibration_inputs",
         "active_calibrations",
         "activation_events",
         "products",

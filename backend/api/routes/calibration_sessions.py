@@ -170,7 +170,7 @@ def _session_public(session: Any, session_id: int) -> SessionPublic:
         inputs=[_input(i) for i in sessions.inputs_of(session, run.id)],
         calibrations=[
             calibration_public(c, calibrations.active_calibration_id(session, c.sensor_id))
-            for c in sessions.calibrations_of(session, run.id)
+            for c in sessions.calibrations_of(session, run.id, with_inputs=True)
         ],
     )
 

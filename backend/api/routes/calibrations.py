@@ -144,7 +144,7 @@ def sensor_history(
 ) -> HistoryPublic:
     """Every calibration of a sensor and every activation and rollback, oldest first."""
     row = get_sensor(session, get_station(session, station).id, sensor)
-    calibrations, events = service.history(session, row)
+    calibrations, events = service.history(session, row, with_inputs=True)
     active_id = service.active_calibration_id(session, row.id)
     return HistoryPublic(
         sensor=row.name,
