@@ -1,8 +1,18 @@
 """The store and REST API under load, on SQLite and PostgreSQL, beside bare baselines.
 
+The store is made as a user makes it (issue 16): the paper cell imported and commissioned
+as the wizard and ``scripts/curl_round.sh`` do it, on the simulated cell of seed 0 (the
+API's and the demo line's): a ``flexible`` session of the ten sphere scans, solved and
+put in force, then a ``stationary`` session of one target capture per stationary sensor
+with both camera images (PNG, base64: about 1.5 MB a capture, 16 MB in all), solved from
+the holes found in them and put in force; then a year of one cell's products
+(:data:`YEAR_PRODUCTS`, 100,000 x 58 points: 5.8 M point rows, one product in twenty with
+CMM results, and their day rollups; ``BENCH_YEAR_PRODUCTS`` sets another count). On it:
+
 1. Ingest latency: one client posts 58-point products of the paper's cell one after
-   another to a real server (uvicorn with 1 worker process, then with one per CPU, as
-   ``hvi serve --workers N`` runs it); p50/p99 of the round trip.
+   another to ``hvi serve`` as a user starts it (``python -m backend serve``, its
+   defaults but ``--workers``: 1, then one per CPU, its default); p50/p99 of the round
+   trip.
 2. Sustained rate: 8 concurrent clients; products per second, and the CPU the server's
    processes and the bench's clients spent per product (the machine's cores are shared
    by both). Baseline in the same run: the same rows as the API writes for a product (the
@@ -10,16 +20,21 @@
    58 upserts of the day's rollup rows), one product per transaction, inserted straight
    through the driver (sqlite3 / psycopg) by 8 threads; beside it the product (without
    its body) and its points only, the baseline of earlier runs.
-3. Dashboards over one year of one cell: 100,000 products x 58 points (5.8 M point rows,
-   one product in twenty with CMM results), each query timed (median of 3).
+3. Dashboards over the year, each query timed (median of 3).
 
 PostgreSQL runs when ``DATABASE_URL`` names a server or ``CI=true`` (127.0.0.1:5432/test);
-each run uses its own schema, dropped at the end. Targets (issue 6): ingest p99 < 25 ms
-on SQLite; API rate >= half the baseline's; each dashboard query < 300 ms.
+each run uses its own schema, dropped at the end; ``BENCH_STORES=sqlite`` (or
+``postgresql``) runs one. Targets: ingest p50 < 10 ms at one client on this store (issue
+16), p99 < 25 ms on SQLite; API rate >= half the baseline's (issue 6); each dashboard
+query < 300 ms. The bench's file also runs from another checkout of the project (``cd
+/that/tree && PYTHONPATH=$PWD python /this/tree/bench/api.py``): its store, migrations
+and server are then that tree's, as ``docs/api.md`` compares main's layout with this one.
 """
 
 from __future__ import annotations
 
+import base64
+import functools
 import http.client
 import json
 import os
@@ -37,18 +52,21 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
+import cv2
 import numpy as np
-from sqlalchemy import create_engine, text
+from sqlalchemy import create_engine, inspect, text
 
 from backend.engine.frames import as_nested_list, invert, transform_from_xyzabc, transform_points
-from backend.services import dashboards
+from backend.services import calibrations, dashboards, sessions
+from backend.services.cell import profile_json
 from backend.services.keys import create_key
 from backend.services.rollups import DAILY_SHARDS, daily_shard, daily_upsert_sql, day_of
 from backend.services.stations import import_station, points_of, spec_from_config
-from backend.station.config import load_station
+from backend.sim.driver import SimDriver
+from backend.station.captures import capture_sphere_scans, capture_stationary
+from backend.station.config import FACE_TOWARD_CAMERA, load_station
 from db.migrate import upgrade
 from db.session import make_engine, make_sessionmaker, transaction
-from tests.utils.seed import put_all_in_force
 from tests.utils.servers import free_port, wait_healthy
 
 CLIENTS = 8
@@ -56,7 +74,7 @@ LATENCY_POSTS = 300
 RATE_SECONDS = 10.0
 #: Server worker processes the ingest is measured with: one, and one per CPU.
 WORKERS = sorted({1, os.cpu_count() or 1})
-YEAR_PRODUCTS = 100_000
+YEAR_PRODUCTS = int(os.environ.get("BENCH_YEAR_PRODUCTS", "100000"))
 CMM_EVERY = 20
 
 
@@ -116,16 +134,66 @@ def _cell_readings() -> tuple[Any, list[dict[str, Any]], dict[str, Any]]:
     return config, out, poses
 
 
+@functools.cache
+def _commissioning_inputs() -> tuple[list[dict[str, Any]], list[tuple[str, dict[str, Any]]]]:
+    """What a technician gives the wizard on the simulated cell of seed 0 (the API's and
+    the demo line's): the flexible sensor's ten sphere scans, and per stationary sensor one
+    target capture with both camera images (PNG, base64), as the cell's target drafts
+    record them (``backend/services/cell.py``) and ``scripts/curl_round.sh`` posts them.
+    Captured once per run (about 4 s a sensor), for every store."""
+    config = load_station()
+    driver = SimDriver(config, 0)
+    scans = []
+    for scan in capture_sphere_scans(driver):
+        body: dict[str, Any] = {
+            "T_base_flange": as_nested_list(scan.T_base_flange),
+            "motion": scan.motion,
+            "profile_mm": profile_json(scan.profile_mm),
+        }
+        if scan.joints_deg is not None:
+            body["joints_deg"] = [float(v) for v in scan.joints_deg]
+        scans.append(body)
+    captures = []
+    for sensor in config.stationary_sensors:
+        capture = capture_stationary(driver, sensor.name)
+        views = {}
+        for view, image in (("flex", capture.flex_image), ("stationary", capture.stationary_image)):
+            ok, png = cv2.imencode(".png", image)
+            assert ok
+            views[view] = {
+                "image_base64": base64.b64encode(png.tobytes()).decode("ascii"),
+                "face_toward_camera": FACE_TOWARD_CAMERA,
+            }
+        body = {
+            "T_base_flange": as_nested_list(capture.T_base_flange),
+            "joints_deg": [float(v) for v in driver.read_joints()],
+            **views,
+        }
+        captures.append((sensor.name, body))
+    return scans, captures
+
+
 def _seed(url: str) -> tuple[str, str]:
-    """Migrate, import the paper cell, activate design-pose calibrations; a PLC key."""
+    """Migrate, import the paper cell and commission it as a technician does (the wizard,
+    ``scripts/curl_round.sh``): a flexible session of the sphere scans, solved and put in
+    force, then a stationary session of one target capture with both images per sensor,
+    solved (Eq. 23 from the holes found in the images) and each put in force; a PLC key."""
     upgrade(url)
-    config, _, poses = _cell_readings()
+    config = load_station()
+    scans, captures = _commissioning_inputs()
     engine = make_engine(url)
     with transaction(make_sessionmaker(engine)) as session:
-        station = import_station(session, spec_from_config(config))
-        put_all_in_force(
-            session, station.id, lambda name: poses[name], who="bench", reason="design pose"
-        )
+        import_station(session, spec_from_config(config))
+        run = sessions.create_session(session, config.name, "flexible", {}, "bench")
+        for scan in scans:
+            sessions.add_input(session, run.id, "sphere_scan", scan, None)
+        for made in sessions.solve_session(session, run.id, "bench"):
+            calibrations.activate(session, made.id, "bench", "commissioning")
+        run = sessions.create_session(session, config.name, "stationary", {}, "bench")
+        for name, capture in captures:
+            sessions.add_input(session, run.id, "target_capture", capture, name)
+        for made in sessions.solve_session(session, run.id, "bench"):
+            calibrations.activate(session, made.id, "bench", "commissioning")
         key = create_key(session, "plc")[1]
     engine.dispose()
     return key, config.name
@@ -147,19 +215,27 @@ def _tree_cpu_s(pid: int) -> float:
 
 @contextmanager
 def _server(url: str, workers: int) -> Iterator[tuple[str, int, int]]:
+    """``hvi serve`` as a user starts it (its defaults: log level info, with more than one
+    worker the process holding the cell), on a free port with ``workers`` processes."""
     port = free_port()
-    process = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "backend.api.main:create_app", "--factory",
-         "--port", str(port), "--log-level", "warning", "--workers", str(workers)],
-        env={**os.environ, "DATABASE_URL": url},
-    )  # fmt: skip
-    base = f"http://127.0.0.1:{port}"
-    try:
-        wait_healthy(f"{base}/api/v1")
-        yield base, port, process.pid
-    finally:
-        process.terminate()
-        process.wait(timeout=10)
+    with tempfile.TemporaryFile() as log:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "backend", "serve", "--port", str(port),
+             "--workers", str(workers)],
+            env={**os.environ, "DATABASE_URL": url}, stdout=log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        base = f"http://127.0.0.1:{port}"
+        try:
+            try:
+                wait_healthy(f"{base}/api/v1", timeout_s=300.0)
+            except RuntimeError:
+                log.seek(0)
+                print(log.read()[-4000:].decode(errors="replace"), file=sys.stderr)
+                raise
+            yield base, port, process.pid
+        finally:
+            process.terminate()
+            process.wait(timeout=30)
 
 
 def _payload(station: str) -> bytes:
@@ -169,8 +245,8 @@ def _payload(station: str) -> bytes:
     return json.dumps({"station": station, "cycle": 1, "readings": readings}).encode()
 
 
-def _ingest(url: str, workers: int, seeded: tuple[str, str] | None = None) -> dict[str, float]:
-    key, station = seeded or _seed(url)
+def _ingest(url: str, workers: int, seeded: tuple[str, str]) -> dict[str, float]:
+    key, station = seeded
     counter = iter(range(10**9))
     lock = threading.Lock()
 
@@ -345,9 +421,9 @@ def _settle(url: str) -> None:
             connection.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall()
 
 
-def _fill_year(url: str, kind: str) -> tuple[str, str]:
-    """100,000 products x 58 points over a year, 1 in 20 with CMM results."""
-    _, station = _seed(url)
+def _fill_year(url: str, kind: str) -> str:
+    """A seeded store's year of products (:data:`YEAR_PRODUCTS` x 58 points over 2026, 1
+    in 20 with CMM results) and its day rollups; answers a point's name."""
     engine = make_engine(url)
     with make_sessionmaker(engine)() as session:
         st_id = session.execute(text("SELECT id FROM stations")).scalar_one()
@@ -441,11 +517,10 @@ def _fill_year(url: str, kind: str) -> tuple[str, str]:
     cursor.execute("ANALYZE")
     connection.commit()
     connection.close()
-    return station, points[10].name
+    return points[10].name
 
 
-def _dashboards(url: str, kind: str) -> dict[str, float]:
-    station, point = _fill_year(url, kind)
+def _dashboards(url: str, station: str, point: str) -> dict[str, float]:
     engine = make_engine(url)
     factory = make_sessionmaker(engine)
     year = (datetime(2026, 1, 1, tzinfo=UTC), datetime(2027, 1, 1, tzinfo=UTC))
@@ -467,28 +542,70 @@ def _dashboards(url: str, kind: str) -> dict[str, float]:
     return out
 
 
+def _store_summary(url: str) -> str:
+    """What the store holds before the runs: products, calibrations and the size of their
+    inputs (in ``calibration_inputs`` from migration 0007, else in ``calibrations``)."""
+    engine = make_engine(url)
+    try:
+        with engine.connect() as c:
+            products = c.execute(text("SELECT count(*) FROM products")).scalar_one()
+            count = c.execute(text("SELECT count(*) FROM calibrations")).scalar_one()
+            table = "calibration_inputs" if inspect(c).has_table("calibration_inputs") else None
+            size = (
+                "octet_length(CAST(inputs AS text))"
+                if c.dialect.name != "sqlite"
+                else ("length(inputs)")
+            )
+            inputs = c.execute(
+                text(f"SELECT sum({size}) FROM {table or 'calibrations'}")
+            ).scalar_one()
+    finally:
+        engine.dispose()
+    where = "their own table" if table else "the calibrations' rows"
+    return (
+        f"{products:,} products, {count} calibrations with {inputs / 1e6:.1f} MB of inputs "
+        f"in {where}"
+    )
+
+
+def _load() -> str:
+    return "load average " + " ".join(f"{v:.1f}" for v in os.getloadavg())
+
+
 def main() -> None:
     kinds = ["sqlite"] + (["postgresql"] if _postgres_server() else [])
-    if len(kinds) == 1:
+    only = os.environ.get("BENCH_STORES")
+    if only:
+        kinds = [k for k in kinds if k in only.split(",")]
+    if "postgresql" not in kinds:
         print("PostgreSQL skipped: set DATABASE_URL or CI=true to include it")
     print(
-        f"ingest: 58-point products of the paper cell, {CLIENTS} clients for the rate, "
-        f"{os.cpu_count()} CPUs; CPU ms per product of the server's processes and of the "
-        "bench's clients during the rate"
+        "store: the paper cell commissioned as a technician does (sphere scans; one target "
+        f"capture with both images per stationary sensor), then a year of {YEAR_PRODUCTS:,} "
+        "products"
+    )
+    print(
+        f"ingest: 58-point products of the paper cell to `hvi serve`, {CLIENTS} clients for "
+        f"the rate, {os.cpu_count()} CPUs; CPU ms per product of the server's processes and "
+        "of the bench's clients during the rate"
     )
     print(
         "bare: the same rows as the API's straight through the driver (product with the "
         "request as raw, 58 points, key record, 58 day-rollup upserts); bare p+p: the "
         "product (raw '{}') and its points only, the baseline of earlier runs"
     )
-    print(
-        f"{'store':<11} {'workers':>7} {'p50 ms':>8} {'p99 ms':>8} {'API /s':>8} "
-        f"{'bare /s':>8} {'ratio':>6} {'bare p+p':>9} {'ratio':>6} {'srv CPU':>8} "
-        f"{'cli CPU':>8}"
-    )
+    dashboards_of: dict[str, dict[str, float]] = {}
     for kind in kinds:
         with _database(kind) as url:
+            started = time.perf_counter()
             seeded = _seed(url)
+            point = _fill_year(url, kind)
+            print(
+                f"{kind:<11} store: {_store_summary(url)} (made in "
+                f"{time.perf_counter() - started:.0f} s); {_load()}",
+                flush=True,
+            )
+            dashboards_of[kind] = _dashboards(url, seeded[1], point)
             raw = _payload(seeded[1]).decode()
             # The baselines before and after the API's runs, averaged: the machine is
             # shared, and its load drifts over the minute the runs take.
@@ -498,8 +615,13 @@ def main() -> None:
         bare, bare_pp = (first[0] + last[0]) / 2, (first[1] + last[1]) / 2
         print(
             f"{kind:<11} bare before / after the API's runs: {first[0]:.1f} / {last[0]:.1f} "
-            f"/s; bare p+p {first[1]:.1f} / {last[1]:.1f} /s",
+            f"/s; bare p+p {first[1]:.1f} / {last[1]:.1f} /s; {_load()}",
             flush=True,
+        )
+        print(
+            f"{'store':<11} {'workers':>7} {'p50 ms':>8} {'p99 ms':>8} {'API /s':>8} "
+            f"{'bare /s':>8} {'ratio':>6} {'bare p+p':>9} {'ratio':>6} {'srv CPU':>8} "
+            f"{'cli CPU':>8}"
         )
         for workers, ingest in runs.items():
             print(
@@ -510,10 +632,9 @@ def main() -> None:
                 flush=True,
             )
     print(f"\ndashboards over {YEAR_PRODUCTS:,} products x 58 points (median of 3, ms)")
-    for kind in kinds:
-        with _database(kind) as url:
-            for name, ms in _dashboards(url, kind).items():
-                print(f"{kind:<11} {name:<40} {ms:9.1f}", flush=True)
+    for kind, times in dashboards_of.items():
+        for name, ms in times.items():
+            print(f"{kind:<11} {name:<40} {ms:9.1f}", flush=True)
 
 
 if __name__ == "__main__":
