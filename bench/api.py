@@ -445,78 +445,95 @@ def _fill_year(url: str, kind: str) -> str:
 
         connection = psycopg.connect(url.replace("postgresql+psycopg://", "postgresql://", 1))
         stamp = lambda m: m  # noqa: E731
-    cursor = connection.cursor()
-    batch = 2000
-    for first in range(0, YEAR_PRODUCTS, batch):
-        n = min(batch, YEAR_PRODUCTS - first)
-        moments = [start + (first + i) * step for i in range(n)]
-        rows = [
-            (st_id, f"Y{first + i:07d}", 1, stamp(m), stamp(m), True, "[]", "{}", "{}", "{}", "0")
-            for i, m in enumerate(moments)
-        ]
-        cursor.executemany(
-            f"INSERT INTO products ({PRODUCT_COLUMNS}) VALUES ({', '.join([ph] * 11)})", rows
-        )
-        cursor.execute(
-            f"SELECT id FROM products WHERE serial >= {ph} AND serial <= {ph} ORDER BY serial",
-            (f"Y{first:07d}", f"Y{first + n - 1:07d}"),
-        )
-        ids = [r[0] for r in cursor.fetchall()]
-        dev = rng.normal(0.0, 0.2, (n, len(points), 3))
-        comp = nominal + dev
-        point_rows = []
-        cmm_rows = []
-        for i, product_id in enumerate(ids):
-            m = stamp(moments[i])
-            for k, p in enumerate(points):
-                c, d = comp[i, k], dev[i, k]
-                point_rows.append(
-                    (product_id, p.id, m, cal_id, *c, *c, *c, *c, *d, bool(np.all(abs(d) < 1)))
+    try:  # closed on any error too: the store's schema is dropped after it
+        cursor = connection.cursor()
+        batch = 2000
+        for first in range(0, YEAR_PRODUCTS, batch):
+            n = min(batch, YEAR_PRODUCTS - first)
+            moments = [start + (first + i) * step for i in range(n)]
+            rows = [
+                (
+                    st_id,
+                    f"Y{first + i:07d}",
+                    1,
+                    stamp(m),
+                    stamp(m),
+                    True,
+                    "[]",
+                    "{}",
+                    "{}",
+                    "{}",
+                    "0",
                 )
-                if (first + i) % CMM_EVERY == 0:
-                    cmm_rows.append((product_id, p.id, *(c - 0.1), m, *c, "bench", m))
-        cursor.executemany(
-            f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
-            [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in point_rows],
+                for i, m in enumerate(moments)
+            ]
+            cursor.executemany(
+                f"INSERT INTO products ({PRODUCT_COLUMNS}) VALUES ({', '.join([ph] * 11)})", rows
+            )
+            cursor.execute(
+                f"SELECT id FROM products WHERE serial >= {ph} AND serial <= {ph} ORDER BY serial",
+                (f"Y{first:07d}", f"Y{first + n - 1:07d}"),
+            )
+            ids = [r[0] for r in cursor.fetchall()]
+            dev = rng.normal(0.0, 0.2, (n, len(points), 3))
+            comp = nominal + dev
+            point_rows = []
+            cmm_rows = []
+            for i, product_id in enumerate(ids):
+                m = stamp(moments[i])
+                for k, p in enumerate(points):
+                    c, d = comp[i, k], dev[i, k]
+                    point_rows.append(
+                        (product_id, p.id, m, cal_id, *c, *c, *c, *c, *d, bool(np.all(abs(d) < 1)))
+                    )
+                    if (first + i) % CMM_EVERY == 0:
+                        cmm_rows.append((product_id, p.id, *(c - 0.1), m, *c, "bench", m))
+            cursor.executemany(
+                f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
+                [
+                    tuple(float(v) if isinstance(v, np.floating) else v for v in r)
+                    for r in point_rows
+                ],
+            )
+            cursor.executemany(
+                "INSERT INTO cmm_results (product_id, point_id, x, y, z, measured_at, hybrid_x, "
+                f"hybrid_y, hybrid_z, source, imported_at) VALUES ({', '.join([ph] * 11)})",
+                [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in cmm_rows],
+            )
+            connection.commit()
+        # The rollups ingest keeps, built here in one statement as migration 0002 does.
+        day = (
+            "strftime('%Y-%m-%d', measured_at)"
+            if kind == "sqlite"
+            else "to_char(timezone('UTC', measured_at), 'YYYY-MM-DD')"
         )
-        cursor.executemany(
-            "INSERT INTO cmm_results (product_id, point_id, x, y, z, measured_at, hybrid_x, "
-            f"hybrid_y, hybrid_z, source, imported_at) VALUES ({', '.join([ph] * 11)})",
-            [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in cmm_rows],
+        sums = ", ".join(f"sum(dev_{a}), sum(dev_{a} * dev_{a})" for a in "xyz")
+        extremes = ", ".join(f"min(dev_{a}), max(dev_{a})" for a in "xyz")
+        columns = ", ".join(f"s_{a}, ss_{a}" for a in "xyz") + ", "
+        columns += ", ".join(f"min_{a}, max_{a}" for a in "xyz")
+        # In the shards ingest adds to (PostgreSQL: the product's id mod 8).
+        shard = f"product_id % {DAILY_SHARDS.get(kind, 1)}"
+        cursor.execute(
+            f"INSERT INTO point_daily (point_id, day, shard, n, nok, {columns}) "
+            f"SELECT point_id, {day}, {shard}, count(*), sum(CASE WHEN ok THEN 0 ELSE 1 END), "
+            f"{sums}, {extremes} FROM point_measurements GROUP BY point_id, {day}, {shard}"
         )
+        h = {a: f"(c.hybrid_{a} - f.nominal_{a})" for a in "xyz"}
+        m = {a: f"(c.{a} - f.nominal_{a})" for a in "xyz"}
+        terms = [f"sum({h[a]})" for a in "xyz"] + [f"sum({m[a]})" for a in "xyz"]
+        terms += [f"sum({h[a]} * {h[a]})" for a in "xyz"] + [f"sum({m[a]} * {m[a]})" for a in "xyz"]
+        terms += [f"sum({h[a]} * {m[a]})" for a in "xyz"]
+        names = ", ".join(f"{k}_{a}" for k in ("sh", "sc", "shh", "scc", "shc") for a in "xyz")
+        cday = day.replace("measured_at", "c.measured_at")
+        cursor.execute(
+            f"INSERT INTO cmm_daily (point_id, day, n, {names}) SELECT c.point_id, {cday}, "
+            f"count(*), {', '.join(terms)} FROM cmm_results c JOIN feature_points f "
+            f"ON f.id = c.point_id GROUP BY c.point_id, {cday}"
+        )
+        cursor.execute("ANALYZE")
         connection.commit()
-    # The rollups ingest keeps, built here in one statement as migration 0002 does.
-    day = (
-        "strftime('%Y-%m-%d', measured_at)"
-        if kind == "sqlite"
-        else "to_char(timezone('UTC', measured_at), 'YYYY-MM-DD')"
-    )
-    sums = ", ".join(f"sum(dev_{a}), sum(dev_{a} * dev_{a})" for a in "xyz")
-    extremes = ", ".join(f"min(dev_{a}), max(dev_{a})" for a in "xyz")
-    columns = ", ".join(f"s_{a}, ss_{a}" for a in "xyz") + ", "
-    columns += ", ".join(f"min_{a}, max_{a}" for a in "xyz")
-    # In the shards ingest adds to (PostgreSQL: the product's id mod 8).
-    shard = f"product_id % {DAILY_SHARDS.get(kind, 1)}"
-    cursor.execute(
-        f"INSERT INTO point_daily (point_id, day, shard, n, nok, {columns}) "
-        f"SELECT point_id, {day}, {shard}, count(*), sum(CASE WHEN ok THEN 0 ELSE 1 END), "
-        f"{sums}, {extremes} FROM point_measurements GROUP BY point_id, {day}, {shard}"
-    )
-    h = {a: f"(c.hybrid_{a} - f.nominal_{a})" for a in "xyz"}
-    m = {a: f"(c.{a} - f.nominal_{a})" for a in "xyz"}
-    terms = [f"sum({h[a]})" for a in "xyz"] + [f"sum({m[a]})" for a in "xyz"]
-    terms += [f"sum({h[a]} * {h[a]})" for a in "xyz"] + [f"sum({m[a]} * {m[a]})" for a in "xyz"]
-    terms += [f"sum({h[a]} * {m[a]})" for a in "xyz"]
-    names = ", ".join(f"{k}_{a}" for k in ("sh", "sc", "shh", "scc", "shc") for a in "xyz")
-    cday = day.replace("measured_at", "c.measured_at")
-    cursor.execute(
-        f"INSERT INTO cmm_daily (point_id, day, n, {names}) SELECT c.point_id, {cday}, "
-        f"count(*), {', '.join(terms)} FROM cmm_results c JOIN feature_points f "
-        f"ON f.id = c.point_id GROUP BY c.point_id, {cday}"
-    )
-    cursor.execute("ANALYZE")
-    connection.commit()
-    connection.close()
+    finally:
+        connection.close()
     return points[10].name
 
 
