@@ -477,28 +477,32 @@ def _fill_year(url: str, kind: str) -> str:
             ids = [r[0] for r in cursor.fetchall()]
             dev = rng.normal(0.0, 0.2, (n, len(points), 3))
             comp = nominal + dev
-            point_rows = []
-            cmm_rows = []
+            # Plain Python numbers, column by column (numpy's ``tolist``): the same values
+            # as element by element, in a fraction of the time.
+            comp_l, dev_l, cmm_l = comp.tolist(), dev.tolist(), (comp - 0.1).tolist()
+            ok_l = np.all(np.abs(dev) < 1, axis=2).tolist()
+            point_ids = [p.id for p in points]
+            point_rows: list[tuple[Any, ...]] = []
+            cmm_rows: list[tuple[Any, ...]] = []
             for i, product_id in enumerate(ids):
                 m = stamp(moments[i])
-                for k, p in enumerate(points):
-                    c, d = comp[i, k], dev[i, k]
-                    point_rows.append(
-                        (product_id, p.id, m, cal_id, *c, *c, *c, *c, *d, bool(np.all(abs(d) < 1)))
+                point_rows.extend(
+                    (product_id, pid, m, cal_id, *c, *c, *c, *c, *d, ok)
+                    for pid, c, d, ok in zip(point_ids, comp_l[i], dev_l[i], ok_l[i], strict=True)
+                )
+                if (first + i) % CMM_EVERY == 0:
+                    cmm_rows.extend(
+                        (product_id, pid, *x, m, *c, "bench", m)
+                        for pid, x, c in zip(point_ids, cmm_l[i], comp_l[i], strict=True)
                     )
-                    if (first + i) % CMM_EVERY == 0:
-                        cmm_rows.append((product_id, p.id, *(c - 0.1), m, *c, "bench", m))
             cursor.executemany(
                 f"INSERT INTO point_measurements ({POINT_COLUMNS}) VALUES ({', '.join([ph] * 20)})",
-                [
-                    tuple(float(v) if isinstance(v, np.floating) else v for v in r)
-                    for r in point_rows
-                ],
+                point_rows,
             )
             cursor.executemany(
                 "INSERT INTO cmm_results (product_id, point_id, x, y, z, measured_at, hybrid_x, "
                 f"hybrid_y, hybrid_z, source, imported_at) VALUES ({', '.join([ph] * 11)})",
-                [tuple(float(v) if isinstance(v, np.floating) else v for v in r) for r in cmm_rows],
+                cmm_rows,
             )
             connection.commit()
         # The rollups ingest keeps, built here in one statement as migration 0002 does.
