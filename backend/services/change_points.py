@@ -43,7 +43,7 @@ from backend.engine.frames import AXES
 from backend.services.errors import InvalidError
 from backend.services.stations import get_station, sensors_of
 from backend.services.times import utc
-from db.models import Calibration, FeaturePoint, PointMeasurement, Product
+from db.models import CalibrationInputs, FeaturePoint, PointMeasurement, Product
 
 #: By default, how many of the latest products of its calibration a sensor is tested on:
 #: 18 days of the simulated line's 100 a day past the reference window. A store's raw rows
@@ -191,7 +191,9 @@ def _lineage(session: Session, calibration_id: int, seen: set[int]) -> set[int]:
     lineage = {calibration_id}
     current = calibration_id
     while True:
-        inputs = session.scalar(select(Calibration.inputs).where(Calibration.id == current))
+        inputs = session.scalar(
+            select(CalibrationInputs.inputs).where(CalibrationInputs.calibration_id == current)
+        )
         parent = (inputs or {}).get("parent_calibration_id")
         if (inputs or {}).get("master_check_id") is None or parent is None:
             return lineage
