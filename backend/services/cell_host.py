@@ -201,8 +201,10 @@ class CellProxy(BaseProxy):
         progress: dict[str, Any] = self._call("robot_scan_progress", run_id, since)
         return progress
 
-    def capture_profile(self, sensor: str, sphere: str | None = None) -> dict[str, Any]:
-        answer: dict[str, Any] = self._call("capture_profile", sensor, sphere)
+    def capture_profile(
+        self, sensor: str, sphere: str | None = None, in_plane: bool = False
+    ) -> dict[str, Any]:
+        answer: dict[str, Any] = self._call("capture_profile", sensor, sphere, in_plane)
         return answer
 
     def capture_image(self, sensor: str) -> dict[str, Any]:
