@@ -18,10 +18,9 @@ from typing import Any
 import httpx
 from sqlalchemy import func, select
 
-from backend.services.keys import create_key
 from db.models import PointMeasurement, Product
-from db.session import make_engine, make_sessionmaker, transaction
-from tests.services.station_builder import POINTS, readings, seed_truth, truth
+from db.session import make_engine, make_sessionmaker
+from tests.services.station_builder import POINTS, readings, seed_store_with_plc_key, truth
 from tests.utils.servers import free_port, wait_healthy
 
 
@@ -41,18 +40,9 @@ def _start(url: str, port: int) -> subprocess.Popen[bytes]:
     return process
 
 
-def _seed(url: str) -> str:
-    engine = make_engine(url)
-    with transaction(make_sessionmaker(engine)) as session:
-        seed_truth(session, reason="seed")
-        key = create_key(session, "plc")[1]
-    engine.dispose()
-    return key
-
-
 def test_sigkill_mid_stream_loses_no_acknowledged_product(migrated_url: str) -> None:
     url = migrated_url
-    key = _seed(url)
+    key = seed_store_with_plc_key(url)
     port = free_port()
     server = _start(url, port)
     payload: dict[str, Any] = {"station": "test_cell", "readings": readings(truth())}

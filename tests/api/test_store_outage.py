@@ -27,10 +27,9 @@ import pytest
 from sqlalchemy import func, select
 from sqlalchemy.engine import make_url
 
-from backend.services.keys import create_key
 from db.models import PointMeasurement, Product
-from db.session import make_engine, make_sessionmaker, transaction
-from tests.services.station_builder import POINTS, readings, seed_truth, truth
+from db.session import make_engine, make_sessionmaker
+from tests.services.station_builder import POINTS, readings, seed_store_with_plc_key, truth
 from tests.utils.processes import start_serve
 from tests.utils.servers import free_port, wait_healthy
 
@@ -101,15 +100,6 @@ def _assert_fast_503s(answers: list[Answer]) -> None:
         assert answer.status == 503, answer
         assert answer.retry_after is not None and int(answer.retry_after) > 0, answer
         assert answer.elapsed_s < ANSWER_WITHIN_S, answer
-
-
-def _seed(url: str) -> str:
-    engine = make_engine(url)
-    with transaction(make_sessionmaker(engine)) as session:
-        seed_truth(session, reason="seed")
-        key = create_key(session, "plc")[1]
-    engine.dispose()
-    return key
 
 
 def _stored(url: str) -> dict[str, int]:
@@ -264,6 +254,6 @@ def _outage_of(url: str) -> Iterator[tuple[str, Callable[[], Callable[[], None]]
 
 @pytest.mark.timeout(400)
 def test_a_store_out_answers_503_within_the_bridges_timeout(migrated_url: str) -> None:
-    key = _seed(migrated_url)
+    key = seed_store_with_plc_key(migrated_url)
     with _outage_of(migrated_url) as (served, outage), _serving(served) as api:
         _outage_round(migrated_url, api, key, outage)

@@ -175,3 +175,17 @@ def seed_truth(session: Any, t: Truth | None = None, reason: str = "truth") -> N
     import_station(session, spec_from_yaml(station_yaml()))
     for name in (FLEXIBLE, *STATIONARY):
         put_in_force(session, "test_cell", name, poses[name], who="t", reason=reason)
+
+
+def seed_store_with_plc_key(url: str) -> str:
+    """The store at ``url`` with the test cell's true poses in force (:func:`seed_truth`)
+    and a PLC key, which it returns: what a server started on that store serves."""
+    from backend.services.keys import create_key
+    from db.session import make_engine, make_sessionmaker, transaction
+
+    engine = make_engine(url)
+    with transaction(make_sessionmaker(engine)) as session:
+        seed_truth(session, reason="seed")
+        key = create_key(session, "plc")[1]
+    engine.dispose()
+    return key
