@@ -44,7 +44,7 @@ from backend.services import drift_checks
 from backend.services import offsets as offset_service
 from backend.services.dashboards import point_of, point_statistics
 from backend.services.errors import InvalidError
-from backend.services.spc_alarms import chart_sigma
+from backend.services.spc_alarms import sigma_of
 from backend.services.stations import get_station, point_summary, points_of, sensors_of
 from backend.services.times import time_range, utc
 from backend.station.config import station_from_dict
@@ -506,7 +506,7 @@ def individuals(
     ).all()
     half = None if moving_range is None else I_CHART_FACTOR * float(moving_range)
     deviation = np.array([float(r[2]) for r in rows])
-    sigma = chart_sigma(deviation)
+    sigma = sigma_of(None if moving_range is None else float(moving_range))
     rules = station_from_dict(station.config).spc.rules
     flagged = {} if sigma is None else rule_points(deviation, float(centre), sigma, rules)
     return {

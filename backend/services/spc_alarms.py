@@ -23,6 +23,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from backend.engine.change_point import D2
 from backend.engine.frames import AXES
 from backend.engine.run_rules import DESCRIPTIONS, alarms
 from backend.services.dashboards import DATUM_SPREAD_MM
@@ -31,18 +32,23 @@ from backend.services.times import time_range, utc
 from backend.station.config import station_from_dict
 from db.models import FeaturePoint, PointMeasurement, Product
 
-#: d2 of a moving range of two (Montgomery, Appendix VI): sigma = mean moving range / d2.
-D2 = 1.128
 #: A vector whose mean moving range is below this (mm) does not vary: a datum of the frame.
 DATUM_MR_MM = DATUM_SPREAD_MM
 
 
+def sigma_of(moving_range_mm: float | None) -> float | None:
+    """The individuals chart's sigma ``MR / d2`` of a mean moving range; ``None`` for a
+    datum, or without a moving range (fewer than 2 products)."""
+    if moving_range_mm is None or moving_range_mm < DATUM_MR_MM:
+        return None
+    return moving_range_mm / D2
+
+
 def chart_sigma(deviation_mm: np.ndarray) -> float | None:
-    """The individuals chart's sigma ``MR / d2``; ``None`` for a datum or fewer than 2."""
+    """:func:`sigma_of` the series' mean moving range."""
     if len(deviation_mm) < 2:
         return None
-    moving_range = float(np.mean(np.abs(np.diff(deviation_mm))))
-    return None if moving_range < DATUM_MR_MM else moving_range / D2
+    return sigma_of(float(np.mean(np.abs(np.diff(deviation_mm)))))
 
 
 def station_alarms(

@@ -67,19 +67,23 @@ def station_events(
         .order_by(ev.at.desc(), ev.id.desc())
         .limit(MAX_EVENTS)
     ).all()
-    events = [
-        {
-            "at": utc(r[0]),
-            "subject": r[1],
-            "action": r[2],
-            "activated_id": r[3],
-            "previous_id": r[4],
-            "who": r[5],
-            "why": r[6],
-            "sensor": r[7],
-            "kind": r[8] if r[1] == "calibration" else r[9],
-            "label": _label(r[1], r[2], r[3], r[7], r[8] if r[1] == "calibration" else r[9]),
-        }
-        for r in reversed(rows)
-    ]
+    events = []
+    for at, subject, action, activated, previous, who, why, sensor, cal_kind, source in reversed(
+        rows
+    ):
+        kind = cal_kind if subject == "calibration" else source
+        events.append(
+            {
+                "at": utc(at),
+                "subject": subject,
+                "action": action,
+                "activated_id": activated,
+                "previous_id": previous,
+                "who": who,
+                "why": why,
+                "sensor": sensor,
+                "kind": kind,
+                "label": _label(subject, action, activated, sensor, kind),
+            }
+        )
     return {"station": station.name, "events": events, "truncated": len(rows) == MAX_EVENTS}
