@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 from fastapi.testclient import TestClient
 from typer.testing import CliRunner
@@ -53,7 +55,11 @@ def test_line_posts_products_and_cmm_samples(client: TestClient) -> None:
     assert correlation["products"] == 2  # products 0 and 2 were CMM-sampled
 
 
-def test_line_checks_the_drift_between_products(client: TestClient) -> None:
+def _paper_cell_of_seed_3(
+    client: TestClient, config: dict[str, Any] | None = None
+) -> tuple[dict[str, str], SimulatedCell]:
+    """A key per role, the paper cell imported (its YAML's sections ``config`` replaced) and
+    the simulated cell of seed 3's true calibrations and robot model in force."""
     with transaction(factory_of(client)) as session:
         keys = {role: create_key(session, role)[1] for role in ROLES}
     response = client.post(
@@ -65,10 +71,15 @@ def test_line_checks_the_drift_between_products(client: TestClient) -> None:
     cell = SimulatedCell(load_station(), seed=3)
     with transaction(factory_of(client)) as session:
         station = get_station(session, "paper_cell")
-        station.config = {**station.config, "drift_check": {"auto_apply": True}}
+        station.config = {**station.config, **(config or {})}
         poses = {"flex": cell.truth.T_flange_flex, **cell.truth.T_base_sensor}
         put_all_in_force(session, station.id, poses.__getitem__, who="t", reason="truth")
         commission_robot(session, "paper_cell", truth_robot(cell))
+    return keys, cell
+
+
+def test_line_checks_the_drift_between_products(client: TestClient) -> None:
+    keys, cell = _paper_cell_of_seed_3(client, {"drift_check": {"auto_apply": True}})
     # Twenty days between products: the check after the second sees a shop 5 K warmer.
     answers = run_line(
         client, keys["plc"], seed=3, count=2, every_s=20 * 86400.0, sleep=lambda _: None,
@@ -91,20 +102,7 @@ def test_line_runs_msa_studies_on_the_same_parts_measured_again(client: TestClie
     simulated CMM; ``--study grr``: parts x repeats. Each measurement is a cycle of its
     part's serial, each analysed vector varies (the repeats are not copies) and the
     datums are listed as such."""
-    with transaction(factory_of(client)) as session:
-        keys = {role: create_key(session, role)[1] for role in ROLES}
-    response = client.post(
-        "/api/v1/stations",
-        content=PAPER_CELL_PATH.read_text(),
-        headers={**auth(keys["admin"]), "Content-Type": "application/yaml"},
-    )
-    assert response.status_code == 201, response.text
-    cell = SimulatedCell(load_station(), seed=3)
-    with transaction(factory_of(client)) as session:
-        station = get_station(session, "paper_cell")
-        poses = {"flex": cell.truth.T_flange_flex, **cell.truth.T_base_sensor}
-        put_all_in_force(session, station.id, poses.__getitem__, who="t", reason="truth")
-        commission_robot(session, "paper_cell", truth_robot(cell))
+    keys, cell = _paper_cell_of_seed_3(client)
     type1 = run_study(client, keys["plc"], keys["quality"], "type1", seed=3, repeats=25)
     assert type1["study"] == "type1" and len(set(type1["product_ids"])) == 25
     assert type1["reference_mm"] == {
