@@ -39,12 +39,13 @@ from multiprocessing.managers import (  # type: ignore[attr-defined]
     convert_to_error,
 )
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.orm import Session
 
 from backend.engine.frames import FloatArray
 from backend.services.cell import (
+    Cell,
     CellService,
     RobotScanRun,
     Simulator,
@@ -312,3 +313,12 @@ def connect_cell(address: str, authkey: str) -> CellProxy:
             f"the cell's process does not answer ({type(exc).__name__}), retry later", "cell"
         ) from exc
     return proxy
+
+
+if TYPE_CHECKING:
+
+    def _a_proxy_is_a_cell(proxy: CellProxy) -> Cell:
+        """mypy holds the proxy to the :class:`~backend.services.cell.Cell` protocol the
+        routes use, so a method whose signature changes in the cell and not here is a
+        type error, not a 500 of a worker."""
+        return proxy
